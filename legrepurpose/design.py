@@ -1,0 +1,374 @@
+"""Legs, the robot body and the 15 quadruped designs: the one home of every physical quantity.
+
+Numpy-free and torch-free on purpose: every other layer (URDF, simulation,
+observation, figures, hardware) reads its numbers from here.
+
+Units are in the field names. Leg conventions follow the robot protocol: knee
+angle 0 is the foot at full extension, positive retracts the foot towards the
+hip, and the foot's linear retraction is knee angle x moment arm.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+GRAVITY_M_PER_S2 = 9.81
+
+
+class DesignError(ValueError):
+    """A leg or design definition that violates a physical or naming rule."""
+
+
+def _check_range(owner: str, name: str, value: float, low: float, high: float) -> None:
+    """Raise DesignError naming `owner.name` and the allowed range unless low <= value <= high."""
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or not low <= value <= high:
+        raise DesignError(f"{owner}: field '{name}' = {value!r} is outside the allowed range [{low}, {high}]")
+
+
+@dataclass(frozen=True)
+class Leg:
+    """One pogo-stick-like laminate leg (paper Section II-A.2, Table I).
+
+    The five design parameters are those of the study's design space; the
+    masses are our estimates (see `SIX_LEGS`).
+    """
+
+    name: str
+    """Short identifier, e.g. 'd_vx'."""
+    offset_m: float
+    """Hip-to-foot distance at full retraction (the rigid part of the leg)."""
+    travel_m: float
+    """Total linear travel of the foot along the leg axis."""
+    input_range_rad: float
+    """Knee servo rotation over the whole foot travel."""
+    parallel_stiffness_nm_per_rad: float
+    """Parallel spring (resists retraction, in parallel with the knee servo), at the knee."""
+    series_stiffness_nm_per_rad: float
+    """Series spring (between the knee-driven carriage and the foot), at the knee."""
+    leg_mass_kg: float = 0.032
+    """Mass of the leg's laminate, linkage and springs (knee servo excluded)."""
+    foot_mass_kg: float = 0.010
+    """Part of `leg_mass_kg` that slides with the foot (foot, slider, half the series spring)."""
+
+    def __post_init__(self) -> None:
+        owner = f"leg '{self.name}'"
+        if not self.name or not isinstance(self.name, str):
+            raise DesignError(f"{owner}: field 'name' must be a non-empty string")
+        _check_range(owner, "offset_m", self.offset_m, 0.01, 0.30)
+        _check_range(owner, "travel_m", self.travel_m, 0.001, 0.20)
+        if self.travel_m >= self.total_length_m * 0.95:
+            raise DesignError(
+                f"{owner}: field 'travel_m' = {self.travel_m} must be shorter than the leg "
+                f"(allowed range (0, {0.95 * self.total_length_m:.4f}] m for total length {self.total_length_m} m)"
+            )
+        _check_range(owner, "input_range_rad", self.input_range_rad, 0.05, 3.0)
+        _check_range(owner, "parallel_stiffness_nm_per_rad", self.parallel_stiffness_nm_per_rad, 0.0, 10.0)
+        _check_range(owner, "series_stiffness_nm_per_rad", self.series_stiffness_nm_per_rad, 1e-3, 50.0)
+        _check_range(owner, "leg_mass_kg", self.leg_mass_kg, 0.001, 0.5)
+        _check_range(owner, "foot_mass_kg", self.foot_mass_kg, 0.001, self.leg_mass_kg)
+
+    @property
+    def total_length_m(self) -> float:
+        """Hip-to-foot distance at full extension: offset + travel."""
+        return self.offset_m + self.travel_m
+
+    @property
+    def mid_length_m(self) -> float:
+        """Hip-to-foot distance at mid travel (the nominal standing length)."""
+        return self.offset_m + 0.5 * self.travel_m
+
+    @property
+    def moment_arm_m(self) -> float:
+        """Foot travel per knee radian: travel / input range."""
+        return self.travel_m / self.input_range_rad
+
+    @property
+    def parallel_stiffness_n_per_m(self) -> float:
+        """Parallel stiffness along the foot travel: rotational stiffness / moment arm^2."""
+        return self.parallel_stiffness_nm_per_rad / self.moment_arm_m**2
+
+    @property
+    def series_stiffness_n_per_m(self) -> float:
+        """Series stiffness along the foot travel: rotational stiffness / moment arm^2."""
+        return self.series_stiffness_nm_per_rad / self.moment_arm_m**2
+
+    @property
+    def thigh_mass_kg(self) -> float:
+        """Leg mass that rotates with the hip but not with the foot (knee servo excluded)."""
+        return self.leg_mass_kg - self.foot_mass_kg
+
+    def design_vector(self) -> tuple[float, float, float, float, float]:
+        """The five design parameters in the study's order (offset, travel, input range, k_parallel, k_series)."""
+        return (
+            self.offset_m,
+            self.travel_m,
+            self.input_range_rad,
+            self.parallel_stiffness_nm_per_rad,
+            self.series_stiffness_nm_per_rad,
+        )
+
+
+# Table I / ../shared/reference/legs.csv. Leg masses are not published: each is
+# (simulated mass of the symmetric design - body mass) / 4 from the study's
+# designs.csv, rounded to 0.1 g; the foot carriage is taken as 10 g for every leg.
+SIX_LEGS: tuple[Leg, ...] = (
+    Leg("d_vx", 0.08, 0.04, 0.6, 0.1, 1.6, leg_mass_kg=0.0323),
+    Leg("d_wz", 0.04, 0.02, 0.3, 0.1, 1.6, leg_mass_kg=0.0313),
+    Leg("d_COT", 0.12, 0.02, 0.3, 0.2, 1.6, leg_mass_kg=0.0325),
+    Leg("d_h", 0.04, 0.02, 0.6, 0.0, 2.0, leg_mass_kg=0.0200),
+    Leg("d_l", 0.04, 0.10, 1.5, 0.0, 1.2, leg_mass_kg=0.0331),
+    Leg("d_k", 0.10, 0.02, 0.9, 0.1, 2.0, leg_mass_kg=0.0284, foot_mass_kg=0.020),
+)
+
+
+@dataclass(frozen=True)
+class Servo:
+    """A position servo (XC330-T181-T as the study modelled it)."""
+
+    gain_nm_per_rad: float = 1.822
+    """Proportional gain on the position error."""
+    torque_limit_nm: float = 0.577
+    """Saturation of the proportional torque (stall torque)."""
+    damping_nms_per_rad: float = 0.0508
+    """Viscous joint damping; caps the no-load speed near torque_limit / damping = 11.4 rad/s."""
+    rotor_inertia_kgm2: float = 5.17e-4
+    """Reflected rotor inertia (joint armature)."""
+    friction_nm: float = 0.0223
+    """Coulomb friction torque."""
+    torque_constant_nm_per_a: float = 0.60
+    """Torque per ampere of motor current (used by the hardware side for power)."""
+
+    @property
+    def no_load_speed_rad_per_s(self) -> float:
+        """Speed at which damping balances the saturated torque."""
+        return self.torque_limit_nm / self.damping_nms_per_rad
+
+
+@dataclass(frozen=True)
+class Body:
+    """The robot body shared by every design (masses from the study's model)."""
+
+    plate_mass_kg: float = 0.012
+    """Each of the two body plates."""
+    n_plates: int = 2
+    hip_servo_mass_kg: float = 0.029
+    knee_servo_mass_kg: float = 0.0345
+    """Carried on the leg's thigh link, close to the hip."""
+    microcontroller_mass_kg: float = 0.0425
+    battery_mass_kg: float = 0.0427
+    size_m: tuple[float, float, float] = (0.17, 0.07, 0.03)
+    """Collision box of the body (x along heading, y left, z up)."""
+    hip_x_m: float = 0.065
+    """Hips at (+-hip_x, +-hip_y) from the body centre."""
+    hip_y_m: float = 0.0425
+    hip_z_m: float = 0.0
+    foot_radius_m: float = 0.006
+    foot_friction: float = 1.0
+    """Foot friction coefficient; Bullet multiplies it with the floor's."""
+    servo: Servo = field(default_factory=Servo)
+
+    @property
+    def base_mass_kg(self) -> float:
+        """Mass of the rigid body link: plates, hip servos, electronics, battery."""
+        return (
+            self.n_plates * self.plate_mass_kg
+            + 4 * self.hip_servo_mass_kg
+            + self.microcontroller_mass_kg
+            + self.battery_mass_kg
+        )
+
+    @property
+    def mass_without_legs_kg(self) -> float:
+        """Body plus the four knee servos: everything but the laminate legs."""
+        return self.base_mass_kg + 4 * self.knee_servo_mass_kg
+
+
+BODY = Body()
+
+# Joint order of the robot protocol: FL hip, FL knee, FR hip, FR knee, RL hip, RL knee, RR hip, RR knee.
+LEG_SLOTS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
+JOINT_NAMES: tuple[str, ...] = tuple(f"{slot}_{j}" for slot in LEG_SLOTS for j in ("hip", "knee"))
+MAX_MID_LENGTH_DIFFERENCE_M = 0.04
+"""Designs whose front and rear mid-travel lengths differ by more than this were excluded (paper II-A.3)."""
+
+
+@dataclass(frozen=True)
+class Design:
+    """A quadruped: one leg type at the front pair, one at the rear pair."""
+
+    name: str
+    front: Leg
+    rear: Leg
+    body: Body = BODY
+
+    def leg_at(self, slot: str) -> Leg:
+        """The leg mounted at slot 'FL', 'FR', 'RL' or 'RR'."""
+        return self.front if slot.startswith("F") else self.rear
+
+    @property
+    def legs(self) -> tuple[Leg, Leg, Leg, Leg]:
+        """Legs in protocol order FL, FR, RL, RR."""
+        return (self.front, self.front, self.rear, self.rear)
+
+    @property
+    def total_mass_kg(self) -> float:
+        """Body, knee servos and four legs."""
+        return self.body.mass_without_legs_kg + 2 * self.front.leg_mass_kg + 2 * self.rear.leg_mass_kg
+
+    @property
+    def weight_n(self) -> float:
+        """Total weight under standard gravity."""
+        return self.total_mass_kg * GRAVITY_M_PER_S2
+
+    @property
+    def start_height_m(self) -> float:
+        """Initial body-centre height: the longer leg's full length plus the foot radius (study's rule)."""
+        return max(self.front.total_length_m, self.rear.total_length_m) + self.body.foot_radius_m
+
+    def joint_limits_rad(self) -> list[tuple[float, float]]:
+        """(lower, upper) of each of the 8 servo joints, protocol order."""
+        limits = []
+        for leg in self.legs:
+            limits.append(HIP_LIMITS_RAD)
+            limits.append((0.0, leg.input_range_rad))
+        return limits
+
+    def nominal_joint_angles_rad(self) -> list[float]:
+        """Action-zero pose: hips 0, knees at half their input range."""
+        return [a for leg in self.legs for a in (0.0, 0.5 * leg.input_range_rad)]
+
+
+HIP_LIMITS_RAD = (-math.pi / 2, math.pi / 2)
+"""Hip servo range: the leg may swing a quarter turn either way of straight down."""
+
+
+def build_designs(legs: tuple[Leg, ...] | list[Leg], body: Body = BODY) -> list[Design]:
+    """All front/rear combinations with repetition of `legs`, in itertools order, minus the mismatched ones.
+
+    A pair is dropped when its mid-travel lengths differ by more than
+    MAX_MID_LENGTH_DIFFERENCE_M (plus 1 um for rounding), as in paper II-A.3.
+    """
+    designs = []
+    for front, rear in itertools.combinations_with_replacement(legs, 2):
+        if abs(front.mid_length_m - rear.mid_length_m) > MAX_MID_LENGTH_DIFFERENCE_M + 1e-6:
+            continue
+        designs.append(Design(f"{front.name}__{rear.name}", front, rear, body))
+    return designs
+
+
+DESIGNS: list[Design] = build_designs(SIX_LEGS)
+"""The study's 15 designs, index = the paper's delta index."""
+
+
+def get_design(index_or_name: int | str, designs: list[Design] | None = None) -> Design:
+    """Look a design up by index or name, with an error that names the allowed values."""
+    designs = DESIGNS if designs is None else designs
+    if isinstance(index_or_name, str) and not index_or_name.lstrip("-").isdigit():
+        for d in designs:
+            if d.name == index_or_name:
+                return d
+        raise DesignError(f"design: unknown name {index_or_name!r}; allowed: {[d.name for d in designs]}")
+    i = int(index_or_name)
+    if not 0 <= i < len(designs):
+        raise DesignError(f"design: index {i} is outside the allowed range [0, {len(designs) - 1}]")
+    return designs[i]
+
+
+def leg_table_rows(legs=SIX_LEGS) -> list[dict]:
+    """Each leg's parameters and derived properties as a flat dict (for tables and JSON)."""
+    rows = []
+    for leg in legs:
+        row = asdict(leg)
+        row.update(
+            total_length_m=leg.total_length_m,
+            moment_arm_m=leg.moment_arm_m,
+            parallel_stiffness_n_per_m=leg.parallel_stiffness_n_per_m,
+            series_stiffness_n_per_m=leg.series_stiffness_n_per_m,
+        )
+        rows.append(row)
+    return rows
+
+
+def design_table_rows(designs: list[Design] | None = None) -> list[dict]:
+    """One row per design with its derived properties."""
+    designs = DESIGNS if designs is None else designs
+    return [
+        {
+            "index": i,
+            "name": d.name,
+            "front": d.front.name,
+            "rear": d.rear.name,
+            "mass_kg": d.total_mass_kg,
+            "front_mid_length_m": d.front.mid_length_m,
+            "rear_mid_length_m": d.rear.mid_length_m,
+            "start_height_m": d.start_height_m,
+        }
+        for i, d in enumerate(designs)
+    ]
+
+
+def format_design_table(designs: list[Design] | None = None) -> str:
+    """The design table as fixed-width text."""
+    header = f"{'#':>2}  {'front':<6} {'rear':<6} {'mass kg':>8} {'L_mid F m':>9} {'L_mid R m':>9} {'k_s F N/m':>9} {'k_s R N/m':>9}"
+    lines = [header, "-" * len(header)]
+    for i, d in enumerate(DESIGNS if designs is None else designs):
+        lines.append(
+            f"{i:>2}  {d.front.name:<6} {d.rear.name:<6} {d.total_mass_kg:>8.4f} {d.front.mid_length_m:>9.3f} "
+            f"{d.rear.mid_length_m:>9.3f} {d.front.series_stiffness_n_per_m:>9.0f} {d.rear.series_stiffness_n_per_m:>9.0f}"
+        )
+    return "\n".join(lines)
+
+
+_LEG_FIELDS = {f.name for f in fields(Leg)}
+
+
+def load_user_designs(path: str | Path, base_legs=SIX_LEGS, body: Body = BODY) -> tuple[list[Leg], list[Design]]:
+    """Read extra legs and designs from a YAML or JSON file.
+
+    Format: ``{"legs": [{name, offset_m, travel_m, input_range_rad,
+    parallel_stiffness_nm_per_rad, series_stiffness_nm_per_rad, [leg_mass_kg,
+    foot_mass_kg]}...], "designs": [{"name": ..., "front": leg name, "rear":
+    leg name}...]}``. Returns (all legs, the study's designs followed by the
+    user's). Raises DesignError naming the offending field.
+    """
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix.lower() in (".yaml", ".yml"):
+        import yaml
+
+        data = yaml.safe_load(text) or {}
+    else:
+        data = json.loads(text)
+    if not isinstance(data, dict):
+        raise DesignError(f"{path}: top level must be a mapping with keys 'legs' and/or 'designs'")
+    legs = {leg.name: leg for leg in base_legs}
+    for i, raw in enumerate(data.get("legs", []) or []):
+        unknown = set(raw) - _LEG_FIELDS
+        if unknown:
+            raise DesignError(f"legs[{i}]: unknown field(s) {sorted(unknown)}; allowed: {sorted(_LEG_FIELDS)}")
+        missing = {"name", "offset_m", "travel_m", "input_range_rad", "parallel_stiffness_nm_per_rad",
+                   "series_stiffness_nm_per_rad"} - set(raw)
+        if missing:
+            raise DesignError(f"legs[{i}]: missing field(s) {sorted(missing)}")
+        leg = Leg(**raw)
+        if leg.name in legs:
+            raise DesignError(f"legs[{i}]: field 'name' = {leg.name!r} duplicates an existing leg name")
+        legs[leg.name] = leg
+    designs = build_designs(base_legs, body)
+    names = {d.name for d in designs}
+    for i, raw in enumerate(data.get("designs", []) or []):
+        for key in ("front", "rear"):
+            if raw.get(key) not in legs:
+                raise DesignError(
+                    f"designs[{i}]: field '{key}' = {raw.get(key)!r} is not a known leg; allowed: {sorted(legs)}"
+                )
+        name = raw.get("name") or f"{raw['front']}__{raw['rear']}"
+        if name in names:
+            raise DesignError(f"designs[{i}]: field 'name' = {name!r} duplicates an existing design name")
+        names.add(name)
+        designs.append(Design(name, legs[raw["front"]], legs[raw["rear"]], body))
+    return list(legs.values()), designs

@@ -1,0 +1,93 @@
+"""Servo, spring and wrench laws: pure, vectorised numpy over robots.
+
+Shapes: [n, ...] over robots; joints in protocol order (8) or legs (4).
+Sign conventions as in `legrepurpose.design`: knee angle and foot slider
+coordinate are retractions (positive towards the hip).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def servo_torque(q_des, q, dq, gain, limit, damping, friction, friction_speed):
+    """Position-servo output torque (N m), all arrays broadcastable to [n, j].
+
+    tau = clip(gain (q_des - q), +-limit) - damping dq - friction sat(dq / friction_speed).
+    The damping sits outside the saturation, so the no-load speed is limit / damping.
+    Coulomb friction is regularised below `friction_speed` (rad/s) to keep an
+    explicit step stable.
+    """
+    drive = np.clip(gain * (q_des - q), -limit, limit)
+    return drive - damping * dq - friction * np.clip(dq / friction_speed, -1.0, 1.0)
+
+
+def series_spring_force(foot_retraction_m, carriage_retraction_m, foot_speed, carriage_speed, k_n_per_m, c_ns_per_m):
+    """Force (N) that the series spring applies to the foot along +retraction.
+
+    Compressed (foot retracted beyond the carriage) pushes the foot out:
+    F = -k (s_f - s_c) - c (v_f - v_c). The carriage feels -F.
+    """
+    return -k_n_per_m * (foot_retraction_m - carriage_retraction_m) - c_ns_per_m * (foot_speed - carriage_speed)
+
+
+def parallel_spring_torque(knee_angle_rad, k_nm_per_rad):
+    """Torque (N m) of the parallel spring on the knee: resists retraction, zero at full extension."""
+    return -k_nm_per_rad * knee_angle_rad
+
+
+def step_knee_rotor(theta, omega, tau_net, inertia, dt, upper):
+    """Semi-implicit Euler step of the knee rotor with hard stops at [0, upper] (inelastic).
+
+    Returns (theta, omega) after dt. Shapes [n, 4].
+    """
+    omega = omega + dt * tau_net / inertia
+    theta = theta + dt * omega
+    low, high = theta < 0.0, theta > upper
+    theta = np.where(low, 0.0, np.where(high, upper, theta))
+    omega = np.where((low & (omega < 0)) | (high & (omega > 0)), 0.0, omega)
+    return theta, omega
+
+
+def yaw_rotation(yaw):
+    """[n, 3, 3] rotations about world z by yaw (rad)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    r = np.zeros(np.shape(yaw) + (3, 3))
+    r[..., 0, 0], r[..., 0, 1], r[..., 1, 0], r[..., 1, 1], r[..., 2, 2] = c, -s, s, c, 1.0
+    return r
+
+
+def heading_wrench(force_application, yaw):
+    """World force and moment about the body centre from [px, pz, fx, fz] in the heading frame.
+
+    force_application: [n, 4] (m, m, N, N); yaw: [n]. Returns (force [n, 3], moment [n, 3]) in the
+    world frame, moment = p x f with p = [px, 0, pz] and f = [fx, 0, fz] rotated by the heading.
+    """
+    fa = np.asarray(force_application, float)
+    zeros = np.zeros(len(fa))
+    p = np.stack([fa[:, 0], zeros, fa[:, 1]], -1)
+    f = np.stack([fa[:, 2], zeros, fa[:, 3]], -1)
+    rot = yaw_rotation(yaw)
+    p_w = np.einsum("nij,nj->ni", rot, p)
+    f_w = np.einsum("nij,nj->ni", rot, f)
+    return f_w, np.cross(p_w, f_w)
+
+
+def quat_to_matrix(quat):
+    """[n, 3, 3] rotation matrices from [n, 4] quaternions (x, y, z, w), PyBullet's order."""
+    x, y, z, w = np.moveaxis(np.asarray(quat, float), -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def heading_yaw(rot):
+    """Yaw (rad) of the body's x axis projected on the horizontal plane, from [n, 3, 3] rotations."""
+    return np.arctan2(rot[..., 1, 0], rot[..., 0, 0])
+
+
+def positive_power(torque, speed):
+    """Positive mechanical power max(tau dq, 0) per joint (W)."""
+    return np.maximum(torque * speed, 0.0)

@@ -1,0 +1,374 @@
+"""PyBullet model of a batch of robots in one BulletClient: servos, springs, external wrench.
+
+Each `RobotGroup` owns several robots (each on its own floor patch, far
+apart) in a client it is given; an env spreads its robots over several
+groups (SIM_NOTES.md: 8 to 32 robots per client is fastest). One control
+step is `SimConfig.substeps` separate `stepSimulation` calls of
+`physics_dt_s`; before each, servo and spring forces are computed in numpy
+over all robots and applied with TORQUE_CONTROL (the default motors are off),
+and the external wrench is re-applied (PyBullet clears it after each call).
+
+Leg model: the hip is a PyBullet revolute joint driven by the hip servo law.
+The knee servo's rotor is integrated here in numpy; it drives a massless
+carriage (retraction = knee angle x moment arm) against the parallel spring,
+and the carriage pulls the foot (a PyBullet prismatic joint) through the
+series spring. Series springs whose foot mode the step cannot resolve get a
+damper (see `series_damping_ns_per_m`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from . import laws
+from .design import GRAVITY_M_PER_S2, Design
+from .urdf import design_to_urdf
+
+N_JOINTS = 8
+HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)
+"""PyBullet joint indices of the hips and foot sliders (URDF order FL, FR, RL, RR)."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Numerical settings of the physics model."""
+
+    physics_dt_s: float = 0.002
+    """PyBullet step."""
+    substeps: int = 5
+    """stepSimulation calls per 10 ms control step."""
+    solver_iterations: int = 10
+    """Bullet constraint solver iterations (contacts, limits)."""
+    robot_spacing_m: float = 6.0
+    """Distance between robots' floor patches in one client."""
+    floor_size_m: float = 4.0
+    """Side of each robot's square floor patch."""
+    floor_cell_m: float = 0.05
+    """Height-field resolution."""
+    resolved_omega_dt: float = 0.5
+    """A foot mode with omega x dt above this is deemed unresolved and damped."""
+    unresolved_damping_ratio: float = 0.2
+    """Damping ratio given to unresolved series-spring foot modes."""
+    friction_speed_rad_per_s: float = 0.5
+    """Coulomb friction is linear below this speed (explicit-step stability)."""
+
+    @property
+    def control_dt_s(self) -> float:
+        """Duration of one control step."""
+        return self.physics_dt_s * self.substeps
+
+
+def series_damping_ns_per_m(k_n_per_m: float, foot_mass_kg: float, cfg: SimConfig) -> float:
+    """Damper (N s/m) beside a series spring, zero where the 2 ms step resolves its foot mode.
+
+    The foot carriage on the stiffest series springs (d_h 1800 N/m, d_k 4050 N/m)
+    vibrates at 420-640 rad/s, omega dt = 0.85-1.3 at 2 ms: near the explicit
+    limit and coupled to contacts it rings. Such modes get a damper of ratio
+    `unresolved_damping_ratio` (the laminate flexure is lossy too); statics (F/k)
+    are unchanged.
+    """
+    omega = np.sqrt(k_n_per_m / foot_mass_kg)
+    if omega * cfg.physics_dt_s <= cfg.resolved_omega_dt:
+        return 0.0
+    return 2.0 * cfg.unresolved_damping_ratio * np.sqrt(k_n_per_m * foot_mass_kg)
+
+
+@dataclass
+class Terrain:
+    """Per-robot floor: friction, planar tilt and random roughness."""
+
+    friction: np.ndarray
+    """[n] floor friction coefficient (Bullet multiplies it with the foot's 1.0)."""
+    slope: np.ndarray
+    """[n, 2] floor gradient dz/dx, dz/dy (tilt)."""
+    roughness_m: np.ndarray
+    """[n] peak height of the random bumps."""
+
+    @staticmethod
+    def flat(n: int, friction: float = 0.8) -> "Terrain":
+        """Level, smooth floors."""
+        return Terrain(np.full(n, friction), np.zeros((n, 2)), np.zeros(n))
+
+    def normals(self) -> np.ndarray:
+        """[n, 3] unit floor normals in the world frame."""
+        n = np.concatenate([-self.slope, np.ones((len(self.slope), 1))], 1)
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+class ServoParams:
+    """Per-robot, per-joint servo parameters [n, 8] (randomisable)."""
+
+    FIELDS = ("gain", "limit", "damping", "friction", "rotor_inertia")
+
+    def __init__(self, n: int, servo):
+        self.gain = np.full((n, N_JOINTS), servo.gain_nm_per_rad)
+        self.limit = np.full((n, N_JOINTS), servo.torque_limit_nm)
+        self.damping = np.full((n, N_JOINTS), servo.damping_nms_per_rad)
+        self.friction = np.full((n, N_JOINTS), servo.friction_nm)
+        self.rotor_inertia = np.full((n, N_JOINTS), servo.rotor_inertia_kgm2)
+        self.nominal = {f: getattr(self, f)[0, 0] for f in self.FIELDS}
+
+    def set_scales(self, ids, scales: np.ndarray) -> None:
+        """Set robots `ids` to nominal x scales; scales [len(ids), 5, 8] in FIELDS order."""
+        for k, f in enumerate(self.FIELDS):
+            getattr(self, f)[ids] = self.nominal[f] * scales[:, k]
+
+
+class RobotGroup:
+    """Several robots in one BulletClient, stepped together with vectorised servo and spring laws."""
+
+    def __init__(self, client, designs: list[Design], cfg: SimConfig = SimConfig(), terrain_seed: int = 0):
+        self.c, self.designs, self.cfg = client, list(designs), cfg
+        n = self.n = len(self.designs)
+        self.c.setGravity(0, 0, -GRAVITY_M_PER_S2)
+        self.c.setPhysicsEngineParameter(
+            fixedTimeStep=cfg.physics_dt_s, numSubSteps=0, numSolverIterations=cfg.solver_iterations,
+            deterministicOverlappingPairs=1,
+        )
+        side = int(np.ceil(np.sqrt(n)))
+        self.origins = np.array([[(i % side) * cfg.robot_spacing_m, (i // side) * cfg.robot_spacing_m, 0.0]
+                                 for i in range(n)])
+        self._urdf_cache: dict[str, str] = {}
+        self.bodies = [self._load(d, o) for d, o in zip(self.designs, self.origins)]
+        self._init_leg_arrays()
+        self.servo = ServoParams(n, self.designs[0].body.servo)
+        self.terrain = Terrain.flat(n)
+        self._floor_rows = int(round(cfg.floor_size_m / cfg.floor_cell_m)) + 1
+        self.floors, self.heights = map(list, zip(*[self._make_floor(i) for i in range(n)]))
+        self.q_des = np.zeros((n, N_JOINTS))
+        self.wrench_force = np.zeros((n, 3))
+        self.wrench_moment = np.zeros((n, 3))
+        self.knee = np.zeros((n, 4))
+        self.knee_speed = np.zeros((n, 4))
+        self._read_state()
+        self.torque = np.zeros((n, N_JOINTS))
+        self.power_sum = np.zeros((n, N_JOINTS))
+
+    # ----- construction -------------------------------------------------------------------------
+    def _load(self, design: Design, origin) -> int:
+        import os
+        import tempfile
+
+        if design.name not in self._urdf_cache:
+            fd, path = tempfile.mkstemp(suffix=".urdf")
+            with os.fdopen(fd, "w") as f:
+                f.write(design_to_urdf(design))
+            self._urdf_cache[design.name] = path
+        body = self.c.loadURDF(self._urdf_cache[design.name], basePosition=list(origin + [0, 0, 0.3]),
+                               flags=pb.URDF_USE_INERTIA_FROM_FILE)
+        # PyBullet enables velocity motors by default: they would lock every joint.
+        self.c.setJointMotorControlArray(body, list(range(N_JOINTS)), pb.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS)
+        self.c.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0)
+        for j in range(N_JOINTS):
+            # The default 100 rad/s clamp silently damps stiff springs.
+            self.c.changeDynamics(body, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                                  maxJointVelocity=1000.0)
+        return body
+
+    def _init_leg_arrays(self) -> None:
+        legs = [d.legs for d in self.designs]
+        self.moment_arm = np.array([[lg.moment_arm_m for lg in ls] for ls in legs])
+        self.input_range = np.array([[lg.input_range_rad for lg in ls] for ls in legs])
+        self.travel = np.array([[lg.travel_m for lg in ls] for ls in legs])
+        self.k_series = np.array([[lg.series_stiffness_n_per_m for lg in ls] for ls in legs])
+        self.k_parallel_rot = np.array([[lg.parallel_stiffness_nm_per_rad for lg in ls] for ls in legs])
+        self.c_series = np.array([[series_damping_ns_per_m(lg.series_stiffness_n_per_m, lg.foot_mass_kg, self.cfg)
+                                   for lg in ls] for ls in legs])
+        self.mass = np.array([d.total_mass_kg for d in self.designs])
+        self.lower = np.array([[lim[0] for lim in d.joint_limits_rad()] for d in self.designs])
+        self.upper = np.array([[lim[1] for lim in d.joint_limits_rad()] for d in self.designs])
+        self.nominal = np.array([d.nominal_joint_angles_rad() for d in self.designs])
+
+    def _floor_heights(self, i: int, rng: np.random.Generator | None) -> np.ndarray:
+        """Height samples [rows, rows] of robot i's floor: its tilt plus smooth random bumps."""
+        rows, cell = self._floor_rows, self.cfg.floor_cell_m
+        axis = (np.arange(rows) - (rows - 1) / 2) * cell
+        x, y = np.meshgrid(axis, axis, indexing="xy")
+        h = self.terrain.slope[i, 0] * x + self.terrain.slope[i, 1] * y
+        if rng is not None and self.terrain.roughness_m[i] > 0:
+            coarse = rng.uniform(0, self.terrain.roughness_m[i], (rows // 4 + 2, rows // 4 + 2))
+            idx = np.arange(rows) / 4.0
+            i0 = np.floor(idx).astype(int)
+            t = idx - i0
+            rowsmooth = coarse[i0] * (1 - t)[:, None] + coarse[i0 + 1] * t[:, None]
+            h = h + rowsmooth[:, i0] * (1 - t)[None, :] + rowsmooth[:, i0 + 1] * t[None, :]
+        return h
+
+    def _make_floor(self, i: int, rng: np.random.Generator | None = None):
+        """Create robot i's floor body from its terrain; returns (body id, height samples)."""
+        h = self._floor_heights(i, rng)
+        rows = self._floor_rows
+        shape = self.c.createCollisionShape(
+            pb.GEOM_HEIGHTFIELD, meshScale=[self.cfg.floor_cell_m, self.cfg.floor_cell_m, 1.0],
+            heightfieldData=h.ravel().tolist(), numHeightfieldRows=rows, numHeightfieldColumns=rows,
+        )
+        # Bullet centres a height field vertically on the middle of its height range.
+        z = 0.5 * (h.max() + h.min())
+        floor = self.c.createMultiBody(0, shape, basePosition=list(self.origins[i] + [0, 0, z]))
+        self.c.changeDynamics(floor, -1, lateralFriction=float(self.terrain.friction[i]))
+        return floor, h
+
+    def floor_height(self, i: int, xy_world: np.ndarray) -> np.ndarray:
+        """Floor height (m) under world points [k, 2] of robot i's patch (bilinear in the height samples)."""
+        rows, cell = self._floor_rows, self.cfg.floor_cell_m
+        uv = (np.asarray(xy_world, float) - self.origins[i, :2]) / cell + (rows - 1) / 2
+        uv = np.clip(uv, 0, rows - 1.001)
+        j0 = np.floor(uv).astype(int)
+        t = uv - j0
+        h = self.heights[i]
+        # Height samples are indexed [row = y, column = x].
+        return (h[j0[:, 1], j0[:, 0]] * (1 - t[:, 0]) * (1 - t[:, 1]) + h[j0[:, 1], j0[:, 0] + 1] * t[:, 0] * (1 - t[:, 1])
+                + h[j0[:, 1] + 1, j0[:, 0]] * (1 - t[:, 0]) * t[:, 1] + h[j0[:, 1] + 1, j0[:, 0] + 1] * t[:, 0] * t[:, 1])
+
+    def set_terrain(self, ids, terrain_rows: Terrain, rng: np.random.Generator) -> None:
+        """Give robots `ids` new floors (friction, tilt, roughness); rebuilds their height fields."""
+        for k, i in enumerate(ids):
+            self.terrain.friction[i] = terrain_rows.friction[k]
+            self.terrain.slope[i] = terrain_rows.slope[k]
+            self.terrain.roughness_m[i] = terrain_rows.roughness_m[k]
+            self.c.removeBody(self.floors[i])
+            self.floors[i], self.heights[i] = self._make_floor(i, rng)
+
+    # ----- state --------------------------------------------------------------------------------
+    def _read_state(self) -> None:
+        """Read base pose/velocity and joint states of all robots into [n, ...] arrays."""
+        c, n = self.c, self.n
+        js = np.empty((n, N_JOINTS, 2))
+        pos, quat = np.empty((n, 3)), np.empty((n, 4))
+        for i, b in enumerate(self.bodies):
+            states = c.getJointStates(b, range(N_JOINTS))
+            js[i] = [(s[0], s[1]) for s in states]
+            p, q = c.getBasePositionAndOrientation(b)
+            pos[i], quat[i] = p, q
+        self.joint_pos, self.joint_vel = js[..., 0], js[..., 1]
+        self.base_pos, self.base_quat = pos, quat
+
+    def _read_velocities(self) -> None:
+        vel, ang = np.empty((self.n, 3)), np.empty((self.n, 3))
+        for i, b in enumerate(self.bodies):
+            v, w = self.c.getBaseVelocity(b)
+            vel[i], ang[i] = v, w
+        self.base_vel, self.base_ang_vel = vel, ang
+
+    @property
+    def servo_angles(self) -> np.ndarray:
+        """[n, 8] servo joint angles in protocol order: hips from PyBullet, knees from the rotor."""
+        q = np.empty((self.n, N_JOINTS))
+        q[:, HIP], q[:, FOOT] = self.joint_pos[:, HIP], self.knee
+        return q
+
+    @property
+    def servo_speeds(self) -> np.ndarray:
+        """[n, 8] servo joint speeds in protocol order."""
+        dq = np.empty((self.n, N_JOINTS))
+        dq[:, HIP], dq[:, FOOT] = self.joint_vel[:, HIP], self.knee_speed
+        return dq
+
+    # ----- commands -----------------------------------------------------------------------------
+    def set_targets(self, q_des: np.ndarray) -> None:
+        """Desired servo angles [n, 8] (rad, protocol order); clipped to the joint limits like the firmware."""
+        self.q_des = np.clip(q_des, self.lower, self.upper)
+
+    def set_wrench(self, force_world: np.ndarray, moment_world: np.ndarray) -> None:
+        """External force [n, 3] (N) and moment about the COM [n, 3] (N m), world frame, held until changed."""
+        self.wrench_force = np.asarray(force_world, float)
+        self.wrench_moment = np.asarray(moment_world, float)
+
+    # ----- stepping -----------------------------------------------------------------------------
+    def _substep_forces(self) -> np.ndarray:
+        """Servo and spring laws for one substep; advances the knee rotor. Returns PyBullet joint efforts [n, 8]."""
+        s, dt = self.servo, self.cfg.physics_dt_s
+        q, dq = self.servo_angles, self.servo_speeds
+        tau = laws.servo_torque(self.q_des, q, dq, s.gain, s.limit, s.damping, s.friction,
+                                self.cfg.friction_speed_rad_per_s)
+        s_f, v_f = self.joint_pos[:, FOOT], self.joint_vel[:, FOOT]
+        r = self.moment_arm
+        f_series = laws.series_spring_force(s_f, r * self.knee, v_f, r * self.knee_speed,
+                                            self.k_series, self.c_series)
+        tau_knee = tau[:, FOOT] + laws.parallel_spring_torque(self.knee, self.k_parallel_rot) - r * f_series
+        self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
+                                                          s.rotor_inertia[:, FOOT], dt, self.input_range)
+        efforts = np.empty((self.n, N_JOINTS))
+        efforts[:, HIP], efforts[:, FOOT] = tau[:, HIP], f_series
+        self.torque = tau
+        self.power_sum += laws.positive_power(tau, dq)
+        return efforts
+
+    def step(self) -> None:
+        """Advance one control step (substeps x physics_dt_s); accumulates positive power."""
+        c = self.c
+        self.power_sum[:] = 0.0
+        joints = list(range(N_JOINTS))
+        for _ in range(self.cfg.substeps):
+            efforts = self._substep_forces()
+            for i, b in enumerate(self.bodies):
+                c.setJointMotorControlArray(b, joints, pb.TORQUE_CONTROL, forces=efforts[i].tolist())
+                c.applyExternalForce(b, -1, self.wrench_force[i].tolist(), self.base_pos[i].tolist(), pb.WORLD_FRAME)
+                c.applyExternalTorque(b, -1, self.wrench_moment[i].tolist(), pb.WORLD_FRAME)
+            c.stepSimulation()
+            self._read_state()
+        self.power_sum /= self.cfg.substeps
+        self._read_velocities()
+
+    @property
+    def mean_positive_power(self) -> np.ndarray:
+        """[n, 8] positive mechanical power of each servo averaged over the last control step (W)."""
+        return self.power_sum
+
+    # ----- resets -------------------------------------------------------------------------------
+    def standing_pose(self, i: int) -> tuple[float, float, np.ndarray]:
+        """Pitch (rad), body-centre height above the feet (m) and body-frame foot points [4, 3] at the nominal pose.
+
+        Hips at 0 keep the legs perpendicular to the body, so unequal front and
+        rear lengths pitch the body until all four feet are level:
+        tan(pitch) = (L_rear - L_front) / (2 hip_x).
+        """
+        d = self.designs[i]
+        length = np.array([lg.total_length_m for lg in d.legs]) - self.moment_arm[i] * self.nominal[i, FOOT]
+        hx, hy = d.body.hip_x_m, d.body.hip_y_m
+        pitch = np.arctan2(0.5 * (length[2] + length[3] - length[0] - length[1]), 2 * hx)
+        feet = np.array([[hx, hy, -length[0]], [hx, -hy, -length[1]], [-hx, hy, -length[2]], [-hx, -hy, -length[3]]])
+        height = d.body.foot_radius_m + hx * np.sin(pitch) + length[0] * np.cos(pitch)
+        return float(pitch), float(height), feet
+
+    def reset(self, ids, yaw=None, clearance_m: float = 0.002) -> None:
+        """Place robots `ids` at rest in the nominal standing pose, lowest foot `clearance_m` above the floor.
+
+        (The study dropped the body from the longer leg's full length; from there
+        designs 1 and 8 tip over before any action, so we start from standing.)
+        """
+        ids = np.atleast_1d(ids)
+        yaw = np.zeros(len(ids)) if yaw is None else np.asarray(yaw, float)
+        for k, i in enumerate(ids):
+            b = self.bodies[i]
+            pitch, height, feet = self.standing_pose(i)
+            quat = pb.getQuaternionFromEuler([0.0, pitch, float(yaw[k])])
+            rot = laws.quat_to_matrix(np.array([quat]))[0]
+            feet_w = feet @ rot.T + self.origins[i]
+            lift = np.max(self.floor_height(i, feet_w[:, :2]) - (feet_w[:, 2] + height)) + clearance_m
+            pos = self.origins[i] + [0.0, 0.0, height + max(lift, clearance_m)]
+            self.c.resetBasePositionAndOrientation(b, pos.tolist(), quat)
+            self.c.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0])
+            self.knee[i], self.knee_speed[i] = self.nominal[i, FOOT], 0.0
+            for leg in range(4):
+                self.c.resetJointState(b, int(HIP[leg]), 0.0, 0.0)
+                self.c.resetJointState(b, int(FOOT[leg]), float(self.moment_arm[i, leg] * self.knee[i, leg]), 0.0)
+        self.q_des[ids] = self.nominal[ids]
+        self._read_state()
+        self._read_velocities()
+
+    def body_contacts(self) -> np.ndarray:
+        """[n] number of contact points that are not foot-floor (the body touching anything)."""
+        return np.array([len(self.c.getContactPoints(bodyA=b, linkIndexA=-1)) for b in self.bodies], float)
+
+    def foot_penetration_m(self) -> np.ndarray:
+        """[n] deepest foot-floor penetration (m, >= 0)."""
+        out = np.zeros(self.n)
+        for i, b in enumerate(self.bodies):
+            pts = self.c.getContactPoints(bodyA=b, bodyB=self.floors[i])
+            if pts:
+                out[i] = max(0.0, -min(p[8] for p in pts))
+        return out
