@@ -313,12 +313,14 @@ def design_table_rows(designs: list[Design] | None = None) -> list[dict]:
 
 def format_design_table(designs: list[Design] | None = None) -> str:
     """The design table as fixed-width text."""
-    header = f"{'#':>2}  {'front':<6} {'rear':<6} {'mass kg':>8} {'L_mid F m':>9} {'L_mid R m':>9} {'k_s F N/m':>9} {'k_s R N/m':>9}"
+    header = (f"{'#':>2}  {'front':<6} {'rear':<6} {'mass kg':>8} {'L_mid F m':>9} {'L_mid R m':>9} "
+              f"{'k_s F N/m':>9} {'k_s R N/m':>9}")
     lines = [header, "-" * len(header)]
     for i, d in enumerate(DESIGNS if designs is None else designs):
         lines.append(
             f"{i:>2}  {d.front.name:<6} {d.rear.name:<6} {d.total_mass_kg:>8.4f} {d.front.mid_length_m:>9.3f} "
-            f"{d.rear.mid_length_m:>9.3f} {d.front.series_stiffness_n_per_m:>9.0f} {d.rear.series_stiffness_n_per_m:>9.0f}"
+            f"{d.rear.mid_length_m:>9.3f} {d.front.series_stiffness_n_per_m:>9.0f} "
+            f"{d.rear.series_stiffness_n_per_m:>9.0f}"
         )
     return "\n".join(lines)
 

@@ -29,6 +29,7 @@ from .urdf import design_to_urdf
 
 N_JOINTS = 8
 HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)
+_JOINT_LIST = list(range(N_JOINTS))
 """PyBullet joint indices of the hips and foot sliders (URDF order FL, FR, RL, RR)."""
 
 
@@ -46,8 +47,8 @@ class SimConfig:
     """Distance between robots' floor patches in one client."""
     floor_size_m: float = 4.0
     """Side of each robot's square floor patch."""
-    floor_cell_m: float = 0.05
-    """Height-field resolution."""
+    floor_cell_m: float = 0.1
+    """Height-field resolution (and wavelength of the roughness)."""
     resolved_omega_dt: float = 0.5
     """A foot mode with omega x dt above this is deemed unresolved and damped."""
     unresolved_damping_ratio: float = 0.2
@@ -88,7 +89,7 @@ class Terrain:
     """[n] peak height of the random bumps."""
 
     @staticmethod
-    def flat(n: int, friction: float = 0.8) -> "Terrain":
+    def flat(n: int, friction: float = 0.8) -> Terrain:
         """Level, smooth floors."""
         return Terrain(np.full(n, friction), np.zeros((n, 2)), np.zeros(n))
 
@@ -120,8 +121,10 @@ class ServoParams:
 class RobotGroup:
     """Several robots in one BulletClient, stepped together with vectorised servo and spring laws."""
 
-    def __init__(self, client, designs: list[Design], cfg: SimConfig = SimConfig(), terrain_seed: int = 0):
-        self.c, self.designs, self.cfg = client, list(designs), cfg
+    def __init__(self, client, designs: list[Design], cfg: SimConfig = SimConfig(), visuals: bool = False):
+        self.c, self.designs, self.cfg, self.visuals = client, list(designs), cfg, visuals
+        # Hot loops call pybullet directly with the client id: BulletClient's attribute lookup costs 2 us a call.
+        self.cid = client._client
         n = self.n = len(self.designs)
         self.c.setGravity(0, 0, -GRAVITY_M_PER_S2)
         self.c.setPhysicsEngineParameter(
@@ -137,7 +140,7 @@ class RobotGroup:
         self.servo = ServoParams(n, self.designs[0].body.servo)
         self.terrain = Terrain.flat(n)
         self._floor_rows = int(round(cfg.floor_size_m / cfg.floor_cell_m)) + 1
-        self.floors, self.heights = map(list, zip(*[self._make_floor(i) for i in range(n)]))
+        self.floors, self.floor_shapes, self.heights = map(list, zip(*[self._make_floor(i) for i in range(n)]))
         self.q_des = np.zeros((n, N_JOINTS))
         self.wrench_force = np.zeros((n, 3))
         self.wrench_moment = np.zeros((n, 3))
@@ -155,7 +158,7 @@ class RobotGroup:
         if design.name not in self._urdf_cache:
             fd, path = tempfile.mkstemp(suffix=".urdf")
             with os.fdopen(fd, "w") as f:
-                f.write(design_to_urdf(design))
+                f.write(design_to_urdf(design, visuals=self.visuals))
             self._urdf_cache[design.name] = path
         body = self.c.loadURDF(self._urdf_cache[design.name], basePosition=list(origin + [0, 0, 0.3]),
                                flags=pb.URDF_USE_INERTIA_FROM_FILE)
@@ -183,33 +186,38 @@ class RobotGroup:
         self.nominal = np.array([d.nominal_joint_angles_rad() for d in self.designs])
 
     def _floor_heights(self, i: int, rng: np.random.Generator | None) -> np.ndarray:
-        """Height samples [rows, rows] of robot i's floor: its tilt plus smooth random bumps."""
+        """Height samples [rows, rows] (row = y, column = x) of robot i's floor: its tilt plus random bumps.
+
+        Bumps are independent uniform heights in [0, roughness] at each sample,
+        i.e. a rough floor with a `floor_cell_m` wavelength.
+        """
         rows, cell = self._floor_rows, self.cfg.floor_cell_m
         axis = (np.arange(rows) - (rows - 1) / 2) * cell
         x, y = np.meshgrid(axis, axis, indexing="xy")
         h = self.terrain.slope[i, 0] * x + self.terrain.slope[i, 1] * y
         if rng is not None and self.terrain.roughness_m[i] > 0:
-            coarse = rng.uniform(0, self.terrain.roughness_m[i], (rows // 4 + 2, rows // 4 + 2))
-            idx = np.arange(rows) / 4.0
-            i0 = np.floor(idx).astype(int)
-            t = idx - i0
-            rowsmooth = coarse[i0] * (1 - t)[:, None] + coarse[i0 + 1] * t[:, None]
-            h = h + rowsmooth[:, i0] * (1 - t)[None, :] + rowsmooth[:, i0 + 1] * t[None, :]
+            h = h + rng.uniform(0, self.terrain.roughness_m[i], h.shape)
         return h
 
-    def _make_floor(self, i: int, rng: np.random.Generator | None = None):
-        """Create robot i's floor body from its terrain; returns (body id, height samples)."""
-        h = self._floor_heights(i, rng)
+    def _heightfield(self, h: np.ndarray, replace: int = -1) -> int:
         rows = self._floor_rows
-        shape = self.c.createCollisionShape(
+        return self.c.createCollisionShape(
             pb.GEOM_HEIGHTFIELD, meshScale=[self.cfg.floor_cell_m, self.cfg.floor_cell_m, 1.0],
             heightfieldData=h.ravel().tolist(), numHeightfieldRows=rows, numHeightfieldColumns=rows,
+            replaceHeightfieldIndex=replace,
         )
+
+    def _floor_position(self, i: int, h: np.ndarray) -> list[float]:
         # Bullet centres a height field vertically on the middle of its height range.
-        z = 0.5 * (h.max() + h.min())
-        floor = self.c.createMultiBody(0, shape, basePosition=list(self.origins[i] + [0, 0, z]))
+        return list(self.origins[i] + [0.0, 0.0, 0.5 * (h.max() + h.min())])
+
+    def _make_floor(self, i: int):
+        """Create robot i's floor body (its own height-field shape); returns (body id, shape id, heights)."""
+        h = self._floor_heights(i, None)
+        shape = self._heightfield(h)
+        floor = self.c.createMultiBody(0, shape, basePosition=self._floor_position(i, h))
         self.c.changeDynamics(floor, -1, lateralFriction=float(self.terrain.friction[i]))
-        return floor, h
+        return floor, shape, h
 
     def floor_height(self, i: int, xy_world: np.ndarray) -> np.ndarray:
         """Floor height (m) under world points [k, 2] of robot i's patch (bilinear in the height samples)."""
@@ -220,37 +228,48 @@ class RobotGroup:
         t = uv - j0
         h = self.heights[i]
         # Height samples are indexed [row = y, column = x].
-        return (h[j0[:, 1], j0[:, 0]] * (1 - t[:, 0]) * (1 - t[:, 1]) + h[j0[:, 1], j0[:, 0] + 1] * t[:, 0] * (1 - t[:, 1])
-                + h[j0[:, 1] + 1, j0[:, 0]] * (1 - t[:, 0]) * t[:, 1] + h[j0[:, 1] + 1, j0[:, 0] + 1] * t[:, 0] * t[:, 1])
+        r, c, u, v = j0[:, 1], j0[:, 0], t[:, 0], t[:, 1]
+        return (h[r, c] * (1 - u) * (1 - v) + h[r, c + 1] * u * (1 - v)
+                + h[r + 1, c] * (1 - u) * v + h[r + 1, c + 1] * u * v)
 
     def set_terrain(self, ids, terrain_rows: Terrain, rng: np.random.Generator) -> None:
-        """Give robots `ids` new floors (friction, tilt, roughness); rebuilds their height fields."""
+        """Give robots `ids` new floors (friction, tilt, roughness), updating their height fields in place."""
         for k, i in enumerate(ids):
             self.terrain.friction[i] = terrain_rows.friction[k]
             self.terrain.slope[i] = terrain_rows.slope[k]
             self.terrain.roughness_m[i] = terrain_rows.roughness_m[k]
-            self.c.removeBody(self.floors[i])
-            self.floors[i], self.heights[i] = self._make_floor(i, rng)
+            h = self.heights[i] = self._floor_heights(i, rng)
+            self._heightfield(h, replace=self.floor_shapes[i])
+            self.c.resetBasePositionAndOrientation(self.floors[i], self._floor_position(i, h), [0, 0, 0, 1])
+            self.c.changeDynamics(self.floors[i], -1, lateralFriction=float(terrain_rows.friction[k]))
+
+    def set_design(self, i: int, design: Design) -> None:
+        """Swap robot i to another design (reloads its body; a no-op when unchanged)."""
+        if self.designs[i].name == design.name:
+            return
+        self.c.removeBody(self.bodies[i])
+        self.designs[i] = design
+        self.bodies[i] = self._load(design, self.origins[i])
+        self._init_leg_arrays()
 
     # ----- state --------------------------------------------------------------------------------
     def _read_state(self) -> None:
         """Read base pose/velocity and joint states of all robots into [n, ...] arrays."""
-        c, n = self.c, self.n
+        n, cid = self.n, self.cid
         js = np.empty((n, N_JOINTS, 2))
         pos, quat = np.empty((n, 3)), np.empty((n, 4))
+        joints = _JOINT_LIST
         for i, b in enumerate(self.bodies):
-            states = c.getJointStates(b, range(N_JOINTS))
-            js[i] = [(s[0], s[1]) for s in states]
-            p, q = c.getBasePositionAndOrientation(b)
-            pos[i], quat[i] = p, q
+            states = pb.getJointStates(b, joints, physicsClientId=cid)
+            js[i] = [s[:2] for s in states]
+            pos[i], quat[i] = pb.getBasePositionAndOrientation(b, physicsClientId=cid)
         self.joint_pos, self.joint_vel = js[..., 0], js[..., 1]
         self.base_pos, self.base_quat = pos, quat
 
     def _read_velocities(self) -> None:
         vel, ang = np.empty((self.n, 3)), np.empty((self.n, 3))
         for i, b in enumerate(self.bodies):
-            v, w = self.c.getBaseVelocity(b)
-            vel[i], ang[i] = v, w
+            vel[i], ang[i] = pb.getBaseVelocity(b, physicsClientId=self.cid)
         self.base_vel, self.base_ang_vel = vel, ang
 
     @property
@@ -266,6 +285,26 @@ class RobotGroup:
         dq = np.empty((self.n, N_JOINTS))
         dq[:, HIP], dq[:, FOOT] = self.joint_vel[:, HIP], self.knee_speed
         return dq
+
+    def kinematics(self) -> dict[str, np.ndarray]:
+        """True body kinematics for rewards and metrics (not what sensors see).
+
+        rot [n, 3, 3] body-to-world; yaw [n]; v_heading [n, 3] body velocity in
+        the heading frame (x along the floor in the heading direction, z up);
+        wz [n] yaw rate; gyro [n, 3] body-frame angular velocity; gravity [n, 3]
+        unit gravity direction in the body frame.
+        """
+        rot = laws.quat_to_matrix(self.base_quat)
+        yaw = laws.heading_yaw(rot)
+        v_heading = np.einsum("nji,nj->ni", laws.yaw_rotation(yaw), self.base_vel)
+        return {
+            "rot": rot,
+            "yaw": yaw,
+            "v_heading": v_heading,
+            "wz": self.base_ang_vel[:, 2],
+            "gyro": np.einsum("nji,nj->ni", rot, self.base_ang_vel),
+            "gravity": -rot[:, 2, :],
+        }
 
     # ----- commands -----------------------------------------------------------------------------
     def set_targets(self, q_des: np.ndarray) -> None:
@@ -299,16 +338,18 @@ class RobotGroup:
 
     def step(self) -> None:
         """Advance one control step (substeps x physics_dt_s); accumulates positive power."""
-        c = self.c
+        cid = self.cid
         self.power_sum[:] = 0.0
-        joints = list(range(N_JOINTS))
+        joints, torque_mode, world = _JOINT_LIST, pb.TORQUE_CONTROL, pb.WORLD_FRAME
+        force, moment = self.wrench_force.tolist(), self.wrench_moment.tolist()
         for _ in range(self.cfg.substeps):
-            efforts = self._substep_forces()
+            efforts = self._substep_forces().tolist()
+            pos = self.base_pos.tolist()
             for i, b in enumerate(self.bodies):
-                c.setJointMotorControlArray(b, joints, pb.TORQUE_CONTROL, forces=efforts[i].tolist())
-                c.applyExternalForce(b, -1, self.wrench_force[i].tolist(), self.base_pos[i].tolist(), pb.WORLD_FRAME)
-                c.applyExternalTorque(b, -1, self.wrench_moment[i].tolist(), pb.WORLD_FRAME)
-            c.stepSimulation()
+                pb.setJointMotorControlArray(b, joints, torque_mode, forces=efforts[i], physicsClientId=cid)
+                pb.applyExternalForce(b, -1, force[i], pos[i], world, physicsClientId=cid)
+                pb.applyExternalTorque(b, -1, moment[i], world, physicsClientId=cid)
+            pb.stepSimulation(physicsClientId=cid)
             self._read_state()
         self.power_sum /= self.cfg.substeps
         self._read_velocities()

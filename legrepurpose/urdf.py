@@ -173,8 +173,11 @@ def _leg(robot: ET.Element, design: Design, slot: str) -> None:
     ET.SubElement(contact, "lateral_friction", value=_fmt(b.foot_friction))
 
 
-def design_to_urdf(design: Design) -> str:
-    """URDF text of one design: deterministic, byte-identical for the same design."""
+def design_to_urdf(design: Design, visuals: bool = True) -> str:
+    """URDF text of one design: deterministic, byte-identical for the same design.
+
+    `visuals=False` drops the visual shapes (loading is 5x faster; the physics is identical).
+    """
     robot = ET.Element("robot", name=design.name)
     robot.append(ET.Comment(
         f" legrepurpose design {design.name}: front {design.front.name}, rear {design.rear.name}, "
@@ -183,6 +186,10 @@ def design_to_urdf(design: Design) -> str:
     _body_link(robot, design)
     for slot in LEG_SLOTS:
         _leg(robot, design, slot)
+    if not visuals:
+        for link in robot.iter("link"):
+            for vis in link.findall("visual"):
+                link.remove(vis)
     ET.indent(robot, space="  ")
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
 

@@ -1,0 +1,511 @@
+"""Performance maps: per design and force cell, the mean velocity reward, COT and servo torques.
+
+A map covers the study's 3 x 3 x 8 x 8 force-application grid (paper II-B.2):
+cell indices (ix, iz, ifx, ifz) give the application point p = [px, pz] and
+the force f = [fx, fz] at the cell centres below. Only cells that a design's
+curriculum unlocked have a row. The velocity command always opposes fx, so
+cells with fx < 0 (ifx <= 3) are forward locomotion (pulling or pushing a load
+while walking forward) and ifx >= 4 backward (paper III-A).
+
+Sources: the paper's reference maps (`load_paper_maps`, labelled "paper") and
+our own evaluation, aggregated from one row per trial (`maps_from_trials`,
+labelled "ours"). The analyses below reproduce the paper's Section III-A
+numbers on the reference data; they never mix the two sources.
+
+Numpy, scipy and the csv module only: no torch, no pybullet.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from legrepurpose.design import DESIGNS, JOINT_NAMES, SIX_LEGS
+
+PX_CENTRES_M = np.array([-0.1, 0.0, 0.1])
+"""Application-point x of cell ix = 0, 1, 2 (rear, centre, front), body frame."""
+PZ_CENTRES_M = np.array([-0.05, 0.0, 0.05])
+"""Application-point z of cell iz = 0, 1, 2 (below, level with, above the body centre)."""
+F_CENTRES_N = np.arange(8) - 3.5
+"""Force component at cell ifx or ifz = 0..7: -3.5 ... 3.5 N in 1 N steps; cell edges at the integers."""
+F_STEP_N = 1.0
+N_FORWARD_FX_CELLS = 4
+"""ifx < 4 (fx < 0) is forward locomotion, ifx >= 4 backward."""
+TORQUE_COLUMNS = tuple(f"mean_abs_torque_{j}" for j in JOINT_NAMES)
+MAP_COLUMNS = ("design", "ix", "iz", "ifx", "ifz", "px_m", "pz_m", "fx_N", "fz_N", "velocity_reward", "cot",
+               *TORQUE_COLUMNS)
+"""Columns of ../shared/reference/paper_maps.csv, in order."""
+EXTRA_COLUMNS = ("n_trials", "n_cot_trials", "velocity_reward_std", "velocity_reward_ci95")
+"""Columns `save_maps` appends after MAP_COLUMNS (absent from the paper's file)."""
+
+
+def shared_dir() -> Path:
+    """The project's shared folder: $LEGREPURPOSE_SHARED, else the checkout's sibling `shared/`."""
+    env = os.environ.get("LEGREPURPOSE_SHARED")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared"
+
+
+def paper_maps_path() -> Path:
+    """Where the paper's reference maps live."""
+    return shared_dir() / "reference" / "paper_maps.csv"
+
+
+@dataclass(frozen=True)
+class PerformanceMap:
+    """Column arrays, one entry per (design, cell) row; n rows in all.
+
+    Cell centres (px_m, pz_m, fx_n, fz_n) are derived from the indices, never
+    stored, so a map cannot disagree with the grid.
+    """
+
+    design: np.ndarray
+    """(n,) int: index into `legrepurpose.design.DESIGNS`."""
+    cell: np.ndarray
+    """(n, 4) int: [ix, iz, ifx, ifz]."""
+    velocity_reward: np.ndarray
+    """(n,) mean r_v = 2 exp(-25 |v - v_cmd|^2) over the trials' second halves."""
+    cot: np.ndarray
+    """(n,) mean cost of transport over the trials where it was counted; NaN where none was."""
+    mean_abs_torque_nm: np.ndarray
+    """(n, 8) mean absolute servo torque, joint order `JOINT_NAMES`."""
+    n_trials: np.ndarray
+    """(n,) int trials behind each row; 0 where the file did not record it (the paper's)."""
+    n_cot_trials: np.ndarray
+    """(n,) int trials whose COT was counted; 0 where unknown or none."""
+    velocity_reward_std: np.ndarray
+    """(n,) sample standard deviation of r_v across trials; NaN when unknown or n_trials < 2."""
+    velocity_reward_ci95: np.ndarray
+    """(n,) half-width of the 95 % confidence interval of the mean r_v (Student t); NaN when unknown."""
+    source: str = "ours"
+    """'paper' for the reference data, 'ours' for our evaluation."""
+    meta: dict = field(default_factory=dict, compare=False)
+    """Free-form provenance (file read, etc.)."""
+
+    def __post_init__(self) -> None:
+        n = len(self.design)
+        if self.cell.shape != (n, 4) or self.mean_abs_torque_nm.shape != (n, 8):
+            raise ValueError(f"PerformanceMap: cell {self.cell.shape} / torque {self.mean_abs_torque_nm.shape} "
+                             f"do not match {n} rows (expected ({n}, 4) and ({n}, 8))")
+        for name in ("velocity_reward", "cot", "n_trials", "n_cot_trials", "velocity_reward_std",
+                     "velocity_reward_ci95"):
+            if getattr(self, name).shape != (n,):
+                shape = getattr(self, name).shape
+                raise ValueError(f"PerformanceMap: field '{name}' has shape {shape}, expected ({n},)")
+        if n and (self.cell.min() < 0 or self.cell[:, :2].max() > 2 or self.cell[:, 2:].max() > 7):
+            raise ValueError("PerformanceMap: cell indices outside the 3 x 3 x 8 x 8 grid")
+
+    def __len__(self) -> int:
+        return len(self.design)
+
+    @property
+    def px_m(self) -> np.ndarray:
+        return PX_CENTRES_M[self.cell[:, 0]]
+
+    @property
+    def pz_m(self) -> np.ndarray:
+        return PZ_CENTRES_M[self.cell[:, 1]]
+
+    @property
+    def fx_n(self) -> np.ndarray:
+        return F_CENTRES_N[self.cell[:, 2]]
+
+    @property
+    def fz_n(self) -> np.ndarray:
+        return F_CENTRES_N[self.cell[:, 3]]
+
+    @property
+    def forward(self) -> np.ndarray:
+        """(n,) bool: forward locomotion (fx < 0, vx_cmd > 0)."""
+        return self.cell[:, 2] < N_FORWARD_FX_CELLS
+
+    @property
+    def designs(self) -> list[int]:
+        """Design indices present, ascending."""
+        return sorted(int(d) for d in np.unique(self.design))
+
+    @cached_property
+    def _index(self) -> dict[tuple[int, int, int, int, int], int]:
+        return {(int(d), *map(int, c)): i for i, (d, c) in enumerate(zip(self.design, self.cell, strict=True))}
+
+    def row_of(self, design: int, ix: int, iz: int, ifx: int, ifz: int) -> int | None:
+        """Row index of one design's cell, or None where that cell was not unlocked."""
+        return self._index.get((int(design), int(ix), int(iz), int(ifx), int(ifz)))
+
+    def subset(self, mask: np.ndarray) -> PerformanceMap:
+        """The rows where `mask` is true, same source."""
+        return PerformanceMap(self.design[mask], self.cell[mask], self.velocity_reward[mask], self.cot[mask],
+                              self.mean_abs_torque_nm[mask], self.n_trials[mask], self.n_cot_trials[mask],
+                              self.velocity_reward_std[mask], self.velocity_reward_ci95[mask], self.source, self.meta)
+
+    def grid(self, design: int, values: np.ndarray | str = "velocity_reward") -> np.ndarray:
+        """(3, 3, 8, 8) array [ix, iz, ifx, ifz] of one design's values (field name or (n,) array), NaN elsewhere."""
+        v = getattr(self, values) if isinstance(values, str) else np.asarray(values)
+        out = np.full((3, 3, 8, 8), np.nan)
+        m = self.design == design
+        ix, iz, ifx, ifz = self.cell[m].T
+        out[ix, iz, ifx, ifz] = v[m]
+        return out
+
+
+def _float(text: str | None) -> float:
+    """CSV field to float; empty, missing or 'nan' is NaN."""
+    return float(text) if text not in (None, "") else math.nan
+
+
+def _design_index(text: str) -> int:
+    """A design column entry (index or DESIGNS name) to its index."""
+    if text.strip().lstrip("-").isdigit():
+        return int(text)
+    names = [d.name for d in DESIGNS]
+    if text not in names:
+        raise ValueError(f"design {text!r} is neither an index nor one of {names}")
+    return names.index(text)
+
+
+def _read_rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{path}: no rows")
+    return rows
+
+
+def load_maps(path: str | Path, source: str = "ours") -> PerformanceMap:
+    """Read a map CSV with the paper's columns (plus, optionally, EXTRA_COLUMNS as `save_maps` writes)."""
+    path = Path(path)
+    rows = _read_rows(path)
+    missing = set(MAP_COLUMNS) - set(rows[0])
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {sorted(missing)}")
+    col = {k: [r.get(k) for r in rows] for k in (*MAP_COLUMNS, *EXTRA_COLUMNS)}
+    n = len(rows)
+
+    def opt(name: str, default: float) -> np.ndarray:
+        return np.array([default if x in (None, "") else float(x) for x in col[name]])
+
+    return PerformanceMap(
+        design=np.array([_design_index(x) for x in col["design"]]),
+        cell=np.array([[int(r[k]) for k in ("ix", "iz", "ifx", "ifz")] for r in rows], dtype=int).reshape(n, 4),
+        velocity_reward=np.array([_float(x) for x in col["velocity_reward"]]),
+        cot=np.array([_float(x) for x in col["cot"]]),
+        mean_abs_torque_nm=np.array([[_float(r[k]) for k in TORQUE_COLUMNS] for r in rows]).reshape(n, 8),
+        n_trials=opt("n_trials", 0).astype(int),
+        n_cot_trials=opt("n_cot_trials", 0).astype(int),
+        velocity_reward_std=opt("velocity_reward_std", math.nan),
+        velocity_reward_ci95=opt("velocity_reward_ci95", math.nan),
+        source=source,
+        meta={"path": str(path)},
+    )
+
+
+def load_paper_maps(path: str | Path | None = None) -> PerformanceMap:
+    """The paper's reference maps (source 'paper'); default ../shared/reference/paper_maps.csv."""
+    return load_maps(paper_maps_path() if path is None else path, source="paper")
+
+
+def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
+    """Aggregate one-row-per-trial results into cells.
+
+    Per (design, ix, iz, ifx, ifz): mean r_v, its sample std and 95 % CI
+    half-width t(0.975, n-1) std / sqrt(n); mean COT over the trials whose
+    `cot` is non-empty (NaN if none); mean of each torque column over all
+    trials. Trial columns needed: design, ix, iz, ifx, ifz, r_v, cot and the
+    eight mean_abs_torque_* columns.
+    """
+    path = Path(trials_csv)
+    rows = _read_rows(path)
+    missing = {"design", "ix", "iz", "ifx", "ifz", "r_v", "cot", *TORQUE_COLUMNS} - set(rows[0])
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {sorted(missing)}")
+    keys = np.array([[_design_index(r["design"])] + [int(r[k]) for k in ("ix", "iz", "ifx", "ifz")] for r in rows])
+    rv = np.array([float(r["r_v"]) for r in rows])
+    cot = np.array([_float(r["cot"]) for r in rows])
+    tau = np.array([[float(r[k]) for k in TORQUE_COLUMNS] for r in rows])
+    cells, inv = np.unique(keys, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    n = np.bincount(inv).astype(int)
+    mean_rv = np.bincount(inv, rv) / n
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var = np.bincount(inv, (rv - mean_rv[inv]) ** 2) / (n - 1)
+        std = np.where(n > 1, np.sqrt(var), np.nan)
+        ci = np.where(n > 1, stats.t.ppf(0.975, np.maximum(n - 1, 1)) * std / np.sqrt(n), np.nan)
+        counted = np.isfinite(cot)
+        n_cot = np.bincount(inv, counted.astype(float)).astype(int)
+        mean_cot = np.where(n_cot > 0, np.bincount(inv, np.where(counted, cot, 0.0)) / n_cot, np.nan)
+    mean_tau = np.stack([np.bincount(inv, tau[:, j]) / n for j in range(8)], axis=1)
+    return PerformanceMap(cells[:, 0], cells[:, 1:], mean_rv, mean_cot, mean_tau, n, n_cot, std, ci,
+                          source="ours", meta={"path": str(path), "n_trial_rows": len(rows)})
+
+
+def load_maps_dir(results_dir: str | Path, source: str = "ours") -> PerformanceMap:
+    """Our maps from a folder: DIR/maps.csv if present, else aggregated from DIR/trials.csv (or that file itself)."""
+    p = Path(results_dir)
+    if p.is_file():
+        return maps_from_trials(p) if p.name.startswith("trials") else load_maps(p, source)
+    if (p / "maps.csv").exists():
+        return load_maps(p / "maps.csv", source)
+    if (p / "trials.csv").exists():
+        return maps_from_trials(p / "trials.csv")
+    raise FileNotFoundError(f"{p}: neither maps.csv nor trials.csv found (run the evaluation first)")
+
+
+def _fmt(x: float) -> str:
+    return "" if not math.isfinite(x) else f"{x:.6f}"
+
+
+def save_maps(pmap: PerformanceMap, path: str | Path, extra: bool = True) -> Path:
+    """Write MAP_COLUMNS (the paper's file layout), then EXTRA_COLUMNS unless extra=False."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(MAP_COLUMNS + (EXTRA_COLUMNS if extra else ()))
+        for i in range(len(pmap)):
+            row = [int(pmap.design[i]), *map(int, pmap.cell[i]),
+                   f"{pmap.px_m[i]:g}", f"{pmap.pz_m[i]:g}", f"{pmap.fx_n[i]:g}", f"{pmap.fz_n[i]:g}",
+                   _fmt(pmap.velocity_reward[i]), _fmt(pmap.cot[i]), *map(_fmt, pmap.mean_abs_torque_nm[i])]
+            if extra:
+                row += [int(pmap.n_trials[i]), int(pmap.n_cot_trials[i]), _fmt(pmap.velocity_reward_std[i]),
+                        _fmt(pmap.velocity_reward_ci95[i])]
+            w.writerow(row)
+    return path
+
+
+# ---------------------------------------------------------------- analyses (paper III-A)
+
+
+def design_label(design: int) -> str:
+    """The paper's notation: 'δ2 [d_l, d_vx]' = [rear, front]."""
+    d = DESIGNS[design]
+    return f"δ{design} [{d.rear.name}, {d.front.name}]"
+
+
+def relative_difference(a: float, b: float) -> float:
+    """|a - b| / ((a + b) / 2): the study's heading-difference measure (its fbrl/analyze.py)."""
+    return abs(a - b) / (0.5 * (a + b)) if (a + b) else math.nan
+
+
+def _nanmean(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if len(x) else math.nan
+
+
+def design_totals(pmap: PerformanceMap) -> list[dict]:
+    """Per design: total velocity reward (sum over cells) and average COT (mean over cells with one), overall,
+    forward (ifx <= 3) and backward, and their heading differences.
+
+    Heading difference = |fwd - bwd| / ((fwd + bwd) / 2), as in the study's
+    analysis code. On the paper's maps it gives design 11's 17 % (velocity)
+    and 33 % (COT), and mean velocity differences of 6 % (asymmetric) vs 4 %
+    (symmetric), the numbers of paper III-A.2; normalising by max(fwd, bwd)
+    instead gives 16 %, 28 %, 5 % and 3 %.
+    """
+    rows = []
+    for d in pmap.designs:
+        m = pmap.design == d
+        fw = m & pmap.forward
+        bw = m & ~pmap.forward
+        f_tot, b_tot = float(pmap.velocity_reward[fw].sum()), float(pmap.velocity_reward[bw].sum())
+        f_cot, b_cot = _nanmean(pmap.cot[fw]), _nanmean(pmap.cot[bw])
+        des = DESIGNS[d]
+        rows.append({
+            "design": d, "label": design_label(d), "front": des.front.name, "rear": des.rear.name,
+            "symmetric": des.front.name == des.rear.name, "n_cells": int(m.sum()),
+            "total_velocity_reward": f_tot + b_tot, "average_cot": _nanmean(pmap.cot[m]),
+            "forward_total_velocity_reward": f_tot, "backward_total_velocity_reward": b_tot,
+            "forward_average_cot": f_cot, "backward_average_cot": b_cot,
+            "velocity_heading_difference": relative_difference(f_tot, b_tot),
+            "cot_heading_difference": relative_difference(f_cot, b_cot),
+        })
+    return rows
+
+
+def heading_summary(totals: list[dict]) -> dict:
+    """Mean heading differences of symmetric and asymmetric designs, and the design with the largest one."""
+    out = {}
+    for key in ("velocity_heading_difference", "cot_heading_difference"):
+        for kind, sym in (("symmetric", True), ("asymmetric", False)):
+            vals = np.array([r[key] for r in totals if r["symmetric"] == sym])
+            out[f"{kind}_mean_{key}"] = _nanmean(vals)
+        worst = max(totals, key=lambda r: r[key])
+        out[f"largest_{key}"] = (worst["design"], worst[key])
+    return out
+
+
+def friction_cone_ratio(pmap: PerformanceMap, design: int) -> np.ndarray:
+    """(3,) ratio per middle-column cell (ix = 1, iz = 0, 1, 2) of the unlocked region's width to its height.
+
+    For the unlocked (fx, fz) pixels of one cell, using pixel *edges* (centre
+    +- 0.5 N): ratio = max |fx edge| / (highest fz top edge - lowest fz bottom
+    edge), i.e. the half-base of the isosceles triangle over its height from
+    the apex (the top, where the upward force leaves the feet least normal
+    force) to its base. A full-width base (|fx| up to 4 N) under a 7 N high
+    triangle gives 4/7, the paper's 3/7 = 0.43 to 4/7 = 0.57 (III-A.1). NaN
+    for a cell with no unlocked pixel.
+    """
+    out = np.full(3, np.nan)
+    for iz in range(3):
+        m = (pmap.design == design) & (pmap.cell[:, 0] == 1) & (pmap.cell[:, 1] == iz)
+        if m.any():
+            fx, fz = pmap.fx_n[m], pmap.fz_n[m]
+            width = np.abs(fx).max() + 0.5 * F_STEP_N
+            height = fz.max() - fz.min() + F_STEP_N
+            out[iz] = width / height
+    return out
+
+
+def _design_by_legs(front: str, rear: str) -> int | None:
+    for i, d in enumerate(DESIGNS):
+        if d.front.name == front and d.rear.name == rear:
+            return i
+    return None
+
+
+def symmetric_parent_prediction(pmap: PerformanceMap) -> list[dict]:
+    """Each asymmetric design's total velocity reward and average COT predicted as the mean of its two
+    symmetric parents' (front/front and rear/rear), with error = predicted - actual and |error| / actual.
+
+    Only designs whose map and both parents' maps are present are listed (paper III-A.2's closing remark).
+    """
+    totals = {r["design"]: r for r in design_totals(pmap)}
+    rows = []
+    for d, t in totals.items():
+        if t["symmetric"]:
+            continue
+        parents = (_design_by_legs(t["front"], t["front"]), _design_by_legs(t["rear"], t["rear"]))
+        if any(p is None or p not in totals for p in parents):
+            continue
+        row = {"design": d, "label": t["label"], "parents": parents}
+        for key in ("total_velocity_reward", "average_cot"):
+            pred = 0.5 * (totals[parents[0]][key] + totals[parents[1]][key])
+            row[f"{key}_actual"] = t[key]
+            row[f"{key}_predicted"] = pred
+            row[f"{key}_error"] = pred - t[key]
+            row[f"{key}_relative_error"] = abs(pred - t[key]) / abs(t[key])
+        rows.append(row)
+    return rows
+
+
+def rank_agreement(ours: PerformanceMap, paper: PerformanceMap) -> dict:
+    """Spearman rank correlation of the per-design totals (designs in both maps), and the per-cell
+    Spearman and Pearson correlation of velocity reward and COT over cells present in both.
+
+    Also reports coverage overlap: cells in both / cells in either.
+    """
+    t_o = {r["design"]: r for r in design_totals(ours)}
+    t_p = {r["design"]: r for r in design_totals(paper)}
+    common = sorted(set(t_o) & set(t_p))
+    out: dict = {"n_designs": len(common)}
+    for key in ("total_velocity_reward", "average_cot"):
+        a = [t_o[d][key] for d in common]
+        b = [t_p[d][key] for d in common]
+        out[f"spearman_{key}"] = float(stats.spearmanr(a, b).statistic) if len(common) > 2 else math.nan
+    pairs = [(i, paper.row_of(d, *c)) for i, (d, c) in enumerate(zip(ours.design, ours.cell, strict=True))]
+    pairs = np.array([(i, j) for i, j in pairs if j is not None], dtype=int).reshape(-1, 2)
+    out["n_common_cells"] = len(pairs)
+    out["cell_overlap"] = len(pairs) / (len(ours) + len(paper) - len(pairs)) if len(ours) + len(paper) else math.nan
+    for name in ("velocity_reward", "cot"):
+        a, b = getattr(ours, name)[pairs[:, 0]], getattr(paper, name)[pairs[:, 1]]
+        ok = np.isfinite(a) & np.isfinite(b)
+        enough = ok.sum() > 2 and np.ptp(a[ok]) > 0 and np.ptp(b[ok]) > 0
+        out[f"cell_spearman_{name}"] = float(stats.spearmanr(a[ok], b[ok]).statistic) if enough else math.nan
+        out[f"cell_pearson_{name}"] = float(stats.pearsonr(a[ok], b[ok]).statistic) if enough else math.nan
+    return out
+
+
+LEG_NAMES = tuple(leg.name for leg in SIX_LEGS)
+
+
+def leg_pair_matrices(pmap: PerformanceMap, diagonal: str = "mean") -> dict:
+    """6 x 6 matrices over SIX_LEGS (Fig. 8): entry [row, col] = (trailing leg, leading leg) in the direction of motion.
+
+    A design moving forward has its rear leg trailing, so its forward total
+    sits at [rear, front]; moving backward its front leg trails, so the
+    backward total sits at [front, rear]. For the study's designs (front
+    index <= rear index) forward lands below the diagonal and backward above,
+    as in Fig. 8, and rows read as the paper's [rear, front] notation. A
+    symmetric design's two headings share one diagonal square: `diagonal`
+    'mean' shows the mean of its forward and backward values, 'forward' or
+    'backward' one of them. Pairs without a design in the map are NaN.
+    Returns {'legs', 'total_velocity_reward', 'average_cot', 'excluded'}, the
+    last a bool matrix: True where no design of DESIGNS uses the pair (the
+    study's excluded pairs, Fig. 8's X), as opposed to a design missing from the map.
+    """
+    if diagonal not in ("mean", "forward", "backward"):
+        raise ValueError(f"diagonal must be 'mean', 'forward' or 'backward', not {diagonal!r}")
+    idx = {name: i for i, name in enumerate(LEG_NAMES)}
+    vel = np.full((6, 6), np.nan)
+    cot = np.full((6, 6), np.nan)
+    for t in design_totals(pmap):
+        r, f = idx[t["rear"]], idx[t["front"]]
+        fw = (t["forward_total_velocity_reward"], t["forward_average_cot"])
+        bw = (t["backward_total_velocity_reward"], t["backward_average_cot"])
+        if r == f:
+            pick = {"mean": (0.5 * (fw[0] + bw[0]), 0.5 * (fw[1] + bw[1])), "forward": fw, "backward": bw}[diagonal]
+            vel[r, r], cot[r, r] = pick
+        else:
+            (vel[r, f], cot[r, f]), (vel[f, r], cot[f, r]) = fw, bw
+    excluded = np.ones((6, 6), bool)
+    for d in DESIGNS:
+        if d.front.name in idx and d.rear.name in idx:
+            excluded[idx[d.rear.name], idx[d.front.name]] = excluded[idx[d.front.name], idx[d.rear.name]] = False
+    return {"legs": LEG_NAMES, "total_velocity_reward": vel, "average_cot": cot, "excluded": excluded}
+
+
+def format_table(rows: list[dict], columns: list[str] | None = None, floatfmt: str = ".3f") -> str:
+    """Fixed-width text table of dict rows (columns default to the first row's keys)."""
+    if not rows:
+        return "(no rows)"
+    columns = list(rows[0]) if columns is None else columns
+
+    def cell(v) -> str:
+        if isinstance(v, (float, np.floating)):
+            return "-" if not math.isfinite(v) else format(float(v), floatfmt)
+        return str(v)
+
+    text = [[cell(r.get(c, "")) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(t[i]) for t in text)) for i, c in enumerate(columns)]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True)), "  ".join("-" * w for w in widths)]
+    lines += ["  ".join(t.rjust(w) for t, w in zip(row, widths, strict=True)) for row in text]
+    return "\n".join(lines)
+
+
+def format_report(pmap: PerformanceMap) -> str:
+    """The Section III-A analyses of one map as text: totals, heading differences, friction cones, predictions."""
+    label = "paper (reference data)" if pmap.source == "paper" else "ours"
+    totals = design_totals(pmap)
+    cols = ["label", "n_cells", "total_velocity_reward", "average_cot", "forward_total_velocity_reward",
+            "backward_total_velocity_reward", "velocity_heading_difference", "cot_heading_difference"]
+    s = heading_summary(totals)
+    cones = [{"label": design_label(d), **{f"iz={iz}": r for iz, r in enumerate(friction_cone_ratio(pmap, d))}}
+             for d in pmap.designs]
+    pred = symmetric_parent_prediction(pmap)
+    pcols = ["label", "total_velocity_reward_actual", "total_velocity_reward_predicted",
+             "total_velocity_reward_relative_error", "average_cot_actual", "average_cot_predicted",
+             "average_cot_relative_error"]
+    ratios = np.array([[v for k, v in c.items() if k != "label"] for c in cones])
+    return "\n".join([
+        f"Performance maps: {label}, {len(pmap)} cells, designs {pmap.designs}", "",
+        format_table(totals, cols), "",
+        "Heading difference |fwd - bwd| / mean(fwd, bwd):",
+        f"  velocity: symmetric mean {s['symmetric_mean_velocity_heading_difference']:.1%}, asymmetric mean "
+        f"{s['asymmetric_mean_velocity_heading_difference']:.1%}, largest design "
+        f"{s['largest_velocity_heading_difference'][0]} ({s['largest_velocity_heading_difference'][1]:.1%})",
+        f"  COT:      symmetric mean {s['symmetric_mean_cot_heading_difference']:.1%}, asymmetric mean "
+        f"{s['asymmetric_mean_cot_heading_difference']:.1%}, largest design "
+        f"{s['largest_cot_heading_difference'][0]} ({s['largest_cot_heading_difference'][1]:.1%})", "",
+        "Friction-cone ratio (middle column, max |fx| edge / triangle height):",
+        format_table(cones, floatfmt=".2f"),
+        f"  range {np.nanmin(ratios):.2f} .. {np.nanmax(ratios):.2f}", "",
+        "Asymmetric designs predicted as the mean of their symmetric parents:",
+        format_table(pred, pcols),
+        f"  mean relative error: velocity {np.mean([p['total_velocity_reward_relative_error'] for p in pred]):.1%}, "
+        f"COT {np.mean([p['average_cot_relative_error'] for p in pred]):.1%}" if pred else "",
+    ])

@@ -1,0 +1,27 @@
+"""Fig. 7: cost of transport of all 15 designs (darker = better)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from legrepurpose.figures import style
+from legrepurpose.figures.panels import all_designs_figure
+
+NAME = "fig7_cot_all"
+
+
+def main(results_dir: str | Path | None, out_path: str | Path, source: str = "ours") -> Path:
+    """Draw Fig. 7 from `source` ('ours': results_dir/maps.csv or trials.csv; 'paper': the reference maps)."""
+    style.apply_style()
+    pmap = style.load_source(source, results_dir)
+    return style.save(all_designs_figure(pmap, "cot", source), out_path)
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--results", type=Path, default=None, help="folder with maps.csv or trials.csv (source ours)")
+    p.add_argument("--out", type=Path, default=None, help="output PNG")
+    p.add_argument("--source", choices=style.SOURCES, default="ours")
+    a = p.parse_args()
+    print(main(a.results, a.out or style.default_out_path(NAME, a.source), a.source))
