@@ -117,7 +117,21 @@ class LegEnv(EnvBase):
         )
 
     def _set_seed(self, seed: int | None) -> None:
+        """Re-seed and rebuild every PyBullet world from scratch (a reset must follow).
+
+        A fresh world makes what follows depend on the seed alone (no contact
+        caches or body ids carried over), which training uses for exact resume.
+        Actions are sampled by the collector with torch's generator in this
+        env's process, so it is seeded too.
+        """
         self.rng = np.random.default_rng(seed)
+        if seed is not None:
+            torch.manual_seed(seed)
+        if getattr(self, "groups", None):
+            for g in self.groups:
+                g.c.disconnect()
+            self._build_groups()
+            self._init_state()
 
     # ----- per-group helpers -------------------------------------------------------------------
     def _gather(self, fn) -> np.ndarray:

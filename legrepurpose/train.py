@@ -1,0 +1,435 @@
+"""PPO with TorchRL (collectors, GAE, ClipPPOLoss) and the per-design force curriculum; resumable runs.
+
+A run folder holds `config.json`, `git.txt` and `git.diff`, `versions.json`,
+`log.csv` (one row per update), and `checkpoints/ckpt_<update>.pt` (last K
+kept, written atomically). Each checkpoint carries the actor, critic,
+optimiser, learning rate, reward normaliser, curriculum and RNG states and the
+counters, so `--resume DIR` continues exactly.
+
+Exact resume: at every checkpoint boundary the collector's environments are
+rebuilt from a seed derived from (run seed, update) and reset, both in an
+uninterrupted run and after a resume; collection after a boundary therefore
+depends only on what the checkpoint holds.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.envs import EnvCreator, TransformedEnv
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from . import task
+from .curriculum import CurriculumTransform, ForceCurriculum
+from .design import DESIGNS
+from .env import EnvConfig, make_env
+from .policy import make_actor_critic
+from .runinfo import write_run_info
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyper-parameters of one training run (a preset, optionally edited on the command line)."""
+
+    preset: str = "laptop"
+    num_workers: int = 2
+    """Collector processes (0 = collect in the trainer's process with `Collector`)."""
+    robots_per_worker: int = 32
+    """Robots in each worker's batched env."""
+    steps_per_update: int = 32
+    """Control steps per robot per update."""
+    epochs: int = 5
+    minibatches: int = 4
+    total_updates: int = 100_000
+    max_minutes: float = 0.0
+    """Stop (after a checkpoint) once this much wall time has passed; 0 = no limit."""
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    clip_epsilon: float = 0.2
+    entropy_coef: float = 0.01
+    value_coef: float = 0.5
+    value_clip: float = 0.2
+    max_grad_norm: float = 0.5
+    lr: float = 1e-3
+    kl_target: float = 0.01
+    lr_factor: float = 1.5
+    lr_min: float = 1e-5
+    lr_max: float = 1e-2
+    checkpoint_every: int = 50
+    keep_checkpoints: int = 3
+    seed: int = 0
+    backend: str = "local"
+    """'local' (torch.multiprocessing workers) or 'ray' (TorchRL's Ray collector)."""
+    robots_per_client: int = 16
+    trainer_threads: int = 1
+    """Torch threads of the PPO update (collector workers are idle meanwhile); 1 keeps updates bit-exact."""
+    env: EnvConfig = field(default_factory=EnvConfig)
+
+    @property
+    def n_envs(self) -> int:
+        """Robots collecting in parallel over all workers."""
+        return max(self.num_workers, 1) * self.robots_per_worker
+
+    @property
+    def frames_per_update(self) -> int:
+        """Samples per PPO update."""
+        return self.n_envs * self.steps_per_update
+
+    def validate(self) -> TrainConfig:
+        """Raise ValueError naming the field and the allowed range for any bad value."""
+        checks = {
+            "num_workers": (self.num_workers, 0, 1024), "robots_per_worker": (self.robots_per_worker, 1, 4096),
+            "steps_per_update": (self.steps_per_update, 2, 10_000), "epochs": (self.epochs, 1, 100),
+            "minibatches": (self.minibatches, 1, 1024), "total_updates": (self.total_updates, 1, 10**9),
+            "lr": (self.lr, 1e-7, 1.0), "checkpoint_every": (self.checkpoint_every, 1, 10**9),
+            "keep_checkpoints": (self.keep_checkpoints, 1, 1000),
+        }
+        for name, (value, low, high) in checks.items():
+            if not low <= value <= high:
+                raise ValueError(f"train config: field '{name}' = {value} is outside the allowed range [{low}, {high}]")
+        if self.backend not in ("local", "ray"):
+            raise ValueError(f"train config: field 'backend' = {self.backend!r}; allowed: 'local', 'ray'")
+        return self
+
+
+def smoke() -> TrainConfig:
+    """CI: a few updates in one process, in well under a minute."""
+    return TrainConfig(preset="smoke", num_workers=0, robots_per_worker=8, steps_per_update=16, epochs=2,
+                       minibatches=2, total_updates=4, checkpoint_every=2, robots_per_client=8)
+
+
+def laptop() -> TrainConfig:
+    """The default: one collector worker per core of a 2-core machine."""
+    return TrainConfig(preset="laptop", trainer_threads=2)
+
+
+def paper() -> TrainConfig:
+    """The study's scale: 1024 envs x 50 steps, 5 epochs of 5 minibatches, 300k updates (a cluster)."""
+    return TrainConfig(preset="paper", num_workers=32, robots_per_worker=32, steps_per_update=50, epochs=5,
+                       minibatches=5, total_updates=300_000, checkpoint_every=500)
+
+
+PRESETS = {"smoke": smoke, "laptop": laptop, "paper": paper}
+
+
+# ----- building blocks ---------------------------------------------------------------------------
+def make_training_env(curriculum: ForceCurriculum, num_robots: int, seed: int, env_config: EnvConfig,
+                      robots_per_client: int):
+    """A LegEnv whose resets are drawn from the curriculum."""
+    cfg = replace(env_config, robots_per_client=robots_per_client)
+    return TransformedEnv(make_env(num_robots, seed=seed, config=cfg), CurriculumTransform(curriculum))
+
+
+def make_collector(cfg: TrainConfig, curriculum: ForceCurriculum, actor):
+    """`Collector` (num_workers 0), `MultiSyncCollector` (local) or the Ray collector (backend 'ray')."""
+    from torchrl.collectors import Collector, MultiSyncCollector
+
+    def factory(i):
+        return functools.partial(make_training_env, curriculum, cfg.robots_per_worker, cfg.seed + 1000 * i,
+                                 cfg.env, cfg.robots_per_client)
+
+    if cfg.backend == "ray":
+        from torchrl.collectors.distributed import RayCollector
+
+        return RayCollector([EnvCreator(factory(i)) for i in range(cfg.num_workers)], actor,
+                            frames_per_batch=cfg.frames_per_update, total_frames=-1,
+                            num_collectors=cfg.num_workers, sync=True)
+    if cfg.num_workers == 0:
+        return Collector(factory(0)(), actor, frames_per_batch=cfg.frames_per_update, total_frames=-1)
+    return MultiSyncCollector([EnvCreator(factory(i)) for i in range(cfg.num_workers)], actor,
+                              frames_per_batch=cfg.frames_per_update, total_frames=-1, cat_results=0)
+
+
+def make_loss(cfg: TrainConfig, actor, critic):
+    """ClipPPOLoss with value clipping, and GAE over the critic."""
+    loss = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip_epsilon, entropy_coeff=cfg.entropy_coef,
+                       critic_coeff=cfg.value_coef, loss_critic_type="l2", normalize_advantage=True,
+                       clip_value=cfg.value_clip)
+    gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
+    return loss, gae
+
+
+class ReturnNormalizer:
+    """Running reward normalisation: rewards divided by the running std of the discounted return."""
+
+    def __init__(self, gamma: float, n_envs: int):
+        self.gamma, self.ret = gamma, np.zeros(n_envs)
+        self.mean, self.var, self.count = 0.0, 1.0, 1e-4
+
+    def __call__(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Normalise rewards [n_envs, T] (done [n_envs, T] ends a return); updates the statistics."""
+        returns = np.empty_like(reward)
+        for t in range(reward.shape[1]):
+            self.ret = self.ret * self.gamma + reward[:, t]
+            returns[:, t] = self.ret
+            self.ret = np.where(done[:, t], 0.0, self.ret)
+        batch_mean, batch_var, n = returns.mean(), returns.var(), returns.size
+        delta, total = batch_mean - self.mean, self.count + n
+        self.mean += delta * n / total
+        self.var = (self.var * self.count + batch_var * n + delta**2 * self.count * n / total) / total
+        self.count = total
+        return reward / np.sqrt(self.var + 1e-8)
+
+    def state_dict(self) -> dict:
+        return {"ret": self.ret.copy(), "mean": self.mean, "var": self.var, "count": self.count}
+
+    def load_state_dict(self, s: dict) -> None:
+        self.ret, self.mean, self.var, self.count = s["ret"].copy(), s["mean"], s["var"], s["count"]
+
+
+def adapt_lr(lr: float, kl: float, cfg: TrainConfig) -> float:
+    """KL-adaptive learning rate: / factor above 2 x target, x factor below target / 2, bounded."""
+    if kl > 2.0 * cfg.kl_target:
+        lr = lr / cfg.lr_factor
+    elif 0.0 < kl < 0.5 * cfg.kl_target:
+        lr = lr * cfg.lr_factor
+    return float(min(max(lr, cfg.lr_min), cfg.lr_max))
+
+
+def gaussian_kl(loc0, scale0, loc1, scale1) -> torch.Tensor:
+    """Mean KL(old || new) of diagonal Gaussians, summed over action dimensions."""
+    kl = torch.log(scale1 / scale0) + (scale0**2 + (loc0 - loc1) ** 2) / (2.0 * scale1**2) - 0.5
+    return kl.sum(-1).mean()
+
+
+# ----- the trainer -------------------------------------------------------------------------------
+class Trainer:
+    """Owns the networks, optimiser, curriculum and run folder; `run()` trains until done."""
+
+    def __init__(self, cfg: TrainConfig, run_dir: str | Path, resume: bool = False):
+        torch.set_num_threads(cfg.trainer_threads)
+        self.cfg, self.run_dir = cfg.validate(), Path(run_dir)
+        self.ckpt_dir = self.run_dir / "checkpoints"
+        self.curriculum = ForceCurriculum(len(DESIGNS))
+        probe = make_env(1, config=replace(cfg.env, robots_per_client=1))
+        self.actor, self.critic = make_actor_critic(probe)
+        probe.close()
+        self.loss, self.gae = make_loss(cfg, self.actor, self.critic)
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr)
+        self.lr, self.update, self.frames = cfg.lr, 0, 0
+        self.normalizer = ReturnNormalizer(cfg.gamma, cfg.n_envs)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        if resume:
+            self.load(latest_checkpoint(self.run_dir))
+        else:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            write_run_info(self.run_dir, config_to_dict(cfg))
+
+    # --- checkpoints
+    def state(self) -> dict:
+        obs_dim = self.actor.module[0].module.mlp[0].in_features
+        return {
+            "update": self.update, "frames": self.frames, "lr": self.lr,
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "optimizer": self.optim.state_dict(), "reward_normalizer": self.normalizer.state_dict(),
+            "curriculum": self.curriculum.state_dict(), "generator": self.gen.get_state(),
+            "config": config_to_dict(self.cfg), "obs_dim": obs_dim, "act_dim": 8,
+            "design_names": [d.name for d in DESIGNS],
+        }
+
+    def save(self) -> Path:
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        path = self.ckpt_dir / f"ckpt_{self.update:07d}.pt"
+        tmp = path.with_suffix(".pt.tmp")
+        torch.save(self.state(), tmp)
+        os.replace(tmp, path)
+        for old in sorted(self.ckpt_dir.glob("ckpt_*.pt"))[: -self.cfg.keep_checkpoints]:
+            old.unlink()
+        return path
+
+    def load(self, path: Path) -> None:
+        s = torch.load(path, map_location="cpu", weights_only=False)
+        self.actor.load_state_dict(s["actor"])
+        self.critic.load_state_dict(s["critic"])
+        self.optim.load_state_dict(s["optimizer"])
+        self.update, self.frames, self.lr = s["update"], s["frames"], s["lr"]
+        self._set_lr(self.lr)
+        self.normalizer.load_state_dict(s["reward_normalizer"])
+        self.curriculum.load_state_dict(s["curriculum"])
+        self.gen.set_state(s["generator"])
+
+    def _set_lr(self, lr: float) -> None:
+        for group in self.optim.param_groups:
+            group["lr"] = lr
+
+    # --- one update
+    def _prepare(self, batch: TensorDict) -> tuple[TensorDict, dict]:
+        """Curriculum update, logging statistics, reward normalisation and GAE on a [n_envs, T] batch."""
+        stats = batch_statistics(batch)
+        stats["episodes"] = self.curriculum.update_from_batch(batch)
+        reward = batch["next", "reward"].squeeze(-1).numpy().astype(float)
+        done = batch["next", "done"].squeeze(-1).numpy()
+        norm = self.normalizer(reward, done)
+        batch["next", "reward"] = torch.as_tensor(norm, dtype=torch.float32).unsqueeze(-1)
+        with torch.no_grad():
+            self.gae(batch)
+        return batch.reshape(-1), stats
+
+    def _ppo_epochs(self, flat: TensorDict) -> dict:
+        cfg, n = self.cfg, flat.shape[0]
+        size = n // cfg.minibatches
+        sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0, "kl": 0.0, "entropy": 0.0}
+        count = 0
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(n, generator=self.gen)
+            for k in range(cfg.minibatches):
+                mb = flat[perm[k * size:(k + 1) * size]]
+                losses = self.loss(mb)
+                total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+                with torch.no_grad():
+                    loc, scale = self.actor.module[0].module(mb["observation"])
+                    kl = float(gaussian_kl(mb["loc"], mb["scale"], loc, scale))
+                self.lr = adapt_lr(self.lr, kl, cfg)
+                self._set_lr(self.lr)
+                self.optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
+                self.optim.step()
+                for key in ("loss_objective", "loss_critic", "loss_entropy"):
+                    sums[key] += float(losses[key].detach())
+                sums["kl"] += kl
+                sums["entropy"] += float(losses.get("entropy", torch.tensor(0.0)).detach())
+                count += 1
+        return {k: v / count for k, v in sums.items()}
+
+    def _boundary(self, collector) -> None:
+        """Rebuild and reset all envs from a seed derived from (run seed, update): the exact-resume point."""
+        collector.set_seed(self.cfg.seed * 1_000_003 + self.update)
+        collector.reset()
+
+    # --- the loop
+    def run(self, progress: bool = True) -> Path:
+        """Train until total_updates (or max_minutes); returns the last checkpoint."""
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        collector = make_collector(cfg, self.curriculum, self.actor)
+        logger = CsvLogger(self.run_dir / "log.csv")
+        start, last = time.time(), None
+        bar = tqdm(total=cfg.total_updates, initial=self.update, disable=not progress, unit="upd",
+                   dynamic_ncols=True)
+        try:
+            self._boundary(collector)
+            iterator = iter(collector)
+            while self.update < cfg.total_updates:
+                t0 = time.time()
+                batch = next(iterator)
+                t_collect = time.time() - t0
+                flat, stats = self._prepare(batch)
+                losses = self._ppo_epochs(flat)
+                if cfg.num_workers > 0:
+                    collector.update_policy_weights_()
+                self.update += 1
+                self.frames += flat.shape[0]
+                dt = time.time() - t0
+                row = {"update": self.update, "frames": self.frames, "time_s": time.time() - start,
+                       "fps": flat.shape[0] / dt, "collect_fps": flat.shape[0] / max(t_collect, 1e-9),
+                       "lr": self.lr, **losses, **stats}
+                row.update({f"unlocked_{i}": int(u) for i, u in enumerate(self.curriculum.n_unlocked())})
+                logger.write(row)
+                bar.update(1)
+                bar.set_postfix(fps=f"{row['fps']:.0f}", r_v=f"{stats['r_v']:.2f}",
+                                cells=int(self.curriculum.n_unlocked().sum()))
+                timed_out = cfg.max_minutes > 0 and time.time() - start > 60 * cfg.max_minutes
+                if self.update % cfg.checkpoint_every == 0 or timed_out or self.update >= cfg.total_updates:
+                    last = self.save()
+                    if timed_out:
+                        break
+                    if self.update < cfg.total_updates and self.update % cfg.checkpoint_every == 0:
+                        self._boundary(collector)
+        finally:
+            bar.close()
+            logger.close()
+            collector.shutdown()
+        return last
+
+
+def batch_statistics(batch: TensorDict) -> dict:
+    """Per-update means of each reward term, of r_v, and of finished episodes' mean r_v."""
+    nxt = batch["next"]
+    out = {f"rew_{k}": float(nxt["reward_terms", k].mean()) for k in task.REWARD_WEIGHTS}
+    out["r_v"] = out["rew_r_v"]
+    out["reward"] = float(nxt["reward"].mean())
+    done = nxt["done"].squeeze(-1)
+    out["episode_rv_mean"] = float(nxt["episode_rv_mean"].squeeze(-1)[done].mean()) if done.any() else float("nan")
+    out["terminated_frac"] = float(nxt["terminated"].float().mean())
+    return out
+
+
+class CsvLogger:
+    """Appends one row per update to a CSV file (header from the first row), flushed every row."""
+
+    def __init__(self, path: Path):
+        self.path, self.file, self.writer = path, None, None
+
+    def write(self, row: dict) -> None:
+        if self.writer is None:
+            new = not self.path.exists() or self.path.stat().st_size == 0
+            self.file = open(self.path, "a", newline="")
+            self.writer = csv.DictWriter(self.file, fieldnames=list(row), extrasaction="ignore")
+            if new:
+                self.writer.writeheader()
+        self.writer.writerow(row)
+        self.file.flush()
+
+    def close(self) -> None:
+        if self.file:
+            self.file.close()
+
+
+def config_to_dict(cfg: TrainConfig) -> dict:
+    """JSON-ready config."""
+    return json.loads(json.dumps(asdict(cfg), default=str))
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    """Inverse of config_to_dict (nested env config included)."""
+    from .sim import SimConfig
+
+    env = dict(d.get("env", {}))
+    env_cfg = EnvConfig(
+        episode_steps=env.get("episode_steps", 500), robots_per_client=env.get("robots_per_client", 16),
+        sim=SimConfig(**env.get("sim", {})), randomization=task.Randomization(**{
+            k: tuple(v) if isinstance(v, list) else v for k, v in env.get("randomization", {}).items()}),
+        task_ranges=task.TaskRanges(**{k: tuple(v) if isinstance(v, list) else v
+                                       for k, v in env.get("task_ranges", {}).items()}),
+        termination=task.Termination(**env.get("termination", {})),
+    )
+    top = {k: v for k, v in d.items() if k != "env"}
+    return TrainConfig(**top, env=env_cfg)
+
+
+def latest_checkpoint(run_dir: str | Path) -> Path:
+    """The newest checkpoint of a run folder."""
+    ckpts = sorted((Path(run_dir) / "checkpoints").glob("ckpt_*.pt"))
+    if not ckpts:
+        raise FileNotFoundError(f"no checkpoint under {Path(run_dir) / 'checkpoints'}")
+    return ckpts[-1]
+
+
+RESUME_OVERRIDABLE = ("max_minutes", "total_updates", "checkpoint_every")
+
+
+def train(cfg: TrainConfig, run_dir, resume: bool = False, overrides: dict | None = None,
+          progress: bool = True) -> Path:
+    """Train (or resume) a run; returns its last checkpoint.
+
+    On resume the run's own config.json is used; only RESUME_OVERRIDABLE fields
+    given in `overrides` change (and are written back).
+    """
+    if resume:
+        saved = json.loads((Path(run_dir) / "config.json").read_text())
+        allowed = {k: v for k, v in (overrides or {}).items() if k in RESUME_OVERRIDABLE}
+        cfg = replace(config_from_dict(saved), **allowed)
+        (Path(run_dir) / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
+    return Trainer(cfg, run_dir, resume=resume).run(progress=progress)

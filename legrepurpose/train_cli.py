@@ -1,0 +1,42 @@
+"""`legrepurpose train`: presets, overrides, resume."""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+def cmd_train(args) -> int:
+    from .train import PRESETS, train
+
+    cfg = PRESETS[args.preset]()
+    overrides = {k: getattr(args, k) for k in ("num_workers", "robots_per_worker", "steps_per_update",
+                                               "total_updates", "max_minutes", "seed", "backend",
+                                               "checkpoint_every") if getattr(args, k) is not None}
+    cfg = dataclasses.replace(cfg, **overrides)
+    if args.resume:
+        last = train(cfg, args.resume, resume=True, overrides=overrides, progress=not args.quiet)
+    else:
+        if not args.run_dir:
+            raise ValueError("train: --run-dir DIR is required (or --resume DIR)")
+        last = train(cfg, args.run_dir, progress=not args.quiet)
+    print(f"last checkpoint: {last}")
+    return 0
+
+
+def register(sub, add) -> None:
+    """Add the `train` subcommand."""
+    from .train import PRESETS
+
+    p = add(sub, "train", cmd_train, "train the shared policy with PPO and the force curriculum")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="laptop")
+    p.add_argument("--run-dir", help="new run folder")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR exactly where its last checkpoint left")
+    p.add_argument("--num-workers", type=int)
+    p.add_argument("--robots-per-worker", type=int)
+    p.add_argument("--steps-per-update", type=int)
+    p.add_argument("--total-updates", type=int)
+    p.add_argument("--max-minutes", type=float, help="stop after this wall time, with a checkpoint")
+    p.add_argument("--checkpoint-every", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--backend", choices=["local", "ray"])
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
