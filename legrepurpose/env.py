@@ -59,10 +59,11 @@ class LegEnv(EnvBase):
     batch_locked = True
 
     def __init__(self, num_robots: int, designs: list[Design] | None = None, seed: int = 0,
-                 config: EnvConfig = EnvConfig(), device: str = "cpu"):
+                 config: EnvConfig = EnvConfig(), device: str = "cpu", visuals: bool = False):
         super().__init__(batch_size=torch.Size([num_robots]), device=device)
         self.designs = list(DESIGNS if designs is None else designs)
         self.cfg, self.n = config, num_robots
+        self.visuals = visuals  # URDF visual shapes, for rendering only; the physics is identical
         self.rng = np.random.default_rng(seed)
         self._design_vectors = np.stack([observation.design_vector(d) for d in self.designs])
         self._build_groups()
@@ -78,7 +79,7 @@ class LegEnv(EnvBase):
             stop = min(start + per, self.n)
             initial = [self.designs[i % len(self.designs)] for i in range(start, stop)]
             client = bullet_client.BulletClient(pb.DIRECT)
-            self.groups.append(RobotGroup(client, initial, self.cfg.sim))
+            self.groups.append(RobotGroup(client, initial, self.cfg.sim, visuals=self.visuals))
             self.slices.append(slice(start, stop))
 
     def _init_state(self) -> None:

@@ -16,8 +16,8 @@ from torch import nn
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOperator
 
 HIDDEN = (512, 256, 128)
-INIT_LOG_STD = -0.7
-"""Initial exploration: std 0.5 in action units (0.25 rad)."""
+INIT_LOG_STD = -1.2
+"""Initial exploration: std 0.3 in action units (0.15 rad); 0.5 topples many robots before they learn anything."""
 
 
 class GaussianHead(nn.Module):

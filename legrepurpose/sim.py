@@ -241,7 +241,23 @@ class RobotGroup:
             h = self.heights[i] = self._floor_heights(i, rng)
             self._heightfield(h, replace=self.floor_shapes[i])
             self.c.resetBasePositionAndOrientation(self.floors[i], self._floor_position(i, h), [0, 0, 0, 1])
+            self._align_floor(i)
             self.c.changeDynamics(self.floors[i], -1, lateralFriction=float(terrain_rows.friction[k]))
+
+    def _align_floor(self, i: int) -> None:
+        """Shift robot i's floor body so that its surface matches `floor_height` (measured with rays).
+
+        A replaced height field keeps the vertical centring of the one it
+        replaced, so the body offset that fits new heights must be measured.
+        """
+        probes = self.origins[i, :2] + np.array([[1.5, 1.5], [-1.5, 1.5], [1.5, -1.5], [-1.5, -1.5]])
+        hits = self.c.rayTestBatch([[x, y, 2.0] for x, y in probes], [[x, y, -2.0] for x, y in probes])
+        for (x, y), hit in zip(probes, hits):
+            if hit[0] == self.floors[i]:
+                shift = self.floor_height(i, np.array([[x, y]]))[0] - hit[3][2]
+                pos, orn = self.c.getBasePositionAndOrientation(self.floors[i])
+                self.c.resetBasePositionAndOrientation(self.floors[i], [pos[0], pos[1], pos[2] + shift], orn)
+                return
 
     def set_design(self, i: int, design: Design) -> None:
         """Swap robot i to another design (reloads its body; a no-op when unchanged)."""

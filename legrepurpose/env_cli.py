@@ -1,0 +1,178 @@
+"""`legrepurpose rollout`: one robot under a given force and command, recorded to a GIF, with r_v and COT.
+
+The robot runs in `make_env(1)` with the task inputs passed at reset; the
+world is built with visual shapes so that the TinyRenderer can draw it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+INPUT_LIMITS = {"vx": 0.3, "wz": 0.3, "px": 0.15, "pz": 0.075, "fx": 4.0, "fz": 4.0}
+"""Largest magnitude of each task input (m/s, rad/s, m, m, N, N): the env's default sampling box."""
+COT_MIN_COMMAND_M_PER_S = 0.1
+"""COT is reported only for commands faster than this (slow walking makes it meaningless)."""
+COT_SKIP_S = 1.0
+"""COT and the settled r_v are averaged over t >= this (the start-up transient is left out)."""
+
+
+@dataclass(frozen=True)
+class RolloutInputs:
+    """Task inputs of one rollout, in the heading frame."""
+
+    vx: float = 0.2
+    """Commanded forward speed (m/s)."""
+    wz: float = 0.0
+    """Commanded yaw rate (rad/s)."""
+    px: float = 0.0
+    """Force application point, x from the body centre (m)."""
+    pz: float = 0.0
+    """Force application point, z from the body centre (m)."""
+    fx: float = -1.0
+    """Horizontal force (N)."""
+    fz: float = 0.0
+    """Vertical force (N)."""
+    seconds: float = 5.0
+    """Duration (s)."""
+
+    def validate(self) -> RolloutInputs:
+        """Raise ValueError naming the field and its allowed range for any value outside it."""
+        for name, limit in INPUT_LIMITS.items():
+            value = getattr(self, name)
+            if not (np.isfinite(value) and abs(value) <= limit):
+                raise ValueError(f"rollout: --{name} = {value} is outside the allowed range [{-limit}, {limit}]")
+        if not (np.isfinite(self.seconds) and 0 < self.seconds <= 600):
+            raise ValueError(f"rollout: --seconds = {self.seconds} must be in (0, 600]")
+        return self
+
+
+def cost_of_transport(power_w: np.ndarray, vx_m_per_s: np.ndarray, mass_kg: float, g_m_per_s2: float = 9.81) -> float:
+    """COT = mean positive mechanical power / (m g |mean vx|), over the samples given (power [T] W, vx [T] m/s)."""
+    speed = abs(float(np.mean(vx_m_per_s)))
+    return float(np.mean(power_w)) / (mass_kg * g_m_per_s2 * speed) if speed > 0 else float("inf")
+
+
+def make_policy(spec: str, seed: int = 0):
+    """obs [n, 46] -> action [n, 8] numpy callable for 'zero', 'random' (uniform in [-1, 1]) or a checkpoint path."""
+    if spec == "zero":
+        return lambda obs: np.zeros((len(obs), 8))
+    if spec == "random":
+        rng = np.random.default_rng(seed)
+        return lambda obs: rng.uniform(-1.0, 1.0, (len(obs), 8))
+    path = Path(spec)
+    if not path.is_file():
+        raise FileNotFoundError(f"rollout: --policy must be 'zero', 'random' or a checkpoint file; no file {path}")
+    from .policy import load_policy
+
+    return load_policy(path)
+
+
+def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | Path | None = None, seed: int = 0,
+                randomization: bool = True, every: int = 4, size: tuple[int, int] = (320, 240)) -> dict:
+    """Run one robot for `inputs.seconds`, optionally recording a GIF; returns per-step arrays and summary numbers.
+
+    Returns a dict with "r_v", "vx", "power" [T], "terminated_step" (or None),
+    "mean_r_v", "mean_r_v_settled" (t >= COT_SKIP_S), "cot" (None when the
+    command is slow or the run too short), "mass_kg" and "gif" (path or None).
+    """
+    import torch
+    from tensordict import TensorDict
+
+    from . import task
+    from .design import DESIGNS, get_design
+    from .env import EnvConfig, make_env
+    from .render import Recorder
+
+    inputs.validate()
+    index = DESIGNS.index(get_design(design))
+    steps = max(int(round(inputs.seconds * 100)), 1)
+    cfg = EnvConfig(episode_steps=steps, robots_per_client=1)
+    if not randomization:
+        cfg = replace(cfg, randomization=task.Randomization.none())
+    env = make_env(1, seed=seed, config=cfg, visuals=gif is not None)
+    act = make_policy(policy, seed)
+    force = [inputs.px, inputs.pz, inputs.fx, inputs.fz]
+    td = env.reset(TensorDict({
+        "design": torch.tensor([index]),
+        "force_application": torch.tensor([force], dtype=torch.float32),
+        "velocity_command": torch.tensor([[inputs.vx, inputs.wz]], dtype=torch.float32),
+    }, batch_size=[1]))
+    group, local = env.robot(0)
+    recorder = Recorder(group, local, *size, every=every) if gif is not None else None
+    rv, vx, power, ended = [], [], [], None
+    for t in range(steps):
+        if recorder is not None:
+            recorder.capture(t, force)
+        td["action"] = torch.as_tensor(np.asarray(act(td["observation"].numpy())), dtype=torch.float32)
+        nxt = env.step(td)["next"]
+        rv.append(float(nxt["reward_terms", "r_v"]))
+        vx.append(float(nxt["vx"]))
+        power.append(float(nxt["power"]))
+        if bool(nxt["terminated"]):
+            ended = t + 1
+            break
+        td = nxt
+    out = summarise(np.array(rv), np.array(vx), np.array(power), float(env.masses()[0]), inputs.vx,
+                    cfg.sim.control_dt_s)
+    out["terminated_step"] = ended
+    out["gif"] = recorder.save_gif(gif, cfg.sim.control_dt_s) if recorder is not None else None
+    env.close()
+    return out
+
+
+def summarise(rv, vx, power, mass_kg: float, vx_cmd: float, dt_s: float = 0.01) -> dict:
+    """Mean r_v (all steps and t >= COT_SKIP_S) and COT over t >= COT_SKIP_S (None if slow command or too short)."""
+    settled = slice(int(round(COT_SKIP_S / dt_s)), None)
+    has_window = len(rv) > settled.start
+    cot = None
+    if abs(vx_cmd) > COT_MIN_COMMAND_M_PER_S and has_window:
+        cot = cost_of_transport(power[settled], vx[settled], mass_kg)
+    return {"r_v": rv, "vx": vx, "power": power, "mass_kg": mass_kg, "mean_r_v": float(np.mean(rv)),
+            "mean_r_v_settled": float(np.mean(rv[settled])) if has_window else None, "cot": cot}
+
+
+def cmd_rollout(args) -> int:
+    inputs = RolloutInputs(args.vx, args.wz, args.px, args.pz, args.fx, args.fz, args.seconds).validate()
+    if args.every < 1:
+        raise ValueError(f"rollout: --every = {args.every} must be >= 1")
+    out = run_rollout(args.design, inputs, policy=args.policy, gif=args.gif, seed=args.seed,
+                      randomization=not args.no_randomization, every=args.every)
+    t = len(out["r_v"]) / 100
+    status = f"terminated at {t:.2f} s" if out["terminated_step"] else f"ran {t:.2f} s"
+    print(f"design {args.design}, policy {args.policy}: {status}")
+    settled = out["mean_r_v_settled"]
+    print(f"mean r_v {out['mean_r_v']:.3f} (of 2)" + (f", over t >= {COT_SKIP_S:g} s {settled:.3f}"
+                                                    if settled is not None else ""))
+    if out["cot"] is not None:
+        mean_vx = float(np.mean(out["vx"][int(COT_SKIP_S * 100):]))
+        slow = " (|mean vx| <= 0.1 m/s: the study leaves such trials out)" if abs(mean_vx) <= 0.1 else ""
+        print(f"cost of transport {out['cot']:.3f} (t >= {COT_SKIP_S:g} s, mean vx {mean_vx:.3f} m/s){slow}")
+    else:
+        print(f"cost of transport: n/a (needs |vx_cmd| > {COT_MIN_COMMAND_M_PER_S} m/s and more than "
+              f"{COT_SKIP_S:g} s)")
+    if out["gif"] is not None:
+        print(f"wrote {out['gif']}")
+    return 0
+
+
+def register(sub, add) -> None:
+    """Add the `rollout` subcommand."""
+    from .cli import _design_arg
+
+    p = add(sub, "rollout", cmd_rollout, "run one robot under a force and command; GIF, mean r_v and COT")
+    p.add_argument("--design", type=_design_arg, default=0, help="index 0-14 or name")
+    p.add_argument("--vx", type=float, default=0.2, help="commanded forward speed, m/s (|vx| <= 0.3)")
+    p.add_argument("--wz", type=float, default=0.0, help="commanded yaw rate, rad/s (|wz| <= 0.3)")
+    p.add_argument("--px", type=float, default=0.0, help="force point x from the body centre, m (|px| <= 0.15)")
+    p.add_argument("--pz", type=float, default=0.0, help="force point z from the body centre, m (|pz| <= 0.075)")
+    p.add_argument("--fx", type=float, default=-1.0, help="horizontal force, N, heading frame (|fx| <= 4)")
+    p.add_argument("--fz", type=float, default=0.0, help="vertical force, N (|fz| <= 4)")
+    p.add_argument("--policy", default="zero", help="'zero', 'random' or a checkpoint file")
+    p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--gif", help="write the animation to this GIF file")
+    p.add_argument("--every", type=int, default=4, help="render every k-th control step")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-randomization", action="store_true", help="no domain randomisation (level floor, no noise)")

@@ -1,0 +1,464 @@
+"""One logged trial on the robot: the policy at 100 Hz on telemetry, every byte and sample written as it comes.
+
+`run_trial` connects (`RobotLink`), does the handshake, STREAM 100 and
+ENABLE 1, then, for `duration_s` seconds of the robot's own clock (the
+telemetry time stamps, so dropped frames do not stretch a trial), builds the
+observation of each new sample with `observation.build_observation` (real
+sensors bring their own noise and latency: none is added), runs the policy
+and sends target = nominal + 0.5 x action, clipped to the joint limits
+before it leaves the host (rounded inward to float32, so the firmware never
+has to clip). However the trial ends (its clock, Ctrl-C, an exception, a
+telemetry timeout, a watchdog trip, a lost port) ENABLE 0 and STREAM 0 are
+sent (`link.safe_stop()`) before the port closes.
+
+A trial folder holds, each file flushed row by row so a crash keeps what
+came before:
+
+- raw.bin: every byte received, undecoded;
+- telemetry.csv: `TELEMETRY_COLUMNS`, one row per telemetry frame received;
+- commands.csv: `COMMAND_COLUMNS`, one row per TARGETS frame sent
+  (t_host_s: seconds since the trial's start on the host's monotonic clock);
+- meta.json: design, condition, port, policy, firmware, robot id, torque
+  constants, start time, frame counts, whether the trial completed, and
+  whether the robot was virtual; written at the start with completed=false
+  and rewritten when the trial ends.
+
+No torch and no PyBullet here: a checkpoint is loaded (torch) only when a
+path is given as the policy.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import datetime
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from legrepurpose.design import Design, DesignError, get_design
+from legrepurpose.hardware import protocol as p
+from legrepurpose.hardware.link import LinkConfig, LinkTimeout, RobotLink, RobotLinkError
+from legrepurpose.hardware.virtual_robot import is_virtual_robot_id
+from legrepurpose.observation import build_observation, design_vector, sensor_vector
+
+_log = logging.getLogger(__name__)
+
+ACTION_SCALE_RAD = 0.5
+"""Target = nominal + ACTION_SCALE_RAD x action; the value of legrepurpose.env (which imports torch), tested equal."""
+CONTROL_PERIOD_S = 0.01
+"""The policy's step: 100 Hz, as in training."""
+TELEMETRY_HZ = 100
+"""Telemetry rate a trial asks for by default."""
+MAX_VX_M_PER_S = 0.3
+"""Largest |vx| command the policy was trained on (task.TaskRanges)."""
+MAX_WZ_RAD_PER_S = 0.3
+"""Largest |wz| command the policy was trained on."""
+MAX_FORCE_N = 4.0
+"""Largest |fx|, |fz| the policy was trained on (the force box's half-width)."""
+MAX_DURATION_S = 600.0
+"""Longest trial accepted, s."""
+TORQUE_ON_TIMEOUT_S = 1.0
+"""Telemetry must show torque on within this long after ENABLE 1 was acknowledged."""
+
+_VEC8 = tuple(range(p.N_JOINTS))
+TELEMETRY_COLUMNS = ("t_us", *(f"q{i}" for i in _VEC8), *(f"dq{i}" for i in _VEC8),
+                     *(f"current{i}" for i in _VEC8), "gyro_x", "gyro_y", "gyro_z",
+                     "gravity_x", "gravity_y", "gravity_z", "battery_v", "status")
+"""Columns of telemetry.csv (rad, rad/s, A, rad/s, unit vector, V, status bits)."""
+COMMAND_COLUMNS = ("t_host_s", *(f"target{i}" for i in _VEC8))
+"""Columns of commands.csv (s, rad)."""
+
+
+class TrialAborted(RuntimeError):
+    """A trial that did not run to its end; `result` describes what was logged."""
+
+    def __init__(self, message: str, result: TrialResult) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """What one trial produced (the folder's meta.json says the same and more)."""
+
+    out_dir: Path
+    completed: bool
+    virtual: bool
+    telemetry_rows: int
+    """Telemetry frames received and logged."""
+    target_frames: int
+    """TARGETS frames sent."""
+    frames_received: int
+    """Good frames of every type the link decoded."""
+    bad_frames: int
+    """Frames the link dropped (bad CRC, bad length, unknown type)."""
+    robot_elapsed_s: float
+    """Trial time on the robot's clock, from the first torque-on sample to the last one used, s."""
+    host_elapsed_s: float
+    """Wall-clock time from ENABLE 1 to the end of the control loop, s."""
+    error: str | None = None
+
+
+# --- pure helpers ---
+
+
+def float32_safe_limits(design: Design) -> tuple[np.ndarray, np.ndarray]:
+    """[8] lower and upper joint limits (rad) rounded inward to float32: a clipped target stays inside on the wire."""
+    lower = np.array([lo for lo, _ in design.joint_limits_rad()], dtype=np.float64)
+    upper = np.array([hi for _, hi in design.joint_limits_rad()], dtype=np.float64)
+    lo32, hi32 = lower.astype(np.float32), upper.astype(np.float32)
+    lo32 = np.where(lo32 < lower, np.nextafter(lo32, np.float32(np.inf)), lo32)
+    hi32 = np.where(hi32 > upper, np.nextafter(hi32, np.float32(-np.inf)), hi32)
+    return lo32.astype(np.float64), hi32.astype(np.float64)
+
+
+def targets_from_action(action: np.ndarray, nominal_q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Joint targets (rad) = clip(nominal + ACTION_SCALE_RAD x clip(action, -1, 1), lower, upper); shapes [..., 8]."""
+    return np.clip(nominal_q + ACTION_SCALE_RAD * np.clip(action, -1.0, 1.0), lower, upper)
+
+
+def positive_power_w(current_a: np.ndarray, dq_rad_per_s: np.ndarray, kt_nm_per_a: np.ndarray) -> np.ndarray:
+    """[n] positive mechanical power summed over servos: sum_j max(kt_j I_j dq_j, 0), W; inputs [n, 8]."""
+    return np.maximum(np.asarray(kt_nm_per_a) * np.asarray(current_a) * np.asarray(dq_rad_per_s), 0.0).sum(-1)
+
+
+def check_trial_inputs(design_index: int, vx: float, wz: float, fx: float, fz: float, duration_s: float,
+                       telemetry_hz: int = TELEMETRY_HZ) -> None:
+    """ValueError naming the field and its allowed range unless every input is one the policy can take."""
+    try:
+        get_design(design_index)
+    except DesignError as e:
+        raise ValueError(str(e)) from None
+    checks = (("vx", vx, -MAX_VX_M_PER_S, MAX_VX_M_PER_S, "m/s"), ("wz", wz, -MAX_WZ_RAD_PER_S, MAX_WZ_RAD_PER_S,
+              "rad/s"), ("fx", fx, -MAX_FORCE_N, MAX_FORCE_N, "N"), ("fz", fz, -MAX_FORCE_N, MAX_FORCE_N, "N"))
+    for name, value, lo, hi, unit in checks:
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+            raise ValueError(f"{name} must be in [{lo:g}, {hi:g}] {unit}; got {value!r}")
+    if not (isinstance(duration_s, (int, float)) and 0 < duration_s <= MAX_DURATION_S):
+        raise ValueError(f"duration must be in (0, {MAX_DURATION_S:g}] s; got {duration_s!r}")
+    if not (isinstance(telemetry_hz, int) and CONTROL_PERIOD_S * telemetry_hz >= 1 and
+            telemetry_hz <= p.MAX_STREAM_RATE_HZ):
+        raise ValueError(f"telemetry_hz must be an integer in [{1 / CONTROL_PERIOD_S:g}, {p.MAX_STREAM_RATE_HZ}] Hz; "
+                         f"got {telemetry_hz!r}")
+
+
+# --- policies ---
+
+
+def zero_policy(obs: np.ndarray) -> np.ndarray:
+    """The 'zero' policy: action 0 (the nominal pose) for every robot; obs [n, 46] -> [n, 8]."""
+    return np.zeros((len(obs), p.N_JOINTS))
+
+
+@dataclass(frozen=True)
+class NamedPolicy:
+    """A policy callable and what meta.json calls it ('zero', a checkpoint path, a function name)."""
+
+    fn: Callable[[np.ndarray], np.ndarray]
+    label: str
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.fn(obs)
+
+
+def resolve_policy(policy) -> NamedPolicy:
+    """'zero', a checkpoint path (loaded with torch, here only), a callable or a NamedPolicy, as a NamedPolicy."""
+    if isinstance(policy, NamedPolicy):
+        return policy
+    if isinstance(policy, str) and policy == "zero":
+        return NamedPolicy(zero_policy, "zero")
+    if isinstance(policy, (str, os.PathLike)):
+        path = Path(policy)
+        if not path.is_file():
+            raise FileNotFoundError(f"policy checkpoint {path} not found (or pass 'zero')")
+        from legrepurpose.policy import load_policy
+
+        return NamedPolicy(load_policy(path), str(path.resolve()))
+    if callable(policy):
+        return NamedPolicy(policy, getattr(policy, "__name__", type(policy).__name__))
+    raise TypeError(f"policy must be 'zero', a checkpoint path or a callable; got {policy!r}")
+
+
+class Controller:
+    """The host's policy step: telemetry -> observation -> action -> joint targets, remembering the last action."""
+
+    def __init__(self, design: Design, policy: Callable[[np.ndarray], np.ndarray], vx: float, wz: float,
+                 fx: float, fz: float) -> None:
+        self.policy = policy
+        self.nominal = np.array([design.nominal_joint_angles_rad()])
+        self.lower, self.upper = float32_safe_limits(design)
+        self.design_vector = design_vector(design)[None]
+        self.command = np.array([[vx, wz]])
+        self.force_application = np.array([[0.0, 0.0, fx, fz]])  # p = 0: the body centre
+        self.last_action = np.zeros((1, p.N_JOINTS))
+
+    def observation(self, tel: p.Telemetry) -> np.ndarray:
+        """[1, 46] float32 observation of one telemetry sample."""
+        sensors = sensor_vector(np.array([tel.q_rad]), np.array([tel.dq_rad_per_s]), np.array([tel.gravity]),
+                                np.array([tel.gyro_rad_per_s]))
+        obs = build_observation(self.command, sensors, self.nominal, self.last_action, self.design_vector,
+                                self.force_application)
+        return obs.astype(np.float32)
+
+    def step(self, tel: p.Telemetry) -> np.ndarray:
+        """[8] joint targets (rad) for the newest sample; ValueError if the policy's action is not 8 finite values."""
+        action = np.asarray(self.policy(self.observation(tel)), dtype=np.float64)
+        if action.size != p.N_JOINTS or not np.all(np.isfinite(action)):
+            raise ValueError(f"policy must return 8 finite actions; got {action!r}")
+        self.last_action = np.clip(action.reshape(1, p.N_JOINTS), -1.0, 1.0)
+        return targets_from_action(self.last_action, self.nominal, self.lower, self.upper)[0]
+
+
+# --- the trial folder ---
+
+
+def _fmt(v: float) -> str:
+    return format(float(v), ".9g")  # 9 significant digits round-trip a float32
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Write atomically: a crash leaves the old file or the new one, never half of one."""
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+class TrialLog:
+    """The open files of one trial folder; every row is flushed as it is written."""
+
+    def __init__(self, out_dir: str | Path) -> None:
+        self.dir = Path(out_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self._raw = open(self.dir / "raw.bin", "wb", buffering=0)  # unbuffered: each chunk lands as it comes
+        self._telemetry = open(self.dir / "telemetry.csv", "w", newline="")
+        self._commands = open(self.dir / "commands.csv", "w", newline="")
+        self._tw, self._cw = csv.writer(self._telemetry), csv.writer(self._commands)
+        self._tw.writerow(TELEMETRY_COLUMNS)
+        self._cw.writerow(COMMAND_COLUMNS)
+        self._telemetry.flush()
+        self._commands.flush()
+        self.telemetry_rows = self.command_rows = 0
+
+    def raw(self, data: bytes) -> None:
+        """RobotLink's raw_sink (called on its reader thread)."""
+        if not self._raw.closed:
+            self._raw.write(data)
+
+    def telemetry(self, t: p.Telemetry) -> None:
+        self._tw.writerow([t.t_us, *map(_fmt, t.q_rad), *map(_fmt, t.dq_rad_per_s), *map(_fmt, t.current_a),
+                           *map(_fmt, t.gyro_rad_per_s), *map(_fmt, t.gravity), _fmt(t.battery_v), t.status])
+        self._telemetry.flush()
+        self.telemetry_rows += 1
+
+    def command(self, t_host_s: float, targets: np.ndarray) -> None:
+        self._cw.writerow([f"{t_host_s:.6f}", *map(_fmt, targets)])
+        self._commands.flush()
+        self.command_rows += 1
+
+    def meta(self, meta: dict) -> None:
+        _write_json(self.dir / "meta.json", meta)
+
+    def close(self) -> None:
+        for f in (self._raw, self._telemetry, self._commands):
+            f.close()
+
+
+# --- the trial ---
+
+
+def _retry(command: Callable[[], None], what: str, attempts: int = 3) -> None:
+    """ENABLE and STREAM are idempotent: send again when an ACK was lost (a noisy line)."""
+    for k in range(attempts):
+        try:
+            return command()
+        except LinkTimeout:
+            if k == attempts - 1:
+                raise
+            _log.warning("no ACK of %s; sending it again", what)
+
+
+def _elapsed_us(t_us: int, start_us: int) -> int:
+    """Robot time between two telemetry stamps, us (the u32 counter wraps every 71.6 min)."""
+    return (t_us - start_us) % (1 << 32)
+
+
+class _TrialLoop:
+    """The control loop of one trial and its running counts."""
+
+    def __init__(self, link: RobotLink, log: TrialLog, controller: Controller, duration_s: float,
+                 telemetry_hz: int, telemetry_timeout_s: float) -> None:
+        self.link, self.log, self.ctl = link, log, controller
+        self.duration_us = int(round(duration_s * 1e6))
+        # A policy step per CONTROL_PERIOD_S of robot time; half a telemetry period of slack absorbs jitter.
+        self.step_us = 1e6 * (CONTROL_PERIOD_S - 0.5 / telemetry_hz)
+        self.timeout_s = telemetry_timeout_s
+        self.start_us: int | None = None
+        self.last_step_us: int | None = None
+        self.elapsed_us = 0
+        self.status_seen = 0
+        self.t0 = time.monotonic()
+
+    def log_samples(self, samples) -> None:
+        for s in samples:
+            self.log.telemetry(s.telemetry)
+            if self.start_us is not None:
+                self.status_seen |= s.telemetry.status
+
+    def run(self) -> None:
+        """Until `duration_s` of robot time has passed since the first torque-on sample; raises on any failure."""
+        enabled_at = time.monotonic()
+        while True:
+            samples = [self.link.telemetry(timeout_s=self.timeout_s), *self.link.drain_telemetry()]
+            self.log_samples(samples)
+            tel = samples[-1].telemetry
+            if self.start_us is None:
+                if not tel.torque_enabled:
+                    if time.monotonic() - enabled_at > TORQUE_ON_TIMEOUT_S:
+                        raise RobotLinkError(f"telemetry shows torque off {TORQUE_ON_TIMEOUT_S} s after ENABLE 1")
+                    self._act(tel)  # a sample from before ENABLE took effect: act on it, the clock waits
+                    continue
+                self.start_us = tel.t_us
+                self.status_seen |= tel.status
+            self._check_robot(tel)
+            self.elapsed_us = _elapsed_us(tel.t_us, self.start_us)
+            if self.elapsed_us >= self.duration_us:
+                return
+            if self.last_step_us is None or _elapsed_us(tel.t_us, self.last_step_us) >= self.step_us:
+                self._act(tel)
+
+    def _act(self, tel: p.Telemetry) -> None:
+        targets = self.ctl.step(tel)
+        self.link.send_targets(targets)
+        self.log.command(time.monotonic() - self.t0, targets)
+        self.last_step_us = tel.t_us
+
+    @staticmethod
+    def _check_robot(tel: p.Telemetry) -> None:
+        if tel.watchdog_tripped:
+            raise RobotLinkError("robot watchdog tripped: no TARGETS reached it for 200 ms (host stalled?)")
+        if tel.servo_fault:
+            raise RobotLinkError("robot reports a servo fault")
+        if not tel.torque_enabled:
+            raise RobotLinkError("robot turned torque off during the trial")
+
+
+def _design_meta(index: int, design: Design) -> dict:
+    return {"index": index, "name": design.name, "front": design.front.name, "rear": design.rear.name,
+            "mass_kg": design.total_mass_kg}
+
+
+def _now_iso() -> str:
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="milliseconds")
+
+
+def run_trial(port_url: str, design_index: int, policy, vx: float, wz: float, fx: float, fz: float,
+              duration_s: float, out_dir: str | Path, condition=None, *, telemetry_hz: int = TELEMETRY_HZ,
+              telemetry_timeout_s: float = 0.2, virtual: bool | None = None) -> TrialResult:
+    """Run and log one trial (see the module docstring); TrialAborted if it did not run to its end.
+
+    policy: 'zero', a checkpoint path or a callable obs [n, 46] float32 -> actions [n, 8].
+    vx (m/s), wz (rad/s): the velocity command; fx, fz (N): the load at the body centre, heading frame,
+    as the policy is told it. condition: anything JSON-able, stored in meta.json. virtual: None reads
+    it from the INFO robot id. KeyboardInterrupt propagates after the stop commands were sent.
+    """
+    check_trial_inputs(design_index, vx, wz, fx, fz, duration_s, telemetry_hz)
+    design = get_design(design_index)
+    policy = resolve_policy(policy)
+    controller = Controller(design, policy, vx, wz, fx, fz)
+    log = TrialLog(out_dir)
+    meta = {"design": _design_meta(design_index, design), "condition": condition, "port": port_url,
+            "policy": policy.label, "velocity_command": [vx, wz], "force_application": [0.0, 0.0, fx, fz],
+            "duration_s": duration_s, "telemetry_hz": telemetry_hz, "start_time": _now_iso(), "completed": False,
+            "virtual": virtual, "firmware_version": None, "robot_id": None, "torque_constants_nm_per_a": None}
+    log.meta(meta)
+    link = RobotLink(LinkConfig(url=port_url), raw_sink=log.raw)
+    loop = _TrialLoop(link, log, controller, duration_s, telemetry_hz, telemetry_timeout_s)
+    error: BaseException | None = None
+    connected, enabled_at = False, None
+    try:
+        link.connect()
+        connected = True
+        info = link.handshake()
+        meta.update(firmware_version=info.firmware_version, robot_id=info.robot_id,
+                    torque_constants_nm_per_a=list(info.torque_constants_nm_per_a),
+                    virtual=is_virtual_robot_id(info.robot_id) if virtual is None else virtual)
+        log.meta(meta)
+        _retry(lambda: link.stream(telemetry_hz), f"STREAM {telemetry_hz}")
+        _retry(lambda: link.enable(True), "ENABLE 1")
+        enabled_at = time.monotonic()
+        loop.run()
+    except BaseException as e:  # noqa: BLE001 -- recorded, then re-raised below
+        error = e
+    finally:
+        host_elapsed = time.monotonic() - enabled_at if enabled_at is not None else 0.0
+        meta["safe_stop_confirmed"] = link.safe_stop() if connected else False
+        loop.log_samples(link.drain_telemetry())  # what came in up to STREAM 0's ACK
+        link.close()
+        log.close()
+        result = _finish(meta, log, link, loop, error, host_elapsed)
+    if error is None:
+        return result
+    if isinstance(error, Exception):
+        raise TrialAborted(f"trial in {log.dir} aborted: {error}", result) from error
+    raise error  # KeyboardInterrupt, SystemExit: the stop commands are out, let it through
+
+
+def _finish(meta: dict, log: TrialLog, link: RobotLink, loop: _TrialLoop, error: BaseException | None,
+            host_elapsed_s: float) -> TrialResult:
+    """Rewrite meta.json with how the trial ended; the TrialResult."""
+    stats = link.stats
+    bad = stats.bad_crc + stats.bad_length + stats.unknown_type
+    errors = [dataclasses.asdict(e) for e in link.pop_errors()]
+    meta.update(
+        completed=error is None, error=None if error is None else f"{type(error).__name__}: {error}",
+        end_time=_now_iso(), frames_received=stats.frames_ok, bad_frames=bad, link_stats=dataclasses.asdict(stats),
+        telemetry_rows=log.telemetry_rows, target_frames=log.command_rows,
+        robot_elapsed_s=loop.elapsed_us / 1e6, host_elapsed_s=host_elapsed_s, status_bits_seen=loop.status_seen,
+        robot_errors=errors[-20:], n_robot_errors=len(errors),
+    )
+    log.meta(meta)
+    return TrialResult(log.dir, error is None, bool(meta["virtual"]), log.telemetry_rows, log.command_rows,
+                       stats.frames_ok, bad, loop.elapsed_us / 1e6, host_elapsed_s, meta["error"])
+
+
+# --- reading a trial folder back ---
+
+
+def read_meta(trial_dir: str | Path) -> dict:
+    """The trial's meta.json."""
+    return json.loads((Path(trial_dir) / "meta.json").read_text())
+
+
+def read_telemetry(trial_dir: str | Path) -> dict[str, np.ndarray]:
+    """telemetry.csv as column arrays (t_us and status as int)."""
+    with open(Path(trial_dir) / "telemetry.csv", newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = [r for r in reader if len(r) == len(header)]
+    data = np.array(rows, dtype=np.float64).reshape(-1, len(header))
+    cols = {name: data[:, i] for i, name in enumerate(header)}
+    cols["t_us"], cols["status"] = cols["t_us"].astype(np.int64), cols["status"].astype(np.int64)
+    return cols
+
+
+def trial_power_w(trial_dir: str | Path) -> float:
+    """Mean positive mechanical power (W) over the trial's torque-on telemetry rows; NaN if there are none.
+
+    Power per row = sum over servos of max(kt x current x joint velocity, 0), kt from meta.json (INFO).
+    """
+    cols = read_telemetry(trial_dir)
+    kt = read_meta(trial_dir).get("torque_constants_nm_per_a") or [math.nan] * p.N_JOINTS
+    on = (cols["status"] & p.STATUS_TORQUE_ENABLED) != 0
+    if not on.any():
+        return math.nan
+    current = np.stack([cols[f"current{i}"] for i in _VEC8], -1)[on]
+    dq = np.stack([cols[f"dq{i}"] for i in _VEC8], -1)[on]
+    return float(positive_power_w(current, dq, np.asarray(kt, dtype=float)).mean())
