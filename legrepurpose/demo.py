@@ -1,0 +1,76 @@
+"""The main job on embedded defaults (`make demo`): designs, URDFs, physics, a picture, maps, a selection."""
+
+from __future__ import annotations
+
+import filecmp
+import importlib.util
+import types
+from argparse import Namespace
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHIPPED_POLICY = REPO_ROOT / "results" / "policy" / "policy.pt"
+DEMO_DESIGNS = (2, 8, 11)
+"""The three designs the study took to hardware."""
+DEMO_TRIALS = 4
+
+
+def paper_figure(name: str) -> types.ModuleType:
+    """Import a script from paper_figures/ by file name (they are scripts, not a package)."""
+    path = REPO_ROOT / "paper_figures" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"paper_figures.{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _section(title: str) -> None:
+    print(f"\n=== {title} " + "=" * max(0, 70 - len(title)))
+
+
+def run_demo(out_dir: Path) -> int:
+    """Run every stage, printing where each output went; returns a process exit code."""
+    from .design import DESIGNS, format_design_table
+    from .evaluate import EvalConfig, evaluate
+    from .physics_check import run_physics_check
+    from .render import render_design
+    from .select import select_cli
+    from .urdf import urdf_filename, write_urdfs
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _section("the 15 designs (front / rear legs)")
+    print(format_design_table())
+
+    _section("URDF generation")
+    paths = write_urdfs(out_dir / "urdf")
+    same = all(filecmp.cmp(p, REPO_ROOT / "urdf" / urdf_filename(d), shallow=False) for p, d in zip(paths, DESIGNS))
+    print(f"wrote {len(paths)} URDFs to {out_dir / 'urdf'}; identical to the checked-in urdf/: {same}")
+
+    _section("physics check, design 0")
+    ok = run_physics_check(0, seconds=2.0)
+
+    _section("rendering")
+    print(f"wrote {render_design(0, out_dir / 'design_0.png')}")
+
+    _section("performance maps (few trials: a preview, not the paper's 200 per cell)")
+    policy = str(SHIPPED_POLICY) if SHIPPED_POLICY.exists() else "zero"
+    if policy == "zero":
+        print(f"no shipped policy at {SHIPPED_POLICY}: evaluating the zero-action baseline instead")
+    cells = "unlocked" if policy != "zero" else "start"
+    eval_dir = out_dir / f"eval_{'policy' if policy != 'zero' else 'zero'}"
+    trials = evaluate(policy, eval_dir, EvalConfig(trials=DEMO_TRIALS, cells=cells, batch_robots=32),
+                      designs=list(DEMO_DESIGNS), progress=True)
+    print(f"wrote {trials}")
+    for script, source in (("fig6_velocity_all", "ours"), ("fig6_velocity_all", "paper"),
+                           ("fig8_leg_pairs", "ours"), ("fig8_leg_pairs", "paper")):
+        target = out_dir / f"{script}_{source}.png"
+        paper_figure(script).main(eval_dir, target, source=source)
+        print(f"wrote {target}")
+
+    _section("which legs to pull a 1.5 N load at 0.2 m/s?")
+    base = dict(task="pull", force=1.5, speed=0.2, payload=0.0, point=None)
+    select_cli(Namespace(**base, maps=str(eval_dir), source="ours"))
+    print()
+    select_cli(Namespace(**base, maps=None, source="paper"))
+    return 0 if ok else 1

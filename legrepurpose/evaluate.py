@@ -1,0 +1,266 @@
+"""Evaluation sweeps: trials of a policy on every design and force cell -> performance-map trials table.
+
+Method (paper II-C.1): per design and force cell, N trials of 2 s in the same
+randomised env as training, the force drawn uniformly within the cell and the
+velocity command as in training (vx opposite to fx, |vx| <= 0.3 m/s, |wz| <=
+0.3 rad/s). Per trial: mean r_v and cost of transport over t >= 1 s,
+COT = mean positive mechanical power / (m g |mean vx|). COT is counted only
+where the commanded |vx| > 0.1 m/s (the paper's rule, our default,
+`cot_gate="command"`); the study's code gated on the measured speed instead
+(`cot_gate="measured"`). A robot that fails (terminates) in a trial scores
+r_v = 0 for the rest of it and gets no COT.
+
+Results: `DIR/trials.csv` (one row per trial), `DIR/maps.csv` (per cell, via
+`legrepurpose.maps`), `DIR/meta.json`. Resumable: each design's rows are
+written to `DIR/parts/` when it finishes; a re-run with the same arguments
+skips finished designs and gives the same table (each design's trials are
+seeded from (seed, design) alone).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .design import DESIGNS, GRAVITY_M_PER_S2, JOINT_NAMES
+
+TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
+                 "cot", "mean_vx", "mean_power_w", "terminated"] + [f"mean_abs_torque_{j}" for j in JOINT_NAMES]
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """One evaluation sweep."""
+
+    trials: int = 20
+    """Trials per cell (the paper used 200)."""
+    seconds: float = 2.0
+    """Trial length."""
+    settle_seconds: float = 1.0
+    """Metrics are averaged from this time on (steady state)."""
+    cells: str = "unlocked"
+    """'unlocked' (the policy's curriculum), 'all' (the whole 3x3x8x8 grid) or 'start' (four start cells)."""
+    cot_gate: str = "command"
+    """'command': COT where |vx_cmd| > 0.1 m/s (paper); 'measured': where |mean vx| > 0.1 m/s (study code)."""
+    cot_min_speed_m_per_s: float = 0.1
+    batch_robots: int = 64
+    """Robots simulated at once."""
+    seed: int = 0
+
+    def validate(self) -> EvalConfig:
+        """Raise ValueError naming the field and allowed range."""
+        if not 1 <= self.trials <= 100_000:
+            raise ValueError(f"evaluate: field 'trials' = {self.trials} is outside the allowed range [1, 100000]")
+        if not 0 < self.settle_seconds < self.seconds <= 60:
+            raise ValueError("evaluate: fields 'settle_seconds' < 'seconds' must lie in (0, 60] s")
+        if self.cells not in ("unlocked", "all", "start"):
+            raise ValueError(f"evaluate: field 'cells' = {self.cells!r}; allowed: 'unlocked', 'all', 'start'")
+        if self.cot_gate not in ("command", "measured"):
+            raise ValueError(f"evaluate: field 'cot_gate' = {self.cot_gate!r}; allowed: 'command', 'measured'")
+        if not 1 <= self.batch_robots <= 4096:
+            raise ValueError(f"evaluate: field 'batch_robots' = {self.batch_robots} is outside [1, 4096]")
+        return self
+
+
+# ----- pure metrics ------------------------------------------------------------------------------
+def cost_of_transport(mean_power_w, mass_kg, mean_vx_m_per_s):
+    """COT = P / (m g |v|) (dimensionless); arrays broadcast."""
+    return np.asarray(mean_power_w) / (np.asarray(mass_kg) * GRAVITY_M_PER_S2 * np.abs(mean_vx_m_per_s))
+
+
+def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot_gate="command", min_speed=0.1):
+    """Per-trial mean r_v and COT from step series [n, T] (r_v, heading-frame vx, positive power W, alive mask).
+
+    Averages run over steps >= settle_steps. Dead steps count r_v = 0; a trial
+    with any dead step has no COT. Returns dict of [n] arrays: r_v, mean_vx,
+    mean_power_w, cot (NaN where not counted), terminated.
+    """
+    r_v, vx, power, alive = (np.asarray(a, float) for a in (r_v, vx, power, alive))
+    sl = slice(settle_steps, None)
+    rv = (r_v[:, sl] * alive[:, sl]).mean(1)
+    mean_vx, mean_p = vx[:, sl].mean(1), power[:, sl].mean(1)
+    terminated = alive.min(1) < 1
+    speed = np.abs(np.asarray(vx_cmd, float)) if cot_gate == "command" else np.abs(mean_vx)
+    counted = (speed > min_speed) & ~terminated & (np.abs(mean_vx) > 1e-6)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cot = np.where(counted, cost_of_transport(mean_p, mass_kg, mean_vx), np.nan)
+    return {"r_v": rv, "mean_vx": mean_vx, "mean_power_w": mean_p, "cot": cot, "terminated": terminated}
+
+
+# ----- cells and policy --------------------------------------------------------------------------
+def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int) -> list[np.ndarray]:
+    """Per design, the [k, 4] cell indices to evaluate."""
+    from .curriculum import CurriculumConfig, ForceCurriculum
+
+    cfg = CurriculumConfig()
+    if mode == "start":
+        return [np.array(cfg.start_cells, dtype=int) for _ in range(n_designs)]
+    if mode == "all":
+        grid = np.stack(np.meshgrid(*[np.arange(s) for s in cfg.grid_shape], indexing="ij"), -1).reshape(-1, 4)
+        return [grid for _ in range(n_designs)]
+    cur = ForceCurriculum(n_designs)
+    cur.load_state_dict(ckpt_state["curriculum"])
+    return [np.array(cur.unlocked_cells(d), dtype=int) for d in range(n_designs)]
+
+
+def load_policy_fn(policy: str):
+    """'zero' -> zeros, 'random' isn't meaningful for maps; else a checkpoint path -> deterministic policy."""
+    if policy == "zero":
+        return lambda obs: np.zeros((len(obs), 8))
+    from .policy import load_policy
+
+    return load_policy(policy)
+
+
+def file_sha256(path) -> str:
+    """Hex digest of a file (ties a results table to the exact checkpoint)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+# ----- running trials ----------------------------------------------------------------------------
+def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarray, commands: np.ndarray,
+               cfg: EvalConfig, seed: int) -> dict:
+    """Simulate len(cells) trials of one design at once (len <= env batch); returns per-trial metrics."""
+    import torch
+    from tensordict import TensorDict
+
+    n_env, k = env.n, len(cells)
+    pad = n_env - k
+    force = np.concatenate([forces, np.zeros((pad, 4))]) if pad else forces
+    cmd = np.concatenate([commands, np.zeros((pad, 2))]) if pad else commands
+    env.set_seed(seed)
+    td = env.reset(TensorDict({
+        "design": torch.full((n_env,), design, dtype=torch.int64),
+        "force_application": torch.as_tensor(force, dtype=torch.float32),
+        "velocity_command": torch.as_tensor(cmd, dtype=torch.float32),
+    }, batch_size=[n_env]))
+    steps = int(round(cfg.seconds / env.cfg.sim.control_dt_s))
+    series = {key: np.zeros((n_env, steps)) for key in ("r_v", "vx", "power", "alive")}
+    torque = np.zeros((n_env, 8))
+    alive = np.ones(n_env, bool)
+    settle = int(round(cfg.settle_seconds / env.cfg.sim.control_dt_s))
+    for t in range(steps):
+        td["action"] = torch.as_tensor(policy_fn(td["observation"].numpy()), dtype=torch.float32)
+        out = env.step(td)
+        nxt = out["next"]
+        alive &= ~nxt["terminated"].numpy().reshape(-1)
+        series["r_v"][:, t] = nxt["reward_terms", "r_v"].numpy().reshape(-1)
+        series["vx"][:, t] = nxt["vx"].numpy().reshape(-1)
+        series["power"][:, t] = nxt["power"].numpy().reshape(-1)
+        series["alive"][:, t] = alive
+        if t >= settle:
+            torque += nxt["abs_torque"].numpy()
+        td = env.step_mdp(out)
+    mass = DESIGNS[design].total_mass_kg if design < len(DESIGNS) else env.designs[design].total_mass_kg
+    m = trial_metrics(series["r_v"][:k], series["vx"][:k], series["power"][:k], series["alive"][:k], settle,
+                      commands[:, 0], mass, cfg.cot_gate, cfg.cot_min_speed_m_per_s)
+    m["mean_abs_torque"] = torque[:k] / max(steps - settle, 1)
+    return m
+
+
+def design_trials(env, policy_fn, design: int, cells: np.ndarray, cfg: EvalConfig, on_batch=None) -> list[dict]:
+    """All trials (cells x cfg.trials) of one design, seeded from (cfg.seed, design) alone; rows of TRIAL_COLUMNS."""
+    from .curriculum import CurriculumConfig, sample_force_and_command
+
+    rng = np.random.default_rng([cfg.seed, design])
+    todo = np.repeat(cells, cfg.trials, axis=0)
+    trial_idx = np.tile(np.arange(cfg.trials), len(cells))
+    forces, commands = sample_force_and_command(todo, rng, CurriculumConfig())
+    rows = []
+    for b, start in enumerate(range(0, len(todo), env.n)):
+        sl = slice(start, min(start + env.n, len(todo)))
+        m = run_trials(env, policy_fn, design, todo[sl], forces[sl], commands[sl], cfg,
+                       seed=int(rng.integers(2**31)) + b)
+        for j in range(sl.stop - sl.start):
+            i = sl.start + j
+            row = {"design": design, "ix": todo[i, 0], "iz": todo[i, 1], "ifx": todo[i, 2], "ifz": todo[i, 3],
+                   "trial": trial_idx[i], "px": forces[i, 0], "pz": forces[i, 1], "fx": forces[i, 2],
+                   "fz": forces[i, 3], "vx_cmd": commands[i, 0], "wz_cmd": commands[i, 1], "r_v": m["r_v"][j],
+                   "cot": "" if np.isnan(m["cot"][j]) else m["cot"][j], "mean_vx": m["mean_vx"][j],
+                   "mean_power_w": m["mean_power_w"][j], "terminated": int(m["terminated"][j])}
+            row.update({f"mean_abs_torque_{name}": m["mean_abs_torque"][j, q] for q, name in enumerate(JOINT_NAMES)})
+            rows.append(row)
+        if on_batch:
+            on_batch((sl.stop - sl.start) / cfg.trials)
+    return rows
+
+
+def _write_rows(path: Path, rows: list[dict]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=TRIAL_COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, (float, np.floating)) else v) for k, v in r.items()})
+    tmp.replace(path)
+
+
+def _read_rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list[int] | None = None,
+             progress: bool = True, env_config=None) -> Path:
+    """Run the sweep (resumable) and write trials.csv, maps.csv and meta.json; returns trials.csv."""
+    import torch
+    from tqdm import tqdm
+
+    from . import maps
+    from .env import EnvConfig, make_env
+    from .runinfo import package_versions
+
+    cfg = cfg.validate()
+    torch.set_num_threads(1)
+    out = Path(out_dir)
+    parts = out / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
+    designs = list(range(len(DESIGNS))) if designs is None else list(designs)
+    for d in designs:
+        if not 0 <= d < len(DESIGNS):
+            raise ValueError(f"evaluate: design {d} is outside the allowed range [0, {len(DESIGNS) - 1}]")
+    state = {} if policy == "zero" else torch.load(policy, map_location="cpu", weights_only=False)
+    if cfg.cells == "unlocked" and policy == "zero":
+        raise ValueError("evaluate: --cells unlocked needs a checkpoint's curriculum; use --cells start|all")
+    cells = checkpoint_cells(state, cfg.cells, len(DESIGNS))
+    meta = {"policy": str(policy), "policy_sha256": None if policy == "zero" else file_sha256(policy),
+            "config": asdict(cfg), "designs": designs, "versions": package_versions(),
+            "trained_updates": state.get("update"), "trained_frames": state.get("frames")}
+    meta_path = out / "meta.json"
+    if meta_path.exists():
+        old = json.loads(meta_path.read_text())
+        if (old.get("config"), old.get("policy_sha256"), old.get("designs")) != (
+                meta["config"], meta["policy_sha256"], meta["designs"]):
+            raise ValueError(f"evaluate: {out} holds a sweep with other arguments; use another --out")
+    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    policy_fn = load_policy_fn(policy)
+    env = make_env(cfg.batch_robots, seed=cfg.seed, config=env_config or EnvConfig())
+    total = sum(len(cells[d]) for d in designs)
+    bar = tqdm(total=total, unit="cell", disable=not progress, dynamic_ncols=True)
+    t0 = time.time()
+    for d in designs:
+        part = parts / f"design_{d:02d}.csv"
+        if part.exists():
+            bar.update(len(cells[d]))
+            continue
+        rows = design_trials(env, policy_fn, d, cells[d], cfg, on_batch=bar.update)
+        _write_rows(part, rows)
+    bar.close()
+    env.close()
+    rows = [r for d in designs for r in _read_rows(parts / f"design_{d:02d}.csv")]
+    trials = out / "trials.csv"
+    _write_rows(trials, rows)
+    maps.save_maps(maps.maps_from_trials(trials), out / "maps.csv")
+    meta["elapsed_s"] = time.time() - t0
+    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    return trials

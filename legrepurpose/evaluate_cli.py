@@ -1,0 +1,35 @@
+"""`legrepurpose evaluate`: the performance-map sweep."""
+
+from __future__ import annotations
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluate import EvalConfig, evaluate
+
+    cfg = EvalConfig(trials=args.trials, cells=args.cells, cot_gate=args.cot_gate, batch_robots=args.batch_robots,
+                     seed=args.seed, seconds=args.seconds)
+    if args.backend == "ray":
+        from .evaluate_ray import evaluate_ray
+
+        path = evaluate_ray(args.policy, args.out, cfg, designs=args.designs)
+    else:
+        path = evaluate(args.policy, args.out, cfg, designs=args.designs, progress=not args.quiet)
+    print(f"wrote {path} and {path.parent / 'maps.csv'}")
+    return 0
+
+
+def register(sub, add) -> None:
+    """Add the `evaluate` subcommand."""
+    p = add(sub, "evaluate", cmd_evaluate, "evaluate a policy over designs and force cells (performance maps)")
+    p.add_argument("--policy", required=True, help="checkpoint path, or 'zero' for the zero-action baseline")
+    p.add_argument("--trials", type=int, default=20, help="trials per cell (paper: 200)")
+    p.add_argument("--out", required=True, help="results folder (resumable)")
+    p.add_argument("--designs", type=int, nargs="+", help="design indices (default: all 15)")
+    p.add_argument("--cells", choices=["unlocked", "all", "start"], default="unlocked")
+    p.add_argument("--cot-gate", choices=["command", "measured"], default="command",
+                   help="count COT where the commanded (paper) or measured (study code) |vx| > 0.1 m/s")
+    p.add_argument("--seconds", type=float, default=2.0)
+    p.add_argument("--batch-robots", type=int, default=64)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--quiet", action="store_true")
