@@ -30,6 +30,7 @@ from .urdf import design_to_urdf
 N_JOINTS = 8
 HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)
 _JOINT_LIST = list(range(N_JOINTS))
+_FOOT_SET = frozenset(FOOT.tolist())
 """PyBullet joint indices of the hips and foot sliders (URDF order FL, FR, RL, RR)."""
 
 
@@ -425,7 +426,7 @@ class RobotGroup:
         """[n] deepest foot-floor penetration (m, >= 0)."""
         out = np.zeros(self.n)
         for i, b in enumerate(self.bodies):
-            pts = self.c.getContactPoints(bodyA=b, bodyB=self.floors[i])
-            if pts:
-                out[i] = max(0.0, -min(p[8] for p in pts))
+            depths = [-p[8] for p in self.c.getContactPoints(bodyA=b, bodyB=self.floors[i]) if p[3] in _FOOT_SET]
+            if depths:
+                out[i] = max(0.0, max(depths))
         return out

@@ -1,0 +1,104 @@
+"""Shared fixtures of the design, URDF and physics tests: fresh PyBullet clients and robot groups."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pybullet
+import pytest
+from pybullet_utils import bullet_client
+
+from legrepurpose.design import DESIGNS, Design
+from legrepurpose.sim import FOOT, RobotGroup, SimConfig
+
+SYMMETRIC = {d.front.name: i for i, d in enumerate(DESIGNS) if d.front is d.rear}
+"""Index of the design that carries one leg type at all four slots, by leg name (one per leg)."""
+
+SUBSTEP = SimConfig(substeps=1)
+"""One physics step per `RobotGroup.step`. The servo and spring laws run once per physics step in either
+config, so the physics is the default one; but a load applied just before `step()` then acts on exactly one
+physics step (PyBullet clears external forces after each stepSimulation), and states are sampled every 2 ms."""
+
+
+def leg_values(group: RobotGroup, field: str) -> np.ndarray:
+    """[n, 4] a Leg attribute (e.g. 'series_stiffness_n_per_m') of every robot's legs, FL FR RL RR, taken from
+    the design data rather than from the group's own arrays, so that tests check the sim against the design."""
+    return np.array([[getattr(leg, field) for leg in d.legs] for d in group.designs])
+
+
+def design_values(group: RobotGroup, method: str) -> np.ndarray:
+    """[n, ...] a Design method's result (e.g. 'nominal_joint_angles_rad') for every robot."""
+    return np.array([getattr(d, method)() for d in group.designs])
+
+
+def new_client() -> bullet_client.BulletClient:
+    """A fresh headless PyBullet world."""
+    return bullet_client.BulletClient(pybullet.DIRECT)
+
+
+@pytest.fixture
+def client():
+    """A fresh DIRECT BulletClient per test, disconnected afterwards."""
+    c = new_client()
+    yield c
+    c.disconnect()
+
+
+def make_group(client, designs: list[Design] | list[int], cfg: SimConfig = SimConfig(), reset: bool = True):
+    """A RobotGroup of `designs` (Design objects or indices into DESIGNS), reset to standing unless told not."""
+    designs = [DESIGNS[d] if isinstance(d, (int, np.integer)) else d for d in designs]
+    group = RobotGroup(client, designs, cfg)
+    if reset:
+        group.reset(np.arange(group.n))
+    return group
+
+
+def hold_in_air(group: RobotGroup, height_m: float = 0.5, gravity: bool = False) -> None:
+    """Lift every robot of the group `height_m` above its floor, level, and weld its body to the world.
+
+    The legs stay free; gravity is switched off unless asked for, so that the
+    only loads are the ones a test applies.
+    """
+    if not gravity:
+        group.c.setGravity(0, 0, 0)
+    for i, b in enumerate(group.bodies):
+        pos = (group.origins[i] + [0.0, 0.0, height_m]).tolist()
+        group.c.resetBasePositionAndOrientation(b, pos, [0, 0, 0, 1])
+        cid = group.c.createConstraint(b, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos)
+        group.c.changeConstraint(cid, maxForce=1e4)
+
+
+def foot_load(force_n: np.ndarray) -> Callable[[RobotGroup], None]:
+    """A `before` hook for `run` that pushes each foot along its leg with force_n [n, 4] (N, + = towards the hip).
+
+    The force acts at the foot's centre of mass, along the slider axis. Needs a group with the SUBSTEP config.
+    """
+
+    def apply(group: RobotGroup) -> None:
+        assert group.cfg.substeps == 1, "a load re-applied per step() needs one physics step per control step"
+        for i, b in enumerate(group.bodies):
+            for leg, j in enumerate(FOOT):
+                if force_n[i, leg] == 0.0:
+                    continue
+                pos, orn = group.c.getLinkState(b, int(j))[:2]
+                axis = np.array(group.c.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 2]
+                group.c.applyExternalForce(b, int(j), (force_n[i, leg] * axis).tolist(), pos, pybullet.WORLD_FRAME)
+
+    return apply
+
+
+def run(group: RobotGroup, steps: int, record: Callable[[RobotGroup], np.ndarray] | None = None,
+        before: Callable[[RobotGroup], None] | None = None) -> np.ndarray | None:
+    """Step the group `steps` control steps, calling `before(group)` ahead of each step.
+
+    Returns `record(group)` after every step, stacked along a new first axis, if `record` is given.
+    """
+    out = []
+    for _ in range(steps):
+        if before is not None:
+            before(group)
+        group.step()
+        if record is not None:
+            out.append(np.array(record(group), copy=True))
+    return np.stack(out) if record is not None else None

@@ -1,0 +1,526 @@
+"""Closed-form physics of the PyBullet leg model: springs, servos, contacts, wrench, determinism, robustness.
+
+Each test builds robots in a fresh DIRECT client (see conftest.py). Tests that need a load on a link other than
+the body, or 2 ms samples, use the SUBSTEP config (one physics step per control step; same physics).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet
+import pytest
+from conftest import (
+    SUBSTEP,
+    SYMMETRIC,
+    design_values,
+    foot_load,
+    hold_in_air,
+    leg_values,
+    make_group,
+    new_client,
+    run,
+)
+
+from legrepurpose import laws
+from legrepurpose.design import DESIGNS, GRAVITY_M_PER_S2
+from legrepurpose.sim import FOOT, HIP
+
+LEG_NAMES = ("d_vx", "d_wz", "d_COT", "d_h", "d_l", "d_k")
+DT = SUBSTEP.physics_dt_s
+
+
+def series_deflection(group) -> np.ndarray:
+    """[n, 4] series spring compression s_foot - s_carriage (m), the carriage at knee angle x design moment arm."""
+    return group.joint_pos[:, FOOT] - leg_values(group, "moment_arm_m") * group.knee
+
+
+def knee_targets(group) -> np.ndarray:
+    """[n, 4] the knees' nominal targets (half the input range) from the design."""
+    return design_values(group, "nominal_joint_angles_rad")[:, FOOT]
+
+
+# ---------------------------------------------------------------- (1) series spring and knee servo statics
+
+@pytest.fixture(scope="module")
+def loaded_feet():
+    """Symmetric designs (one per leg) welded in the air, gravity off, each foot pushed along its leg.
+
+    The four feet of a robot carry 0.25, 0.5, 0.75 and 1.0 x the leg's largest load, which compresses the series
+    spring by 20 % of the travel. Returns (group, loads [6, 4] N, deflection and knee angle averaged over the
+    last 0.5 s of 1 s). The resolved series springs have no damper, so the foot keeps ringing about its
+    equilibrium; the time average is the static value.
+    """
+    c = new_client()
+    group = make_group(c, [SYMMETRIC[n] for n in LEG_NAMES], SUBSTEP)
+    hold_in_air(group)
+    k = leg_values(group, "series_stiffness_n_per_m")
+    loads = 0.2 * leg_values(group, "travel_m") * k * np.array([0.25, 0.5, 0.75, 1.0])
+    rec = run(group, 500, lambda g: np.stack([series_deflection(g), g.knee]), before=foot_load(loads))
+    yield group, loads, rec[250:, 0].mean(0), rec[250:, 1].mean(0)
+    c.disconnect()
+
+
+def test_series_spring_static_deflection_is_load_over_stiffness(loaded_feet):
+    """Series spring (Hooke): under a foot load F along the leg, s_foot - s_carriage = F / k_series within 2 %
+    for every leg and load (k from 270 N/m for d_l to 4050 N/m for d_k)."""
+    group, loads, deflection, _ = loaded_feet
+    np.testing.assert_allclose(deflection, loads / leg_values(group, "series_stiffness_n_per_m"), rtol=0.02)
+
+
+def test_knee_servo_static_error_is_load_over_gain(loaded_feet):
+    """Knee servo statics: the foot load reaches the knee as the torque r F, and the held knee settles where
+    gain (q_des - q) - k_parallel q + r F = 0, i.e. q = (gain q_des + r F) / (gain + k_parallel), within 0.5 %."""
+    group, loads, _, knee = loaded_feet
+    gain = group.servo.gain[:, FOOT]
+    r, k_p = leg_values(group, "moment_arm_m"), leg_values(group, "parallel_stiffness_nm_per_rad")
+    expected = (gain * knee_targets(group) + r * loads) / (gain + k_p)
+    assert np.all(expected < leg_values(group, "input_range_rad"))  # the load stays below the knee's stop
+    np.testing.assert_allclose(knee, expected, rtol=0.005)
+
+
+# ---------------------------------------------------------------- (2) parallel spring statics
+
+def test_parallel_spring_static_deflection_is_load_over_stiffness(client):
+    """Parallel spring (Hooke): with the knee servo's gain, torque limit and friction zeroed, a foot load F
+    retracts the carriage by F / k_parallel (linear, N/m) within 2 %, for the four legs with k_parallel > 0.
+
+    The knee's damping is set to critical for its parallel spring and rotor inertia, so the carriage settles in
+    0.1 s instead of the 0.5 s time constant of the servo's own damping.
+    """
+    legs = [n for n in LEG_NAMES if next(lg for lg in DESIGNS[SYMMETRIC[n]].legs).parallel_stiffness_nm_per_rad > 0]
+    assert legs == ["d_vx", "d_wz", "d_COT", "d_k"]
+    group = make_group(client, [SYMMETRIC[n] for n in legs], SUBSTEP)
+    hold_in_air(group)
+    s = group.servo
+    s.gain[:, FOOT] = s.limit[:, FOOT] = s.friction[:, FOOT] = 0.0
+    r = leg_values(group, "moment_arm_m")
+    s.damping[:, FOOT] = 2.0 * np.sqrt(leg_values(group, "parallel_stiffness_nm_per_rad") * s.rotor_inertia[:, FOOT])
+    k_parallel = leg_values(group, "parallel_stiffness_n_per_m")
+    loads = k_parallel * leg_values(group, "travel_m") * np.array([0.1, 0.2, 0.3, 0.4])
+    rec = run(group, 500, lambda g: np.stack([r * g.knee, series_deflection(g)]), before=foot_load(loads))
+    carriage, deflection = rec[250:, 0].mean(0), rec[250:, 1].mean(0)
+    np.testing.assert_allclose(carriage, loads / k_parallel, rtol=0.02)
+    np.testing.assert_allclose(deflection, loads / leg_values(group, "series_stiffness_n_per_m"), rtol=0.02)
+
+
+# ---------------------------------------------------------------- (3) foot vibration
+
+def _released_feet(client, knee_inertia: float | None, steps: int = 250):
+    """Symmetric designs in the air, gravity off, each foot released 10 % of the travel beyond its carriage.
+
+    Returns (group, series deflection [steps, 6] of the FL leg sampled every 2 ms, initial deflection [6]).
+    knee_inertia (kg m^2) replaces the knee rotor's inertia; a huge one holds the carriage still.
+    """
+    group = make_group(client, [SYMMETRIC[n] for n in LEG_NAMES], SUBSTEP)
+    hold_in_air(group)
+    if knee_inertia is not None:
+        group.servo.rotor_inertia[:, FOOT] = knee_inertia
+    amplitude, r = 0.1 * leg_values(group, "travel_m"), leg_values(group, "moment_arm_m")
+    for i, b in enumerate(group.bodies):
+        for leg, j in enumerate(FOOT):
+            carriage = r[i, leg] * group.knee[i, leg]
+            client.resetJointState(b, int(j), float(carriage + amplitude[i, leg]), 0.0)
+    return group, run(group, steps, series_deflection)[:, :, 0], amplitude[:, 0]
+
+
+def _zero_crossing_omega(x: np.ndarray, dt: float) -> float:
+    """Angular frequency (rad/s) from the mean spacing of upward zero crossings (linear interpolation)."""
+    k = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
+    t = (k + x[k] / (x[k] - x[k + 1])) * dt
+    return 2 * np.pi / np.diff(t).mean()
+
+
+def _peaks(x: np.ndarray) -> np.ndarray:
+    """|x| at its local maxima."""
+    a = np.abs(x)
+    k = np.flatnonzero((a[1:-1] >= a[:-2]) & (a[1:-1] > a[2:])) + 1
+    return a[k]
+
+
+def test_resolved_foot_modes_ring_at_sqrt_k_over_m(client):
+    """Foot vibration: with the carriage held, a released foot rings at sqrt(k_series / m_foot) within 5 % (the
+    semi-implicit step raises it by 2/dt asin(w dt / 2) / w - 1 = 0.5 %) with constant amplitude, for every leg
+    whose foot mode has w dt <= 0.5 (d_vx, d_wz, d_COT, d_l: no damper)."""
+    group, x, amplitude = _released_feet(client, knee_inertia=1e6)
+    resolved = 0
+    for r, name in enumerate(LEG_NAMES):
+        leg = group.designs[r].front
+        omega = np.sqrt(leg.series_stiffness_n_per_m / leg.foot_mass_kg)
+        if omega * DT > SUBSTEP.resolved_omega_dt:
+            continue
+        resolved += 1
+        assert group.c_series[r, 0] == 0.0, name
+        assert _zero_crossing_omega(x[:, r], DT) == pytest.approx(omega, rel=0.05), name
+        np.testing.assert_allclose(_peaks(x[:, r]), amplitude[r], rtol=0.05, err_msg=name)
+    assert resolved == 4
+
+
+def test_unresolved_foot_modes_decay(client):
+    """Foot vibration of d_h (1800 N/m on 10 g, w dt = 0.85) and d_k (4050 N/m on 20 g, w dt = 0.9): the 2 ms
+    step cannot resolve them, so their series spring has a damper of ratio 0.2; a released foot's oscillation
+    decays (every peak lower than the one before, below 5 % of the release after 50 ms) and never grows."""
+    group, x, amplitude = _released_feet(client, knee_inertia=1e6)
+    for r, name in enumerate(LEG_NAMES):
+        if name not in ("d_h", "d_k"):
+            continue
+        assert group.c_series[r, 0] > 0.0, name
+        peaks = _peaks(x[:, r])
+        peaks = peaks[peaks > 1e-6 * amplitude[r]]  # below that, rounding noise
+        assert len(peaks) >= 3, name
+        assert np.all(np.diff(peaks) < 0), name
+        assert np.abs(x[25:, r]).max() < 0.05 * amplitude[r], name
+
+
+def test_foot_step_is_the_semi_implicit_spring_damper(client):
+    """Foot integration: with the carriage held, the released foot's samples obey exactly the one-step map of a
+    semi-implicit Euler spring-damper, x[n+1] = (2 - w^2 dt^2 - 2 zeta w dt) x[n] - (1 - 2 zeta w dt) x[n-1],
+    with zeta = 0 for resolved legs and the configured 0.2 for d_h and d_k (fit to 1e-6)."""
+    group, x, _ = _released_feet(client, knee_inertia=1e6, steps=60)
+    for r, name in enumerate(LEG_NAMES):
+        leg = group.designs[r].front
+        a = leg.series_stiffness_n_per_m / leg.foot_mass_kg * DT**2
+        resolved = np.sqrt(a) <= SUBSTEP.resolved_omega_dt
+        zeta = 0.0 if resolved else SUBSTEP.unresolved_damping_ratio
+        b = 2 * zeta * np.sqrt(a)
+        xs = x[1:, r]
+        (alpha, beta), *_ = np.linalg.lstsq(np.stack([xs[1:-1], xs[:-2]], 1), xs[2:], rcond=None)
+        assert (alpha, -beta) == (pytest.approx(2 - a - b, abs=1e-6), pytest.approx(1 - b, abs=1e-6)), name
+        assert resolved == (name not in ("d_h", "d_k")), name
+
+
+def test_foot_oscillation_with_servo_held_knee_never_grows(client):
+    """Stability with the real knee: a released foot on a servo-held knee (rotor inertia and damping in the
+    loop) never swings wider than its release, for every leg."""
+    _, x, amplitude = _released_feet(client, knee_inertia=None)
+    assert np.all(np.abs(x[5:]).max(0) <= amplitude * 1.02)
+    assert np.all(np.abs(x[-50:]).max(0) < amplitude)
+
+
+# ---------------------------------------------------------------- (4)(5) servo holding, giving way, speed
+
+def test_hip_servo_holds_below_its_torque_limit_and_gives_way_above(client):
+    """Position servo: a constant load torque below the torque limit is held with static error load / gain
+    (within 1 %); a load of 1.25 x the limit drives the hip to its -pi/2 stop."""
+    group = make_group(client, [0, 12, 10, 14], SUBSTEP)
+    hold_in_air(group)
+    limit, gain = group.servo.limit[0, 0], group.servo.gain[0, 0]
+    load = np.array([0.5, 0.9, -0.9, 1.25]) * limit
+    # A world torque +load about y on the FL thigh: the hip axis is -y, so it drives the hip angle negative.
+
+    def push(g):
+        for i, b in enumerate(g.bodies):
+            g.c.applyExternalTorque(b, int(HIP[0]), [0.0, float(load[i]), 0.0], pybullet.WORLD_FRAME)
+
+    q = run(group, 750, lambda g: g.servo_angles[:, 0], before=push)
+    np.testing.assert_allclose(q[-1, :3], -load[:3] / gain, rtol=0.01)
+    np.testing.assert_allclose(q[-50:, :3].std(0), 0.0, atol=1e-5)
+    assert q[-1, 3] == pytest.approx(-np.pi / 2, abs=0.02)
+
+
+def test_knee_servo_holds_below_its_torque_limit_and_gives_way_above(client):
+    """Position servo: with the knee's torque limit lowered to 0.1 N m, foot loads whose knee torque r F is
+    0.5 and 0.9 x the limit are held with static error r F / gain (1 %), while 2 and 3 x the limit push
+    the knee far past limit / gain, until the foot sits on its retracted stop, which takes the excess.
+
+    (At the nominal 0.577 N m a foot load cannot saturate the knee: the foot reaches its stop first; see
+    test_foot_stop_carries_a_load_beyond_the_travel.) Legs without parallel spring: d_h and d_l.
+    """
+    group = make_group(client, [SYMMETRIC["d_h"], SYMMETRIC["d_l"]], SUBSTEP)
+    hold_in_air(group)
+    limit = 0.1
+    group.servo.limit[:, FOOT] = limit
+    gain = group.servo.gain[0, 1]
+    r = leg_values(group, "moment_arm_m")
+    loads = np.array([0.5, 0.9, 2.0, 3.0]) * limit / r
+    run(group, 500, before=foot_load(loads))
+    error = group.knee - knee_targets(group)
+    np.testing.assert_allclose(error[:, :2], r[:, :2] * loads[:, :2] / gain, rtol=0.01)
+    assert np.all(error[:, 2:] > 3 * limit / gain)
+    np.testing.assert_allclose(group.joint_pos[:, FOOT][:, 2:], leg_values(group, "travel_m")[:, 2:], atol=5e-4)
+
+
+@pytest.fixture(scope="module")
+def feet_on_stop():
+    """Symmetric designs welded in the air, gravity off, each foot loaded 1, 2, 3 and 5 N beyond what its series
+    spring can carry once the foot sits on its retracted stop (i.e. that much bears on the stop).
+
+    Returns (group, the expected knee angle [6, 4], records [1000, 2, 6, 4] of (slider - travel, knee)).
+    """
+    c = new_client()
+    group = make_group(c, [SYMMETRIC[n] for n in LEG_NAMES], SUBSTEP)
+    hold_in_air(group)
+    gain, r = group.servo.gain[:, FOOT], leg_values(group, "moment_arm_m")
+    k = leg_values(group, "series_stiffness_n_per_m")
+    travel, k_p = leg_values(group, "travel_m"), leg_values(group, "parallel_stiffness_nm_per_rad")
+    knee = (gain * knee_targets(group) + r * k * travel) / (gain + k_p + r**2 * k)
+    spring = k * (travel - r * knee)  # what the spring carries once the foot is on its stop
+    loads = spring + np.array([1.0, 2.0, 3.0, 5.0])
+    rec = run(group, 1000, lambda g: np.stack([g.joint_pos[:, FOOT] - travel, g.knee]), before=foot_load(loads))
+    yield group, knee, rec
+    c.disconnect()
+
+
+def test_foot_stop_carries_a_load_beyond_the_travel(feet_on_stop):
+    """Foot stop statics: a load that would compress the series spring past the travel puts the foot on its
+    retracted stop (median within 0.1 mm); the spring then carries only k (travel - s_c), and the knee
+    settles where gain (q - q_des) + k_parallel q = r k (travel - r q), i.e.
+    q = (gain q_des + r k travel) / (gain + k_p + r^2 k) (median within 2 %), for every leg.
+
+    Medians over the last second, because the stop lets go now and then (test_foot_stop_is_not_overrun) and
+    each release leaves the knee ringing (up to 0.6 % off at 2 ms steps; exact at 1 ms).
+    """
+    _, knee, rec = feet_on_stop
+    np.testing.assert_allclose(np.median(rec[500:, 0], axis=0), 0.0, atol=1e-4)
+    np.testing.assert_allclose(np.median(rec[500:, 1], axis=0), knee, rtol=0.02)
+
+
+@pytest.mark.xfail(strict=True, reason="known defect: Bullet's multibody joint limit lets go for a step when the "
+                   "foot sits a hair inside its stop; with 1-5 N on the stop the foot overshoots by 0.4 mm/N "
+                   "(a 1 ms step removes it). Open, see README Status.")
+def test_foot_stop_is_not_overrun(feet_on_stop):
+    """Foot stop as a hard limit: with 1 to 5 N bearing on the retracted stop, the foot never passes it by more
+    than 0.5 mm (it would by excess x dt^2 / m_foot = 2 mm at 5 N on 10 g if the limit let go for one step)."""
+    _, _, rec = feet_on_stop
+    overrun = rec[200:, 0].max(0)
+    assert np.all(overrun < 5e-4), np.round(overrun * 1e3, 3)
+
+
+def test_hip_no_load_speed_is_torque_limit_over_damping(client):
+    """Servo speed: a hip with a large target error swings at the steady speed where damping balances the
+    saturated torque: within 10 % of limit / damping, and within 1 % of (limit - friction) / damping."""
+    group = make_group(client, [0, 12, 10, 14, 7], SUBSTEP)
+    hold_in_air(group)
+    for b in group.bodies:
+        client.resetJointState(b, int(HIP[0]), -1.5, 0.0)
+    q_des = group.q_des.copy()
+    q_des[:, 0] = np.pi / 2
+    group.set_targets(q_des)
+    rec = run(group, 130, lambda g: np.stack([g.servo_angles[:, 0], g.servo_speeds[:, 0]]))
+    s = group.servo
+    # Steady once the 15 ms rotor time constant has passed, and while the error still saturates the drive.
+    saturated = (np.pi / 2 - rec[:, 0]) > 1.2 * s.limit[0, 0] / s.gain[0, 0]
+    steady = rec[50:, 1][saturated[50:]]
+    assert steady.size > 100
+    assert steady.mean() == pytest.approx(s.limit[0, 0] / s.damping[0, 0], rel=0.10)
+    assert steady.mean() == pytest.approx((s.limit[0, 0] - s.friction[0, 0]) / s.damping[0, 0], rel=0.01)
+    assert steady.std() < 0.01 * steady.mean()
+
+
+# ---------------------------------------------------------------- (6) standing
+
+def test_every_design_stands_still_under_gravity(client):
+    """Gravity settles a standing robot of every design: after 1 s, the body height spreads under 1 mm and the
+    body drifts under 1 mm horizontally over 2 s, only the four feet touch the floor, and no joint (hip,
+    knee, foot slider) leaves its range at any time."""
+    group = make_group(client, range(len(DESIGNS)))
+
+    def state(g):
+        return np.concatenate([g.base_pos, g.servo_angles, g.joint_pos[:, FOOT]], 1)
+
+    rec = run(group, 300, state)
+    pos, q, slider = rec[100:, :, :3], rec[:, :, 3:11], rec[:, :, 11:]
+    assert np.all(np.ptp(pos[:, :, 2], axis=0) < 1e-3)
+    assert np.all(np.linalg.norm(pos[-1, :, :2] - pos[0, :, :2], axis=1) < 1e-3)
+    limits = design_values(group, "joint_limits_rad")  # [n, 8, 2]
+    assert np.all(q >= limits[..., 0] - 1e-6) and np.all(q <= limits[..., 1] + 1e-6)
+    assert np.all(slider >= -5e-4) and np.all(slider <= leg_values(group, "travel_m") + 5e-4)
+    assert np.all(group.body_contacts() == 0)
+    for i, b in enumerate(group.bodies):
+        feet = {p[3] for p in client.getContactPoints(bodyA=b, bodyB=group.floors[i])}
+        assert feet == set(FOOT.tolist()), DESIGNS[i].name
+
+
+# ---------------------------------------------------------------- (7) friction
+
+def test_push_below_friction_holds_above_slides(client):
+    """Coulomb friction: on a floor of mu = 0.2 (x the foot's 1.0), a horizontal push of 0.5 mu W through the
+    body centre (set_wrench, zero moment) leaves every design standing: the body leans elastically on its legs
+    (< 8 mm, the most for the tallest, d_COT), then stops (< 1 mm in the last 0.5 s); no foot slips 1 mm; the
+    tilt stays < 3 deg. A push of 1.5 mu W slides every design by 0.5 (F/m - mu g) t^2 within 10 % / 20 %
+    (rocking tall robots stick-slip a little, which lowers the mean friction).
+
+    The push acts at the body centre, 10-20 mm above the robot's centre of mass (legs hang below); mu = 0.2
+    keeps the tipping threshold (about hip_x / height >= 0.5 W) well above the sliding one, so sliding is
+    the only way the robot can give.
+    """
+    mu, push_s = 0.2, 1.0
+    n = len(DESIGNS)
+    group = make_group(client, list(range(n)) * 2)
+    for floor in group.floors:
+        client.changeDynamics(floor, -1, lateralFriction=mu)
+    run(group, 100)
+    mass = np.array([d.total_mass_kg for d in group.designs])
+    weight = mass * GRAVITY_M_PER_S2
+    force = np.zeros((2 * n, 3))
+    force[:, 0] = np.r_[np.full(n, 0.5), np.full(n, 1.5)] * mu * weight
+    group.set_wrench(force, np.zeros((2 * n, 3)))
+
+    def state(g):
+        feet = [[g.c.getLinkState(b, int(j))[0][0] for j in FOOT] for b in g.bodies]
+        tilt = np.arccos(np.clip(laws.quat_to_matrix(g.base_quat)[:, 2, 2], -1, 1))
+        return np.concatenate([g.base_pos[:, :1], feet, tilt[:, None]], 1)
+
+    start = state(group)
+    rec = run(group, int(push_s / SUBSTEP.physics_dt_s / 5), state) - start
+    body, feet, tilt = rec[:, :, 0], rec[:, :, 1:5], rec[:, :, 5]
+    hold, slide = slice(0, n), slice(n, 2 * n)
+    assert np.all(np.abs(body[:, hold]) < 8e-3)
+    assert np.all(np.abs(body[-1, hold] - body[len(body) // 2, hold]) < 1e-3)
+    assert np.all(np.abs(feet[:, hold]) < 1e-3)
+    assert np.all(np.abs(tilt[:, hold]) < np.radians(3))
+    expected = 0.5 * (force[slide, 0] / mass[slide] - mu * GRAVITY_M_PER_S2) * push_s**2
+    assert np.all(body[-1, slide] > 0.9 * expected) and np.all(body[-1, slide] < 1.2 * expected)
+
+
+# ---------------------------------------------------------------- (8) determinism
+
+def _trajectory(designs, steps: int = 100, seed: int = 0, focus: int = 0) -> np.ndarray:
+    """Random targets and a wrench on fresh robots; robot `focus`'s state after every step, [steps, k]."""
+    c = new_client()
+    group = make_group(c, designs)
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(steps):
+        q = group.nominal.copy()
+        q[focus] += 0.5 * rng.uniform(-1, 1, 8)
+        group.set_targets(q)
+        group.set_wrench(np.tile([0.5, 0.2, 0.0], (group.n, 1)), np.tile([0.0, 0.01, 0.0], (group.n, 1)))
+        group.step()
+        f = focus
+        out.append(np.concatenate([group.base_pos[f] - group.origins[f], group.base_quat[f], group.base_vel[f],
+                                   group.joint_pos[f], group.joint_vel[f], group.knee[f], group.knee_speed[f],
+                                   group.torque[f]]))
+    c.disconnect()
+    return np.array(out)
+
+
+def test_same_inputs_give_bit_identical_trajectories():
+    """Determinism: the same designs, targets and wrench in two fresh clients give bit-identical states."""
+    a, b = _trajectory([2, 10, 14]), _trajectory([2, 10, 14])
+    assert np.array_equal(a, b)
+
+
+def test_trajectory_does_not_depend_on_the_other_robots():
+    """Isolation: a robot alone and the same robot among others (its own floor patch) follow the same
+    trajectory to 1e-9 (not bitwise: the patch origins differ, so do the rounding errors)."""
+    alone = _trajectory([2], focus=0)
+    among = _trajectory([10, 2, 14], focus=1)
+    np.testing.assert_allclose(among, alone, rtol=0, atol=1e-9)
+
+
+# ---------------------------------------------------------------- (9) robustness
+
+def _random_targets(steps: int, seed: int = 0) -> tuple[np.ndarray, bool]:
+    """Every design under new uniform random targets (nominal +- 0.5 rad) each 10 ms step.
+
+    Returns (deepest foot penetration per design over the run [15] m, whether every state stayed finite).
+    """
+    c = new_client()
+    group = make_group(c, range(len(DESIGNS)))
+    rng = np.random.default_rng(seed)
+    depth, finite = np.zeros(group.n), True
+    for _ in range(steps):
+        group.set_targets(group.nominal + 0.5 * rng.uniform(-1, 1, group.nominal.shape))
+        group.step()
+        depth = np.maximum(depth, group.foot_penetration_m())
+        finite &= all(np.isfinite(a).all() for a in (group.base_pos, group.base_quat, group.base_vel,
+                                                     group.base_ang_vel, group.joint_pos, group.joint_vel,
+                                                     group.knee, group.knee_speed, group.torque))
+    c.disconnect()
+    return depth, finite
+
+
+def test_foot_penetration_counts_feet_only(client):
+    """foot_penetration_m measures feet: a robot lying upside down with its body 3 mm into the floor and its
+    feet in the air reports no foot penetration (body_contacts counts the body)."""
+    group = make_group(client, [0])
+    half_height = group.designs[0].body.size_m[2] / 2
+    client.resetBasePositionAndOrientation(group.bodies[0], (group.origins[0] + [0, 0, half_height - 0.003]).tolist(),
+                                           pybullet.getQuaternionFromEuler([np.pi, 0, 0]))
+    client.performCollisionDetection()
+    assert group.body_contacts()[0] > 0
+    assert group.foot_penetration_m()[0] == 0.0
+
+
+PENETRATION_AT_2MS_M = 5e-3
+"""What a 2 ms step allows: a foot arriving at 1-2.8 m/s (per-step random targets ring the undamped series
+springs) sinks speed x dt before Bullet makes the contact. Measured 2.0-4.5 mm; walking-like motion 0.4-1 mm."""
+
+
+def test_random_targets_two_seconds_no_nan_no_deep_penetration():
+    """Robustness: 2 s of random targets at 100 Hz on every design keep every state finite and no foot deeper
+    than PENETRATION_AT_2MS_M (5 mm) in the floor."""
+    depth, finite = _random_targets(200)
+    assert finite
+    assert np.all(depth <= PENETRATION_AT_2MS_M), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the issue's 2 mm bound under 100 Hz random targets is not met at the "
+                   "mandated 2 ms step (measured up to 4.5 mm; a 1 ms step gives 1.6-2.0 mm at 1.8x cost)")
+def test_random_targets_ten_seconds_within_two_mm():
+    """Robustness target of the foundation issue: 10 s of random targets at 100 Hz on every design, no NaN and
+    no foot deeper than 2 mm in the floor."""
+    depth, finite = _random_targets(1000, seed=1)
+    assert finite
+    assert np.all(depth <= 2e-3), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
+
+
+@pytest.mark.slow
+def test_random_targets_ten_seconds_no_nan_no_deep_penetration():
+    """Robustness: 10 s of random targets at 100 Hz on every design keep every state finite and no foot deeper
+    than PENETRATION_AT_2MS_M in the floor."""
+    depth, finite = _random_targets(1000, seed=1)
+    assert finite
+    assert np.all(depth <= PENETRATION_AT_2MS_M), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
+
+
+# ---------------------------------------------------------------- (10) external wrench
+
+def _momenta(group) -> np.ndarray:
+    """[n, 12]: robot centre of mass, linear momentum, angular momentum about the COM, body centre (world)."""
+    c, out = group.c, []
+    for b in group.bodies:
+        parts = [(c.getDynamicsInfo(b, -1), *c.getBasePositionAndOrientation(b), *c.getBaseVelocity(b))]
+        for j in range(c.getNumJoints(b)):
+            ls = c.getLinkState(b, j, computeLinkVelocity=1)
+            parts.append((c.getDynamicsInfo(b, j), ls[0], ls[1], ls[6], ls[7]))
+        m = np.array([p[0][0] for p in parts])
+        x, v = np.array([p[1] for p in parts]), np.array([p[3] for p in parts])
+        com = (m[:, None] * x).sum(0) / m.sum()
+        ang = np.zeros(3)
+        for (dyn, xi, qi, vi, wi), mi in zip(parts, m):
+            rot = np.array(c.getMatrixFromQuaternion(qi)).reshape(3, 3)
+            rot = rot @ np.array(c.getMatrixFromQuaternion(dyn[4])).reshape(3, 3)
+            ang += np.cross(np.asarray(xi) - com, mi * np.asarray(vi)) + rot @ np.diag(dyn[2]) @ rot.T @ np.asarray(wi)
+        out.append(np.concatenate([com, (m[:, None] * v).sum(0), ang, x[0]]))
+    return np.array(out)
+
+
+def test_external_wrench_is_the_one_applied(client):
+    """Wrench: on free-floating robots (gravity off, 0.3 m above the floor, yawed so that world and body frames
+    differ) the linear momentum grows at F (COM acceleration F / total mass, 0.5 %), the angular momentum
+    about the COM at M + (p_body - p_com) x F (2 %): the force acts at the body centre, the moment is exact;
+    and a moment p x f of an upward force ahead of the body pitches the nose up."""
+    group = make_group(client, [2, 0, 10], SUBSTEP, reset=False)
+    yaw = np.array([0.7, 0.7, -1.0])
+    group.reset(np.arange(3), yaw=yaw, clearance_m=0.3)
+    client.setGravity(0, 0, 0)
+    p = np.array([0.1 * np.cos(yaw[1]), 0.1 * np.sin(yaw[1]), 0.0])  # 10 cm ahead along the heading
+    force = np.array([[0.3, -0.2, 0.5], [0.0, 0.0, 0.0], [0.3, -0.2, 0.5]])
+    moment = np.array([[0.0, 0.0, 0.0], np.cross(p, [0.0, 0.0, 0.2]), [0.01, 0.02, 0.005]])
+    group.set_wrench(force, moment)
+    steps = 100
+    rec = np.concatenate([_momenta(group)[None], run(group, steps, _momenta)])
+    duration = steps * DT
+    com, lin, ang, body = rec[..., 0:3], rec[..., 3:6], rec[..., 6:9], rec[..., 9:12]
+    np.testing.assert_allclose((lin[-1] - lin[0]) / duration, force, rtol=5e-3, atol=1e-4)
+    mass = np.array([d.total_mass_kg for d in group.designs])
+    np.testing.assert_allclose(2 * (com[-1] - com[0]) / duration**2, force / mass[:, None], rtol=5e-3, atol=2e-3)
+    arm_moment = np.cross(body - com, force[None])
+    expected = arm_moment[:-1].sum(0) * DT + moment * duration
+    np.testing.assert_allclose(ang[-1] - ang[0], expected, rtol=0.02, atol=2e-6)
+    nose = laws.quat_to_matrix(group.base_quat)[1] @ [1.0, 0.0, 0.0]
+    assert nose[2] > 0.05
+    w = group.base_ang_vel[1]
+    assert np.dot(w, moment[1]) / (np.linalg.norm(w) * np.linalg.norm(moment[1])) > 0.99

@@ -1,0 +1,211 @@
+"""The generated URDFs: reproducible text, joints and inertias that match the design data, and PyBullet's reading."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pybullet
+import pytest
+import yourdfpy
+
+from legrepurpose.design import DESIGNS, HIP_LIMITS_RAD, JOINT_NAMES, LEG_SLOTS, Design
+from legrepurpose.urdf import design_to_urdf, urdf_filename
+
+URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
+PB_JOINT_NAMES = [f"{slot}_{j}" for slot in LEG_SLOTS for j in ("hip", "foot")]
+"""PyBullet joint order: per leg a hip (revolute) then the foot slider (prismatic); the knee lives in numpy."""
+INDICES = range(len(DESIGNS))
+
+
+@pytest.fixture(scope="module")
+def parsed(tmp_path_factory) -> dict[int, tuple[Path, yourdfpy.URDF]]:
+    """Each design's freshly generated URDF, written to a temporary file and parsed by yourdfpy."""
+    out = tmp_path_factory.mktemp("urdf")
+    result = {}
+    for i, d in enumerate(DESIGNS):
+        path = out / urdf_filename(d)
+        path.write_text(design_to_urdf(d))
+        result[i] = path, yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False,
+                                             load_collision_meshes=False, build_collision_scene_graph=False)
+    return result
+
+
+# ---------------------------------------------------------------- reproducible text
+
+def test_checked_in_urdfs_are_byte_identical_to_regenerated_ones():
+    """urdf/ holds exactly one file per design, each byte-identical to what design_to_urdf produces now."""
+    assert URDF_DIR.is_dir(), "urdf/ is missing: regenerate with legrepurpose.urdf.write_urdfs('urdf')"
+    expected = {urdf_filename(d): design_to_urdf(d) for d in DESIGNS}
+    assert sorted(p.name for p in URDF_DIR.glob("*.urdf")) == sorted(expected)
+    stale = [name for name, text in expected.items() if (URDF_DIR / name).read_bytes() != text.encode()]
+    assert not stale, f"stale URDFs (regenerate with write_urdfs('urdf')): {stale}"
+
+
+def test_urdf_text_is_deterministic_within_and_across_processes():
+    """Two calls, and a fresh interpreter with another hash seed, give the same text for every design."""
+    here = [hashlib.sha256(design_to_urdf(d).encode()).hexdigest() for d in DESIGNS]
+    assert here == [hashlib.sha256(design_to_urdf(d).encode()).hexdigest() for d in DESIGNS]
+    code = ("import hashlib; from legrepurpose.design import DESIGNS; from legrepurpose.urdf import design_to_urdf; "
+            "print(' '.join(hashlib.sha256(design_to_urdf(d).encode()).hexdigest() for d in DESIGNS))")
+    env = {**os.environ, "PYTHONHASHSEED": "12345"}
+    other = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert other.stdout.split() == here
+
+
+def test_designs_get_distinct_urdfs():
+    """No two designs share a URDF (the text depends on the legs)."""
+    assert len({design_to_urdf(d) for d in DESIGNS}) == len(DESIGNS)
+
+
+def test_dropping_visuals_changes_nothing_else():
+    """visuals=False removes every <visual> and leaves links, inertials, collisions and joints unchanged."""
+    for d in DESIGNS:
+        full, bare = ET.fromstring(design_to_urdf(d)), ET.fromstring(design_to_urdf(d, visuals=False))
+        assert not bare.findall(".//visual")
+        for link in full.iter("link"):
+            for vis in link.findall("visual"):
+                link.remove(vis)
+        assert _bare_xml(full) == _bare_xml(bare)
+
+
+def _bare_xml(root: ET.Element) -> bytes:
+    """XML bytes without the indentation whitespace."""
+    for el in root.iter():
+        el.text = el.text.strip() if el.text else None
+        el.tail = None
+    return ET.tostring(root)
+
+
+# ---------------------------------------------------------------- joints and links vs the design
+
+def _leg_joint_expectations(design: Design):
+    """(name, type, axis, lower, upper) of the 8 URDF joints, from the design data."""
+    out = []
+    for slot in LEG_SLOTS:
+        leg = design.leg_at(slot)
+        out.append((f"{slot}_hip", "revolute", (0, -1, 0), *HIP_LIMITS_RAD))
+        out.append((f"{slot}_foot", "prismatic", (0, 0, 1), 0.0, leg.travel_m))
+    return out
+
+
+@pytest.mark.parametrize("index", INDICES)
+def test_joints_match_the_design(parsed, index):
+    """Hips revolute about -y within +-pi/2 at (+-hip_x, +-hip_y); foot sliders prismatic along +z within
+    [0, travel], mounted at full leg length below the hip."""
+    design = DESIGNS[index]
+    robot = parsed[index][1].robot
+    joints = {j.name: j for j in robot.joints}
+    assert [j.name for j in robot.joints] == PB_JOINT_NAMES
+    for name, jtype, axis, lower, upper in _leg_joint_expectations(design):
+        j = joints[name]
+        assert j.type == jtype
+        np.testing.assert_allclose(j.axis, axis, atol=1e-12)
+        assert j.limit.lower == pytest.approx(lower, abs=1e-8)
+        assert j.limit.upper == pytest.approx(upper, abs=1e-8)
+    b = design.body
+    for slot in LEG_SLOTS:
+        hip, foot = joints[f"{slot}_hip"], joints[f"{slot}_foot"]
+        sx, sy = (1 if slot[0] == "F" else -1), (1 if slot[1] == "L" else -1)
+        assert (hip.parent, hip.child, foot.parent, foot.child) == ("body", f"{slot}_thigh", f"{slot}_thigh",
+                                                                    f"{slot}_foot")
+        np.testing.assert_allclose(hip.origin[:3, 3], [sx * b.hip_x_m, sy * b.hip_y_m, b.hip_z_m], atol=1e-9)
+        np.testing.assert_allclose(foot.origin[:3, 3], [0, 0, -design.leg_at(slot).total_length_m], atol=1e-9)
+        np.testing.assert_allclose(hip.origin[:3, :3], np.eye(3), atol=1e-12)
+
+
+@pytest.mark.parametrize("index", INDICES)
+def test_every_link_has_a_physical_inertia(parsed, index):
+    """Every link has an inertial with positive mass and a symmetric positive-definite inertia whose principal
+    moments satisfy the triangle inequality (I1 + I2 >= I3), and the link masses add up to the design's."""
+    robot = parsed[index][1].robot
+    assert len(robot.links) == 9
+    for link in robot.links:
+        assert link.inertial is not None, link.name
+        assert link.inertial.mass > 0, link.name
+        inertia = np.asarray(link.inertial.inertia)
+        np.testing.assert_allclose(inertia, inertia.T, atol=1e-15)
+        moments = np.sort(np.linalg.eigvalsh(inertia))
+        assert moments[0] > 0, link.name
+        assert moments[0] + moments[1] >= moments[2] * (1 - 1e-9), link.name
+    assert sum(link.inertial.mass for link in robot.links) == pytest.approx(DESIGNS[index].total_mass_kg, abs=1e-9)
+
+
+@pytest.mark.parametrize("index", INDICES)
+def test_link_masses_follow_the_design(parsed, index):
+    """Body = base mass; each thigh = knee servo + leg mass outside the foot; each foot = the foot carriage."""
+    design = DESIGNS[index]
+    masses = {link.name: link.inertial.mass for link in parsed[index][1].robot.links}
+    assert masses["body"] == pytest.approx(design.body.base_mass_kg, abs=1e-9)
+    for slot in LEG_SLOTS:
+        leg = design.leg_at(slot)
+        assert masses[f"{slot}_thigh"] == pytest.approx(design.body.knee_servo_mass_kg + leg.thigh_mass_kg, abs=1e-9)
+        assert masses[f"{slot}_foot"] == pytest.approx(leg.foot_mass_kg, abs=1e-9)
+
+
+@pytest.mark.parametrize("index", INDICES)
+def test_only_body_and_feet_collide_and_feet_have_friction(parsed, index):
+    """The body has its box and each foot its sphere as the only collision shapes; each foot declares the
+    body's foot friction as <contact><lateral_friction>."""
+    design = DESIGNS[index]
+    path, urdf = parsed[index]
+    colliding = {link.name: link.collisions for link in urdf.robot.links if link.collisions}
+    assert sorted(colliding) == sorted(["body"] + [f"{s}_foot" for s in LEG_SLOTS])
+    np.testing.assert_allclose(colliding["body"][0].geometry.box.size, design.body.size_m)
+    for slot in LEG_SLOTS:
+        (col,) = colliding[f"{slot}_foot"]
+        assert col.geometry.sphere.radius == pytest.approx(design.body.foot_radius_m)
+    # yourdfpy does not keep <contact>; read it from the XML.
+    root = ET.parse(path).getroot()
+    friction = {link.get("name"): link.find("contact/lateral_friction") for link in root.iter("link")}
+    for name, el in friction.items():
+        if name.endswith("_foot"):
+            assert float(el.get("value")) == design.body.foot_friction
+        else:
+            assert el is None, name
+
+
+# ---------------------------------------------------------------- PyBullet's reading
+
+@pytest.mark.parametrize("index", INDICES)
+def test_pybullet_reads_masses_inertias_joints_and_friction(client, parsed, index):
+    """Loaded with URDF_USE_INERTIA_FROM_FILE, PyBullet's link masses sum to the design mass (1e-6 kg), its
+    principal inertias are the file's, and joint names, types, axes and limits and foot friction are the design's."""
+    design = DESIGNS[index]
+    path, urdf = parsed[index]
+    body = client.loadURDF(str(path), flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+    links = {link.name: link for link in urdf.robot.links}
+    assert client.getNumJoints(body) == 8
+    total = client.getDynamicsInfo(body, -1)[0]
+    np.testing.assert_allclose(sorted(client.getDynamicsInfo(body, -1)[2]),
+                               np.sort(np.linalg.eigvalsh(links["body"].inertial.inertia)), rtol=1e-6)
+    expected = {name: rest for name, *rest in _leg_joint_expectations(design)}
+    for j in range(8):
+        info = client.getJointInfo(body, j)
+        name, link_name = info[1].decode(), info[12].decode()
+        jtype, axis, lower, upper = expected[name]
+        assert name == PB_JOINT_NAMES[j]
+        assert info[2] == {"revolute": pybullet.JOINT_REVOLUTE, "prismatic": pybullet.JOINT_PRISMATIC}[jtype]
+        np.testing.assert_allclose(info[13], axis, atol=1e-12)
+        assert (info[8], info[9]) == (pytest.approx(lower, abs=1e-8), pytest.approx(upper, abs=1e-8))
+        dyn = client.getDynamicsInfo(body, j)
+        total += dyn[0]
+        np.testing.assert_allclose(sorted(dyn[2]), np.sort(np.linalg.eigvalsh(links[link_name].inertial.inertia)),
+                                   rtol=1e-6)
+        if name.endswith("_foot"):
+            assert dyn[1] == pytest.approx(design.body.foot_friction)
+    assert total == pytest.approx(design.total_mass_kg, abs=1e-6)
+
+
+def test_protocol_joint_names_pair_with_pybullet_joints():
+    """Protocol joint k (hip/knee) is driven through PyBullet joint k (hip/foot slider) of the same leg."""
+    for proto, pb_name in zip(JOINT_NAMES, PB_JOINT_NAMES):
+        assert proto.split("_")[0] == pb_name.split("_")[0]
+        assert (proto.endswith("hip")) == (pb_name.endswith("hip"))
+    assert math.isclose(HIP_LIMITS_RAD[1], math.pi / 2) and math.isclose(HIP_LIMITS_RAD[0], -math.pi / 2)
