@@ -71,3 +71,120 @@ def bench_sim(robot_counts=(1, 16, 64), steps: int = 200, seed: int = 0) -> dict
         full = 0.5 * (full + full2)
         out[f"robots_{n}"] = {"full_steps_per_s": full, "floor_steps_per_s": floor, "ratio": full / floor}
     return out
+
+
+# ----- the TorchRL env and the training loop ------------------------------------------------------
+def time_env_rollout(env, steps: int) -> float:
+    """Robot control steps per second of `env.rollout` with uniform random actions (auto-resets, no early stop)."""
+    n = env.batch_size.numel()
+    env.rollout(10, break_when_any_done=False)  # warm-up
+    t0 = time.perf_counter()
+    env.rollout(steps, break_when_any_done=False)
+    return n * steps / (time.perf_counter() - t0)
+
+
+def time_collector(collector, batches: int) -> float:
+    """Frames (robot control steps) per second a collector delivers, over `batches` batches after a first one."""
+    iterator = iter(collector)
+    next(iterator)  # warm-up: workers started, robots in contact
+    frames, t0 = 0, time.perf_counter()
+    for _ in range(batches):
+        frames += next(iterator).numel()
+    return frames / (time.perf_counter() - t0)
+
+
+def _disconnect(groups: list[RobotGroup]) -> None:
+    for g in groups:
+        g.c.disconnect()
+
+
+def bench_env(n_robots: int = 64, steps: int = 200, workers: int = 2, rounds: int = 2) -> dict:
+    """Env throughput next to the bare physics floor and the bare model, one process, then `workers` processes.
+
+    One process: `make_env(n_robots)` through `env.rollout`, the same robots as
+    RobotGroups stepped by the full model (no env) and by the physics floor,
+    interleaved for `rounds` rounds, best of each kept (least disturbed by
+    other load). Several: `ParallelEnv(workers, make_env(n_robots / workers))`
+    (lockstep through pipes) and a `MultiSyncCollector` of as many workers
+    with a random policy (each worker free-running within a batch, as in
+    training), once each.
+    """
+    import functools
+
+    from torchrl.collectors import MultiSyncCollector
+    from torchrl.envs import ParallelEnv
+
+    from .env import make_env
+
+    groups = make_groups(n_robots)
+    rng = np.random.default_rng(0)
+    time_full_model(groups, 20, rng)  # warm-up: let the robots settle into contact
+    env = make_env(n_robots)
+    best = {"floor": 0.0, "full": 0.0, "env": 0.0}
+    for _ in range(rounds):
+        best["floor"] = max(best["floor"], time_physics_floor(groups, steps))
+        best["full"] = max(best["full"], time_full_model(groups, steps, rng))
+        best["env"] = max(best["env"], time_env_rollout(env, steps))
+    _disconnect(groups)
+    _disconnect(env.groups)
+    floor, full, serial = best["floor"], best["full"], best["env"]
+    per_worker = n_robots // workers
+    penv = ParallelEnv(workers, functools.partial(make_env, per_worker), mp_start_method="spawn")
+    try:
+        parallel = time_env_rollout(penv, steps)
+    finally:
+        penv.close()
+    collector = MultiSyncCollector([functools.partial(make_env, per_worker)] * workers, None,
+                                   frames_per_batch=n_robots * 50, total_frames=-1, cat_results=0)
+    try:
+        collected = time_collector(collector, max(steps // 50, 2))
+    finally:
+        collector.shutdown()
+    return {
+        "robots": n_robots, "workers": workers, "rounds": rounds,
+        "floor_steps_per_s": floor, "full_model_steps_per_s": full, "env_steps_per_s": serial,
+        "env_over_floor": serial / floor, "env_over_full_model": serial / full,
+        "parallel_env_steps_per_s": parallel, "parallel_over_serial": parallel / serial,
+        "parallel_over_floor": parallel / floor,
+        "collector_steps_per_s": collected, "collector_over_serial": collected / serial,
+        "collector_over_floor": collected / floor,
+    }
+
+
+def bench_train(updates: int = 6, **overrides) -> dict:
+    """Training samples per second, end to end (`Trainer` updates) next to collection alone, in one run.
+
+    The laptop preset shortened to `updates` updates (no checkpoint inside),
+    in a temporary run folder. End to end is measured from the log's wall
+    times after the first update (start-up excluded); collection alone is the
+    same collector with the same actor, iterated without updates.
+    """
+    import csv
+    import tempfile
+    from dataclasses import replace
+
+    from .curriculum import ForceCurriculum
+    from .train import Trainer, laptop, make_collector
+
+    if updates < 2:
+        raise ValueError(f"bench_train: updates = {updates} must be >= 2 (the first one is start-up)")
+    cfg = replace(laptop(), total_updates=updates, checkpoint_every=10**6, **overrides)
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(cfg, tmp)
+        trainer.run(progress=False)
+        with open(f"{tmp}/log.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+    t = [float(r["time_s"]) for r in rows]
+    frames = [int(r["frames"]) for r in rows]
+    end_to_end = (frames[-1] - frames[0]) / (t[-1] - t[0])
+    collector = make_collector(cfg, ForceCurriculum(len(DESIGNS)), trainer.actor)
+    try:
+        collect = time_collector(collector, updates - 1)
+    finally:
+        collector.shutdown()
+    return {
+        "updates": updates, "frames_per_update": cfg.frames_per_update, "num_workers": cfg.num_workers,
+        "robots_per_worker": cfg.robots_per_worker, "train_samples_per_s": end_to_end,
+        "collect_samples_per_s": collect, "train_over_collect": end_to_end / collect,
+        "update_share_of_time": 1.0 - end_to_end / collect,
+    }

@@ -64,7 +64,8 @@ def run_physics_check(design_index, seconds: float = 2.0) -> bool:
          + np.array2string(stand["load_over_k_mm"], precision=3) + " mm"),
         ("standing foot penetration < 2 mm", stand["penetration_mm"] < 2.0, f"{stand['penetration_mm']:.3f} mm"),
         ("random targets: state finite", rand["finite"], str(rand["finite"])),
-        ("random targets: penetration < 2 mm", rand["max_penetration_mm"] < 2.0, f"{rand['max_penetration_mm']:.3f} mm"),
+        ("random targets: penetration < 2 mm", rand["max_penetration_mm"] < 2.0,
+         f"{rand['max_penetration_mm']:.3f} mm"),
     ]
     print(f"physics check of design {design.name} ({seconds:g} s each):")
     for name, ok, value in checks:

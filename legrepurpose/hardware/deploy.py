@@ -47,7 +47,7 @@ from legrepurpose.design import Design, DesignError, get_design
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.link import LinkConfig, LinkTimeout, RobotLink, RobotLinkError
 from legrepurpose.hardware.virtual_robot import is_virtual_robot_id
-from legrepurpose.observation import build_observation, design_vector, sensor_vector
+from legrepurpose.observation import OBS_SIZE, build_observation, design_vector, sensor_vector
 
 _log = logging.getLogger(__name__)
 
@@ -65,6 +65,8 @@ MAX_FORCE_N = 4.0
 """Largest |fx|, |fz| the policy was trained on (the force box's half-width)."""
 MAX_DURATION_S = 600.0
 """Longest trial accepted, s."""
+MAX_POLICY_LATENCY_S = 0.008
+"""A policy slower than this per call cannot keep the 100 Hz loop (with the link's own work) and is refused."""
 TORQUE_ON_TIMEOUT_S = 1.0
 """Telemetry must show torque on within this long after ENABLE 1 was acknowledged."""
 
@@ -130,6 +132,14 @@ def positive_power_w(current_a: np.ndarray, dq_rad_per_s: np.ndarray, kt_nm_per_
     return np.maximum(np.asarray(kt_nm_per_a) * np.asarray(current_a) * np.asarray(dq_rad_per_s), 0.0).sum(-1)
 
 
+def _as_float(value) -> float:
+    """`value` as a float; NaN (which fails every range check) if it is not a real number."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
 def check_trial_inputs(design_index: int, vx: float, wz: float, fx: float, fz: float, duration_s: float,
                        telemetry_hz: int = TELEMETRY_HZ) -> None:
     """ValueError naming the field and its allowed range unless every input is one the policy can take."""
@@ -140,9 +150,9 @@ def check_trial_inputs(design_index: int, vx: float, wz: float, fx: float, fz: f
     checks = (("vx", vx, -MAX_VX_M_PER_S, MAX_VX_M_PER_S, "m/s"), ("wz", wz, -MAX_WZ_RAD_PER_S, MAX_WZ_RAD_PER_S,
               "rad/s"), ("fx", fx, -MAX_FORCE_N, MAX_FORCE_N, "N"), ("fz", fz, -MAX_FORCE_N, MAX_FORCE_N, "N"))
     for name, value, lo, hi, unit in checks:
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        if not lo <= _as_float(value) <= hi:
             raise ValueError(f"{name} must be in [{lo:g}, {hi:g}] {unit}; got {value!r}")
-    if not (isinstance(duration_s, (int, float)) and 0 < duration_s <= MAX_DURATION_S):
+    if not 0 < _as_float(duration_s) <= MAX_DURATION_S:
         raise ValueError(f"duration must be in (0, {MAX_DURATION_S:g}] s; got {duration_s!r}")
     if not (isinstance(telemetry_hz, int) and CONTROL_PERIOD_S * telemetry_hz >= 1 and
             telemetry_hz <= p.MAX_STREAM_RATE_HZ):
@@ -179,12 +189,29 @@ def resolve_policy(policy) -> NamedPolicy:
         path = Path(policy)
         if not path.is_file():
             raise FileNotFoundError(f"policy checkpoint {path} not found (or pass 'zero')")
+        import torch
+
         from legrepurpose.policy import load_policy
 
+        # One small MLP every 10 ms: a single thread is fastest and leaves the other cores to the link's reader
+        # (on a 2-core laptop two torch threads took 34 ms a step against 0.4 ms for one).
+        torch.set_num_threads(1)
         return NamedPolicy(load_policy(path), str(path.resolve()))
     if callable(policy):
         return NamedPolicy(policy, getattr(policy, "__name__", type(policy).__name__))
     raise TypeError(f"policy must be 'zero', a checkpoint path or a callable; got {policy!r}")
+
+
+def policy_latency_s(policy: Callable[[np.ndarray], np.ndarray], calls: int = 5) -> float:
+    """Median time of one policy call on a neutral observation, s, after a warm-up call (lazy initialisation)."""
+    obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
+    policy(obs)
+    times = []
+    for _ in range(calls):
+        t = time.perf_counter()
+        policy(obs)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
 
 
 class Controller:
@@ -297,11 +324,13 @@ class _TrialLoop:
                  telemetry_hz: int, telemetry_timeout_s: float) -> None:
         self.link, self.log, self.ctl = link, log, controller
         self.duration_us = int(round(duration_s * 1e6))
-        # A policy step per CONTROL_PERIOD_S of robot time; half a telemetry period of slack absorbs jitter.
-        self.step_us = 1e6 * (CONTROL_PERIOD_S - 0.5 / telemetry_hz)
+        # Policy steps on a CONTROL_PERIOD_S grid of robot time, on the first sample within half a telemetry
+        # period of each grid point: exactly 100 Hz on average at any telemetry rate, never two steps per point.
+        self.period_us = int(round(1e6 * CONTROL_PERIOD_S))
+        self.slack_us = int(round(0.5e6 / telemetry_hz))
+        self.next_step_us = 0
         self.timeout_s = telemetry_timeout_s
         self.start_us: int | None = None
-        self.last_step_us: int | None = None
         self.elapsed_us = 0
         self.status_seen = 0
         self.t0 = time.monotonic()
@@ -331,14 +360,14 @@ class _TrialLoop:
             self.elapsed_us = _elapsed_us(tel.t_us, self.start_us)
             if self.elapsed_us >= self.duration_us:
                 return
-            if self.last_step_us is None or _elapsed_us(tel.t_us, self.last_step_us) >= self.step_us:
+            if self.elapsed_us + self.slack_us >= self.next_step_us:
                 self._act(tel)
+                self.next_step_us = ((self.elapsed_us + self.slack_us) // self.period_us + 1) * self.period_us
 
     def _act(self, tel: p.Telemetry) -> None:
         targets = self.ctl.step(tel)
         self.link.send_targets(targets)
         self.log.command(time.monotonic() - self.t0, targets)
-        self.last_step_us = tel.t_us
 
     @staticmethod
     def _check_robot(tel: p.Telemetry) -> None:
@@ -361,21 +390,29 @@ def _now_iso() -> str:
 
 def run_trial(port_url: str, design_index: int, policy, vx: float, wz: float, fx: float, fz: float,
               duration_s: float, out_dir: str | Path, condition=None, *, telemetry_hz: int = TELEMETRY_HZ,
-              telemetry_timeout_s: float = 0.2, virtual: bool | None = None) -> TrialResult:
+              telemetry_timeout_s: float = 0.2, virtual: bool | None = None, overwrite: bool = False) -> TrialResult:
     """Run and log one trial (see the module docstring); TrialAborted if it did not run to its end.
 
     policy: 'zero', a checkpoint path or a callable obs [n, 46] float32 -> actions [n, 8].
     vx (m/s), wz (rad/s): the velocity command; fx, fz (N): the load at the body centre, heading frame,
     as the policy is told it. condition: anything JSON-able, stored in meta.json. virtual: None reads
-    it from the INFO robot id. KeyboardInterrupt propagates after the stop commands were sent.
+    it from the INFO robot id. A folder that already holds a trial is refused unless overwrite=True.
+    KeyboardInterrupt propagates after the stop commands were sent.
     """
     check_trial_inputs(design_index, vx, wz, fx, fz, duration_s, telemetry_hz)
+    if (Path(out_dir) / "meta.json").exists() and not overwrite:
+        raise ValueError(f"{out_dir} already holds a trial (meta.json); choose another folder or overwrite=True")
     design = get_design(design_index)
     policy = resolve_policy(policy)
+    latency_s = policy_latency_s(policy)
+    if latency_s > MAX_POLICY_LATENCY_S:
+        raise ValueError(f"policy takes {1e3 * latency_s:.1f} ms a step; the 100 Hz loop needs at most "
+                         f"{1e3 * MAX_POLICY_LATENCY_S:.0f} ms (robot not touched)")
     controller = Controller(design, policy, vx, wz, fx, fz)
     log = TrialLog(out_dir)
     meta = {"design": _design_meta(design_index, design), "condition": condition, "port": port_url,
-            "policy": policy.label, "velocity_command": [vx, wz], "force_application": [0.0, 0.0, fx, fz],
+            "policy": policy.label, "policy_latency_ms": 1e3 * latency_s, "velocity_command": [vx, wz],
+            "force_application": [0.0, 0.0, fx, fz],
             "duration_s": duration_s, "telemetry_hz": telemetry_hz, "start_time": _now_iso(), "completed": False,
             "virtual": virtual, "firmware_version": None, "robot_id": None, "torque_constants_nm_per_a": None}
     log.meta(meta)

@@ -19,14 +19,17 @@ Measurements come from the operator (`ask`), from an answers file (scripted
 runs: `load_answers`) or, for a virtual robot run in this process, from its
 true displacement and torque-on time (`virtual_robot=`: the honest stand-in
 for the tape and the stopwatch); the row's `measured_by` says which, and its
-`virtual` flag marks any run on a virtual robot.
+`virtual` flag marks any run on a virtual robot. `experiment.json` lists each
+session's settings (policy, port, trial length, how measurements were made).
 """
 
 from __future__ import annotations
 
 import csv
+import datetime
 import json
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,7 +55,8 @@ TIME_RANGE_S = (0.0, 60.0)
 """Allowed stopwatch time, s (exclusive of 0)."""
 TRIALS_COLUMNS = ("design", "condition", "direction", "vx_cmd_m_per_s", "fx_n", "fz_n", "trial", "distance_m",
                   "time_s", "speed_m_per_s", "power_w", "cot", "log_dir", "virtual", "measured_by")
-"""Columns of trials.csv (power_w: mean positive mechanical power; cot = power / (m g speed))."""
+"""Columns of trials.csv (power_w: mean positive mechanical power over the torque-on telemetry, W;
+cot = power / (m g speed) with m the robot's mass, payload excluded, as in the simulation's COT)."""
 
 
 @dataclass(frozen=True)
@@ -209,6 +213,19 @@ def _fmt(x: float) -> str:
     return "" if not math.isfinite(x) else f"{x:.6g}"
 
 
+def _record_session(path: Path, session: dict, print_fn) -> None:
+    """Append this run's settings to experiment.json; warn when a resumed series changes policy or trial length."""
+    sessions = json.loads(path.read_text())["sessions"] if path.exists() else []
+    for key in ("design", "policy", "duration_s"):
+        earlier = {str(s[key]) for s in sessions}
+        if earlier and earlier != {str(session[key])}:
+            print_fn(f"warning: {key} = {session[key]!r} differs from earlier sessions of this series "
+                     f"({sorted(earlier)})")
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"sessions": [*sessions, session]}, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
 def _fresh_dir(base: Path) -> Path:
     """`base`, or base_retryN when an aborted attempt already used it."""
     if not base.exists():
@@ -253,6 +270,12 @@ def run_experiment(port_url: str, design: int, policy, out_dir: str | Path, answ
     out.mkdir(parents=True, exist_ok=True)
     trials_csv = out / "trials.csv"
     done = {(int(r["design"]), r["condition"], int(r["trial"])) for r in read_trials(trials_csv)}
+    _record_session(out / "experiment.json", {
+        "design": design, "policy": policy_fn.label, "port": port_url, "trials_per_condition": trials,
+        "duration_s": duration_s, "virtual_robot_in_process": virtual_robot is not None,
+        "measured_by": "answers file" if answers is not None else "virtual robot" if virtual_robot else "operator",
+        "start_time": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }, print_fn)
     schedule = [(c, k) for c in (conditions or paper_conditions()) for k in range(1, trials + 1)]
     scripted = answers is not None or virtual_robot is not None
     written = skipped = 0
@@ -277,7 +300,7 @@ def run_experiment(port_url: str, design: int, policy, out_dir: str | Path, answ
             print_fn("  warning: this robot is a virtual robot in another process; its load is its own "
                      "--fx/--fz, not the condition's")
             warned = True
-        distance, time_s, measured_by = _measure(answer, virtual_robot, ask, print_fn)
+        distance, time_s, measured_by = _measure(answer, virtual_robot, cond.direction, ask, print_fn)
         row = _trial_row(design, cond, k, distance, time_s, result, out, virtual_robot is not None, measured_by)
         _append_row(trials_csv, row)
         written += 1
@@ -320,13 +343,17 @@ def _run_one(port_url, design, policy_fn, cond: Condition, k: int, duration_s: f
                 return None
 
 
-def _measure(answer, virtual_robot, ask, print_fn) -> tuple[float, float, str]:
+def _measure(answer, virtual_robot, direction: int, ask, print_fn) -> tuple[float, float, str]:
     """(distance_m, time_s, measured_by) of the trial just run."""
     if answer is not None:
         return answer[0], answer[1], "answers file"
     if virtual_robot is not None:
         run = virtual_robot.last_run()
-        return run.distance_m, run.time_s, "virtual robot displacement"
+        progress = run.progress_m(direction)
+        if progress < run.distance_m - 0.005:
+            print_fn(f"  the virtual robot moved {run.distance_m:.3f} m but gained only {progress:.3f} m "
+                     "along the commanded direction; recording the latter")
+        return progress, run.time_s, "virtual robot displacement"
     distance = ask_until_valid(ask, "  tape-measured distance (m): ", parse_distance, print_fn)
     time_s = ask_until_valid(ask, "  elapsed time (s): ", parse_time, print_fn)
     return distance, time_s, "operator"

@@ -160,6 +160,16 @@ class TorqueRun:
             return math.nan
         return math.hypot(self.end_xy_m[0] - self.start_xy_m[0], self.end_xy_m[1] - self.start_xy_m[1])
 
+    def progress_m(self, direction: int) -> float:
+        """Ground gained along the commanded direction (+1: +x, the heading it is placed with), m, >= 0.
+
+        What a tape laid from the start mark along the walking line reads; a robot pushed back by its
+        load gains nothing (NaN while the run lasts).
+        """
+        if self.end_xy_m is None:
+            return math.nan
+        return max(0.0, (self.end_xy_m[0] - self.start_xy_m[0]) * (1.0 if direction > 0 else -1.0))
+
 
 @dataclass
 class VirtualRobotStats:

@@ -1,0 +1,217 @@
+"""Hardware subcommands of `legrepurpose`: virtual-robot, log, experiment (wired in by legrepurpose.cli).
+
+    legrepurpose virtual-robot --design 2 --pty                  # prints the pty to give --port
+    legrepurpose log --port /dev/ttyACM0 --design 2 --policy ckpt.pt --vx 0.2 --fx -1 --out results/hardware/t1
+    legrepurpose experiment --port /dev/ttyACM0 --design 2 --policy ckpt.pt --out results/hardware/design2
+    legrepurpose experiment --virtual --design 2 --policy zero --out results/hardware/virtual2 --trials 1
+
+To run the virtual robot and the host as two processes on one machine, either
+give the host the pty path that `virtual-robot --pty` prints, or make a pty
+pair (`socat -d -d pty,raw,echo=0 pty,raw,echo=0`) and pass one end to
+`virtual-robot --port` and the other to the host. Imports stay inside the
+handlers: PyBullet loads only for the virtual robot, torch only for a
+checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+
+def _design(text: str) -> int:
+    from legrepurpose.design import DesignError, get_design
+
+    try:
+        if not text.strip().lstrip("-").isdigit():
+            raise DesignError(f"design must be an integer index; got {text!r}")
+        get_design(int(text))
+    except DesignError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return int(text)
+
+
+def _float(name: str):
+    """An argparse type: a finite float, with an error naming the option (ranges are checked by the library)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number; got {text!r}")
+        return value
+
+    return parse
+
+
+def _count(name: str, lo: int, hi: int):
+    """An argparse type: an integer in [lo, hi]."""
+
+    def parse(text: str) -> int:
+        if not text.strip().isdigit() or not lo <= int(text) <= hi:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer in [{lo}, {hi}]; got {text!r}")
+        return int(text)
+
+    return parse
+
+
+def _add_task_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--design", type=_design, required=True, help="design index 0-14")
+    p.add_argument("--policy", required=True, help="checkpoint file, or 'zero' (nominal pose, no torch)")
+    p.add_argument("--duration", type=_float("--duration"), default=5.0, help="trial length, s (robot clock), > 0")
+
+
+# --- handlers ---
+
+
+def cmd_virtual_robot(args) -> int:
+    from legrepurpose.hardware.deploy import MAX_FORCE_N
+    from legrepurpose.hardware.virtual_robot import Faults, VirtualRobot, VirtualRobotConfig
+
+    for name, value in (("fx", args.fx), ("fz", args.fz)):
+        if abs(value) > MAX_FORCE_N:
+            raise ValueError(f"{name} must be in [{-MAX_FORCE_N:g}, {MAX_FORCE_N:g}] N; got {value!r}")
+    if args.seconds is not None and args.seconds <= 0:
+        raise ValueError(f"seconds must be > 0; got {args.seconds!r}")
+    faults = Faults(args.corrupt, args.drop, args.disconnect_after)
+    config = VirtualRobotConfig(design_index=args.design, fx_n=args.fx, fz_n=args.fz, realtime=not args.lockstep,
+                                faults=faults, seed=args.seed)
+    robot = VirtualRobot(config, port_url=args.port)
+    robot.start()
+    print(f"virtual robot (simulation), design {args.design}, load fx={args.fx:g} N fz={args.fz:g} N, "
+          f"{'lockstep' if args.lockstep else 'real time'}: port {robot.path}", flush=True)
+    start = time.monotonic()
+    try:
+        while robot.running and (args.seconds is None or time.monotonic() - start < args.seconds):
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        robot.stop()
+    s = robot.stats
+    print(f"stopped: {s.physics_steps} physics steps, {s.telemetry_sent} telemetry frames sent "
+          f"({s.telemetry_dropped} dropped, {s.frames_corrupted} corrupted), {s.targets_received} TARGETS received "
+          f"({s.targets_clipped} clipped, {s.targets_refused} refused), watchdog trips {len(s.watchdog_trips)}"
+          f"{', disconnected (fault injection)' if s.disconnected else ''}")
+    if robot.error is not None:
+        print(f"legrepurpose virtual-robot: error: {robot.error!r}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_log(args) -> int:
+    from legrepurpose.hardware.deploy import TrialAborted, check_trial_inputs, run_trial
+
+    check_trial_inputs(args.design, args.vx, args.wz, args.fx, args.fz, args.duration, args.telemetry_hz)
+    try:
+        r = run_trial(args.port, args.design, args.policy, args.vx, args.wz, args.fx, args.fz, args.duration,
+                      Path(args.out), telemetry_hz=args.telemetry_hz)
+    except TrialAborted as e:
+        print(f"legrepurpose log: trial aborted, robot stopped: {e.__cause__ or e}", file=sys.stderr)
+        print(f"partial log (meta.json completed=false): {e.result.out_dir}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"interrupted; robot stopped; partial log in {args.out}", file=sys.stderr)
+        return 130
+    kind = "virtual robot (simulation)" if r.virtual else "robot"
+    print(f"{kind}: {r.telemetry_rows} telemetry rows, {r.target_frames} target frames in {r.robot_elapsed_s:.2f} s, "
+          f"{r.bad_frames} bad frames; log in {r.out_dir}")
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    from legrepurpose.hardware.deploy import MAX_DURATION_S, TrialAborted
+    from legrepurpose.hardware.experiment import run_experiment
+
+    if (args.port is None) == (not args.virtual):
+        raise ValueError("give exactly one of --port URL and --virtual")
+    if not 0 < args.duration <= MAX_DURATION_S:
+        raise ValueError(f"duration must be in (0, {MAX_DURATION_S:g}] s; got {args.duration!r}")
+    robot = None
+    if args.virtual:
+        from legrepurpose.hardware.virtual_robot import VirtualRobot, VirtualRobotConfig
+
+        robot = VirtualRobot(VirtualRobotConfig(design_index=args.design, realtime=not args.lockstep)).start()
+        print(f"virtual robot (simulation) on {robot.path}; distances and times from its true motion")
+    try:
+        r = run_experiment(robot.path if robot else args.port, args.design, args.policy, Path(args.out),
+                           answers=args.answers, trials=args.trials, duration_s=args.duration, virtual_robot=robot)
+    except TrialAborted as e:
+        print(f"legrepurpose experiment: trial aborted, robot stopped: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted; robot stopped; rerun the same command to resume", file=sys.stderr)
+        return 130
+    finally:
+        if robot is not None:
+            robot.stop()
+    print(f"{r.rows_written} trial(s) recorded, {r.skipped} already there, {r.remaining} remaining: {r.trials_csv}")
+    return 0
+
+
+# --- registration ---
+
+
+def register(sub, add) -> None:
+    """Add virtual-robot, log and experiment to the `legrepurpose` subparsers `sub` (add: legrepurpose.cli._add)."""
+    p = add(sub, "virtual-robot", cmd_virtual_robot,
+            "run a simulated robot behind the serial protocol (a pty it creates, or --port)")
+    p.add_argument("--design", type=_design, default=2, help="design index 0-14")
+    p.add_argument("--fx", type=_float("--fx"), default=0.0,
+                   help="horizontal load at the body centre, heading frame, N, |fx| <= 4 (negative pulls backward)")
+    p.add_argument("--fz", type=_float("--fz"), default=0.0, help="vertical load, N, |fz| <= 4 (negative: payload)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--pty", action="store_true", help="create a pseudo-terminal and print its path (default)")
+    where.add_argument("--port", help="serial URL to serve on instead (e.g. one end of a socat pty pair)")
+    p.add_argument("--corrupt", type=_float("--corrupt"), default=0.0, help="fraction of outgoing bytes, [0, 1)")
+    p.add_argument("--drop", type=_float("--drop"), default=0.0, help="fraction of telemetry frames, [0, 1)")
+    p.add_argument("--disconnect-after", type=_float("--disconnect-after"), default=None,
+                   help="close the port after this many seconds (> 0)")
+    p.add_argument("--seconds", type=_float("--seconds"), default=None,
+                   help="stop after this many seconds (default: until Ctrl-C)")
+    p.add_argument("--lockstep", action="store_true", help="one physics step per TARGETS frame, not real time")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
+
+    p = add(sub, "log", cmd_log, "run and log one trial of a policy on the robot (raw bytes, telemetry, commands)")
+    p.add_argument("--port", required=True, help="serial URL: /dev/ttyACM0, a pty path, socket://host:port")
+    _add_task_args(p)
+    p.add_argument("--vx", type=_float("--vx"), default=0.2, help="velocity command, m/s, |vx| <= 0.3")
+    p.add_argument("--wz", type=_float("--wz"), default=0.0, help="yaw-rate command, rad/s, |wz| <= 0.3")
+    p.add_argument("--fx", type=_float("--fx"), default=0.0, help="load the policy is told, heading frame, N")
+    p.add_argument("--fz", type=_float("--fz"), default=0.0, help="vertical load the policy is told, N")
+    p.add_argument("--telemetry-hz", type=_count("--telemetry-hz", 100, 500), default=100)
+    p.add_argument("--out", required=True, help="trial folder to write")
+
+    p = add(sub, "experiment", cmd_experiment,
+            "the paper's real-world series (16 loading conditions x 3 trials), operator-guided and resumable")
+    p.add_argument("--port", default=None, help="serial URL of the robot")
+    p.add_argument("--virtual", action="store_true",
+                   help="run against a virtual robot in this process, measured from its true motion")
+    p.add_argument("--lockstep", action="store_true", help="with --virtual: faster than real time")
+    _add_task_args(p)
+    p.add_argument("--out", required=True, help="series folder (trials.csv and one folder per trial)")
+    p.add_argument("--answers", default=None, help="JSON or CSV of distance_m/time_s per trial (scripted run)")
+    p.add_argument("--trials", type=_count("--trials", 1, 100), default=3, help="trials per condition")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m legrepurpose.hardware.cli ...`: the hardware subcommands alone (no training-stack imports)."""
+    from legrepurpose import cli
+
+    parser = argparse.ArgumentParser(prog="legrepurpose", description=__doc__.splitlines()[0])
+    register(parser.add_subparsers(dest="command", required=True), cli._add)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"legrepurpose {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,263 @@
+"""Training end to end: self-describing run folders, atomic checkpoints, exact and crash-safe resume; CLI smoke runs."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from legrepurpose import cli, task
+from legrepurpose import train as train_mod
+from legrepurpose.design import DESIGNS
+from legrepurpose.policy import load_policy
+from legrepurpose.train import Trainer, config_from_dict, latest_checkpoint, smoke, train
+
+SMOKE_FRAMES = smoke().frames_per_update
+"""Samples per smoke update (8 robots x 16 steps)."""
+
+
+def read_log(run_dir: Path) -> list[dict]:
+    with open(run_dir / "log.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def checkpoint_names(run_dir: Path) -> list[str]:
+    return sorted(p.name for p in (run_dir / "checkpoints").iterdir())
+
+
+def fresh_train(cfg, run_dir, **kwargs) -> Path:
+    """`train` from a fixed global torch seed: the Trainer draws its initial weights from torch's global RNG
+    (see test_two_trainers_with_the_same_seed_start_from_the_same_weights)."""
+    torch.manual_seed(0)
+    return train(cfg, run_dir, progress=False, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory) -> tuple[Path, train_mod.TrainConfig]:
+    """The smoke preset, checkpointing every update and keeping 2, run once in a temporary run folder."""
+    run_dir = tmp_path_factory.mktemp("smoke") / "run"
+    cfg = dataclasses.replace(smoke(), checkpoint_every=1, keep_checkpoints=2)
+    fresh_train(cfg, run_dir)
+    return run_dir, cfg
+
+
+# ---------------------------------------------------------------- the run folder
+
+def test_smoke_run_writes_a_self_describing_run_folder(smoke_run):
+    """A smoke run writes config.json (which reads back as the same config), git.json, git.diff, versions.json."""
+    run_dir, cfg = smoke_run
+    assert config_from_dict(json.loads((run_dir / "config.json").read_text())) == cfg
+    git = json.loads((run_dir / "git.json").read_text())
+    assert set(git) >= {"commit", "branch", "dirty"}
+    assert (run_dir / "git.diff").is_file()
+    versions = json.loads((run_dir / "versions.json").read_text())
+    assert {"python", "torch", "torchrl", "pybullet", "numpy"} <= set(versions)
+    assert versions["torch"] != "not installed" and versions["pybullet"] != "not installed"
+
+
+def test_log_has_one_row_per_update_with_the_expected_columns(smoke_run):
+    """log.csv holds one row per update, counting frames, with losses, each reward term and the curriculum."""
+    run_dir, cfg = smoke_run
+    rows = read_log(run_dir)
+    expected = {"update", "frames", "time_s", "fps", "collect_fps", "lr", "loss_objective", "loss_critic",
+                "loss_entropy", "kl", "entropy", "r_v", "reward", "episode_rv_mean", "terminated_frac", "episodes"}
+    expected |= {f"rew_{k}" for k in task.REWARD_WEIGHTS} | {f"unlocked_{i}" for i in range(len(DESIGNS))}
+    assert expected <= set(rows[0]), f"missing columns: {expected - set(rows[0])}"
+    assert [int(r["update"]) for r in rows] == list(range(1, cfg.total_updates + 1))
+    assert [int(r["frames"]) for r in rows] == [SMOKE_FRAMES * u for u in range(1, cfg.total_updates + 1)]
+    for r in rows:
+        assert np.isfinite([float(r[k]) for k in ("loss_objective", "loss_critic", "lr", "fps", "r_v")]).all()
+
+
+def test_checkpoints_are_atomic_and_the_last_k_are_kept(smoke_run):
+    """Checkpointing every update with keep_checkpoints=2 leaves exactly the last two, no .tmp file, and each
+    carries what resume needs; the policy loads from one."""
+    run_dir, cfg = smoke_run
+    assert checkpoint_names(run_dir) == ["ckpt_0000003.pt", "ckpt_0000004.pt"]
+    state = torch.load(latest_checkpoint(run_dir), weights_only=False)
+    assert {"update", "frames", "lr", "actor", "critic", "optimizer", "reward_normalizer", "curriculum",
+            "generator", "config"} <= set(state)
+    assert state["update"] == 4 and state["frames"] == 4 * SMOKE_FRAMES
+    policy = load_policy(latest_checkpoint(run_dir))
+    action = policy(np.zeros((3, 46)))
+    assert action.shape == (3, 8) and np.abs(action).max() <= 1.0
+
+
+def test_a_failed_checkpoint_write_leaves_no_partial_checkpoint(tmp_path, monkeypatch):
+    """A crash while writing a checkpoint never leaves a truncated ckpt_*.pt: the previous one stays the latest
+    and loads (the file is written to .tmp, then renamed)."""
+    trainer = Trainer(smoke(), tmp_path / "run")
+    first = trainer.save()
+    real_save = torch.save
+
+    def crash(obj, path, *args, **kwargs):
+        Path(path).write_bytes(b"partial")
+        raise OSError("disk full")
+
+    trainer.update = 1
+    monkeypatch.setattr(torch, "save", crash)
+    with pytest.raises(OSError):
+        trainer.save()
+    monkeypatch.setattr(torch, "save", real_save)
+    assert latest_checkpoint(tmp_path / "run") == first
+    assert torch.load(first, weights_only=False)["update"] == 0
+    assert [n for n in checkpoint_names(tmp_path / "run") if n.endswith(".pt")] == [first.name]
+
+
+# ---------------------------------------------------------------- resume
+
+def test_resume_is_exact(tmp_path):
+    """2 updates, a resume, then 2 more give bit-identical actor, critic, optimiser, lr and logged losses to 4
+    uninterrupted updates (smoke preset, checkpoint_every=2)."""
+    cfg = dataclasses.replace(smoke(), total_updates=4, checkpoint_every=2)
+    straight = fresh_train(cfg, tmp_path / "a")
+    fresh_train(dataclasses.replace(cfg, total_updates=2), tmp_path / "b")
+    torch.manual_seed(12345)  # the resumed run must not depend on the process's global RNG
+    resumed = train(cfg, tmp_path / "b", resume=True, overrides={"total_updates": 4}, progress=False)
+    a, b = torch.load(straight, weights_only=False), torch.load(resumed, weights_only=False)
+    assert a["update"] == b["update"] == 4
+    for part in ("actor", "critic"):
+        assert a[part].keys() == b[part].keys()
+        for k in a[part]:
+            assert torch.equal(a[part][k], b[part][k]), f"{part}.{k} differs after resume"
+    for sa, sb in zip(a["optimizer"]["state"].values(), b["optimizer"]["state"].values()):
+        assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert a["lr"] == b["lr"]
+    la, lb = read_log(tmp_path / "a"), read_log(tmp_path / "b")
+    for key in ("loss_objective", "loss_critic", "kl", "r_v"):
+        assert [r[key] for r in la] == [r[key] for r in lb], key
+
+
+@pytest.mark.xfail(strict=True, reason="Trainer.__init__ builds the networks from torch's global RNG, not from "
+                                       "cfg.seed: a run's initial weights depend on what ran before in the process")
+def test_two_trainers_with_the_same_seed_start_from_the_same_weights(tmp_path):
+    """Two Trainers built one after the other in one process with the same config start from identical weights."""
+    a, b = Trainer(smoke(), tmp_path / "a"), Trainer(smoke(), tmp_path / "b")
+    for (name, pa), (_, pb) in zip(a.actor.named_parameters(), b.actor.named_parameters()):
+        assert torch.equal(pa, pb), name
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "legrepurpose.cli", *args]
+
+
+def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
+    """`legrepurpose train` killed with SIGKILL after its first checkpoint resumes from its last checkpoint and
+    finishes at update 6; the log covers updates 1-6 with no gap (updates after the checkpoint are redone)."""
+    run_dir = tmp_path / "run"
+    log = open(tmp_path / "first.err", "w")
+    proc = subprocess.Popen(_cli("train", "--preset", "smoke", "--total-updates", "6", "--checkpoint-every", "2",
+                                 "--run-dir", str(run_dir), "--quiet"), stdout=log, stderr=log)
+    deadline = time.time() + 240
+    try:
+        while proc.poll() is None and time.time() < deadline:
+            if (run_dir / "checkpoints").is_dir() and list((run_dir / "checkpoints").glob("ckpt_*.pt")):
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, f"training ended before it could be killed: {(tmp_path / 'first.err').read_text()}"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        log.close()
+    assert proc.returncode == -signal.SIGKILL
+    resumed_from = int(torch.load(latest_checkpoint(run_dir), weights_only=False)["update"])
+    assert 2 <= resumed_from < 6
+    logged_before = [int(r["update"]) for r in read_log(run_dir)]
+    assert logged_before == list(range(1, len(logged_before) + 1)) and len(logged_before) >= resumed_from
+
+    done = subprocess.run(_cli("train", "--resume", str(run_dir), "--quiet"), capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert latest_checkpoint(run_dir).name == "ckpt_0000006.pt"
+    rows = read_log(run_dir)
+    updates = [int(r["update"]) for r in rows]
+    assert updates[:len(logged_before)] == logged_before
+    assert updates[len(logged_before):] == list(range(resumed_from + 1, 7)), updates
+    assert sorted(set(updates)) == list(range(1, 7))
+    assert [int(r["frames"]) for r in rows[len(logged_before):]] == [SMOKE_FRAMES * u
+                                                                     for u in range(resumed_from + 1, 7)]
+
+
+# ---------------------------------------------------------------- command-line smoke runs
+
+def test_rollout_cli_writes_a_gif(tmp_path, capsys):
+    """`legrepurpose rollout ... --gif` writes an animated GIF and prints the mean r_v and the COT."""
+    gif = tmp_path / "r.gif"
+    rc = cli.main(["rollout", "--design", "3", "--vx", "0.2", "--fx", "-1", "--seconds", "1.2", "--every", "10",
+                   "--no-randomization", "--gif", str(gif)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "mean r_v" in out and "cost of transport" in out and str(gif) in out
+    with Image.open(gif) as im:
+        assert im.is_animated and im.n_frames >= 2 and im.size == (320, 240)
+
+
+def test_rollout_cli_runs_a_checkpoint_policy(smoke_run, capsys):
+    """`--policy PATH` drives the robot with a trained checkpoint's mean action."""
+    run_dir, _ = smoke_run
+    assert cli.main(["rollout", "--policy", str(latest_checkpoint(run_dir)), "--seconds", "0.2"]) == 0
+    assert "mean r_v" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--vx", "0.31"], "--vx"), (["--wz", "-0.4"], "--wz"), (["--px", "0.2"], "--px"), (["--pz", "0.08"], "--pz"),
+    (["--fx", "4.5"], "--fx"), (["--fz", "-5"], "--fz"), (["--seconds", "0"], "--seconds"),
+    (["--policy", "no/such/file.pt"], "--policy"),
+])
+def test_rollout_cli_rejects_bad_inputs_naming_the_field(args, field, capsys):
+    """Out-of-range task inputs or a missing policy file exit with code 2 and a message naming the field."""
+    assert cli.main(["rollout", *args]) == 2
+    assert field in capsys.readouterr().err
+
+
+def test_render_cli_writes_a_png(tmp_path):
+    """`legrepurpose render` writes a PNG of the asked size that shows something (not one flat colour)."""
+    png = tmp_path / "d.png"
+    assert cli.main(["render", "--design", "d_vx__d_l", "--out", str(png), "--width", "160", "--height", "120"]) == 0
+    with Image.open(png) as im:
+        assert im.format == "PNG" and im.size == (160, 120)
+        assert len(np.unique(np.asarray(im.convert("RGB")).reshape(-1, 3), axis=0)) > 10
+
+
+def test_designs_cli_lists_the_15_designs(capsys):
+    """`legrepurpose designs` prints one row per design, in index order."""
+    assert cli.main(["designs"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = [line.split() for line in lines if line.split() and line.split()[0].isdigit()]
+    assert [int(r[0]) for r in rows] == list(range(15))
+    assert [(r[1], r[2]) for r in rows] == [(d.front.name, d.rear.name) for d in DESIGNS]
+
+
+def test_urdf_cli_writes_every_design(tmp_path):
+    """`legrepurpose urdf --design all --out DIR` writes 15 well-formed URDFs, one per design."""
+    assert cli.main(["urdf", "--design", "all", "--out", str(tmp_path)]) == 0
+    files = sorted(tmp_path.glob("*.urdf"))
+    assert len(files) == len(DESIGNS)
+    for f in files:
+        assert ET.parse(f).getroot().tag == "robot"
+
+
+@pytest.mark.slow
+def test_bench_env_script_runs_on_a_tiny_budget(tmp_path):
+    """scripts/bench_env.py runs end to end on a tiny budget and writes its numbers as JSON."""
+    out = tmp_path / "bench.json"
+    script = Path(__file__).resolve().parents[1] / "scripts" / "bench_env.py"
+    done = subprocess.run([sys.executable, str(script), "--robots", "4", "--steps", "20", "--updates", "2",
+                           "--json", str(out)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(out.read_text())
+    assert result["env"]["env_steps_per_s"] > 0 and result["env"]["floor_steps_per_s"] > 0
+    assert result["train"]["train_samples_per_s"] > 0 and result["train"]["collect_samples_per_s"] > 0
