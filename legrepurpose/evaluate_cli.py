@@ -7,7 +7,7 @@ def cmd_evaluate(args) -> int:
     from .evaluate import EvalConfig, evaluate
 
     cfg = EvalConfig(trials=args.trials, cells=args.cells, cot_gate=args.cot_gate, batch_robots=args.batch_robots,
-                     seed=args.seed, seconds=args.seconds)
+                     seed=args.seed, seconds=args.seconds, settle_seconds=min(1.0, args.seconds / 2))
     if args.backend == "ray":
         from .evaluate_ray import evaluate_ray
 

@@ -1,0 +1,103 @@
+"""Evaluation sweep: metrics on hand-built trajectories, determinism, resume, and the CLI smoke path."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from legrepurpose.design import DESIGNS, GRAVITY_M_PER_S2
+from legrepurpose.evaluate import TRIAL_COLUMNS, EvalConfig, cost_of_transport, evaluate, trial_metrics
+
+TINY = EvalConfig(trials=2, cells="start", batch_robots=8, seconds=0.3, settle_seconds=0.1, seed=3)
+
+
+def test_cost_of_transport_closed_form():
+    """COT = P / (m g |v|): 2 W moving a 0.5 kg robot at 0.2 m/s is 2 / (0.5 * 9.81 * 0.2)."""
+    assert cost_of_transport(2.0, 0.5, -0.2) == pytest.approx(2.0 / (0.5 * GRAVITY_M_PER_S2 * 0.2))
+
+
+def test_trial_metrics_average_after_settling_and_gate_cot_on_command():
+    """Trial metrics: r_v and power are averaged over steps >= settle only; COT is counted only where the
+    commanded |vx| > 0.1 m/s (paper rule), and a terminated trial scores r_v 0 after failing and gets no COT."""
+    t = 10
+    r_v = np.array([[0.0] * 5 + [2.0] * 5, [1.0] * 10, [1.5] * 10])
+    vx = np.array([[0.0] * 5 + [0.2] * 5, [0.05] * 10, [0.2] * 10])
+    power = np.array([[9.0] * 5 + [1.0] * 5, [1.0] * 10, [1.0] * 10])
+    alive = np.ones((3, t))
+    alive[2, 8:] = 0
+    m = trial_metrics(r_v, vx, power, alive, settle_steps=5, vx_cmd=np.array([0.2, 0.05, 0.2]), mass_kg=0.5)
+    np.testing.assert_allclose(m["r_v"], [2.0, 1.0, 1.5 * 3 / 5])
+    np.testing.assert_allclose(m["mean_power_w"], [1.0, 1.0, 1.0])
+    assert m["cot"][0] == pytest.approx(1.0 / (0.5 * GRAVITY_M_PER_S2 * 0.2))
+    assert np.isnan(m["cot"][1]) and np.isnan(m["cot"][2])
+    assert list(m["terminated"]) == [False, False, True]
+
+
+def test_trial_metrics_measured_gate():
+    """The study-code gate counts COT where the measured |mean vx| > 0.1 m/s, whatever the command."""
+    r_v, vx, power = np.ones((1, 4)), np.full((1, 4), 0.15), np.ones((1, 4))
+    m = trial_metrics(r_v, vx, power, np.ones((1, 4)), 0, np.array([0.05]), 0.5, cot_gate="measured")
+    assert np.isfinite(m["cot"][0])
+
+
+def _read(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_evaluation_is_deterministic_and_complete(tmp_path):
+    """Same arguments, same table: two sweeps into fresh folders give identical trials.csv, with one row per
+    (cell, trial), the documented columns, forces inside their cells and vx opposite to fx."""
+    a = evaluate("zero", tmp_path / "a", TINY, designs=[0, 11], progress=False)
+    b = evaluate("zero", tmp_path / "b", TINY, designs=[0, 11], progress=False)
+    assert a.read_text() == b.read_text()
+    rows = _read(a)
+    assert list(rows[0]) == TRIAL_COLUMNS
+    assert len(rows) == 2 * 4 * TINY.trials
+    for r in rows:
+        assert abs(float(r["fx"]) - (-3.5 + int(r["ifx"]))) <= 0.5 + 1e-6
+        assert float(r["vx_cmd"]) * float(r["fx"]) <= 0
+    meta = json.loads((tmp_path / "a" / "meta.json").read_text())
+    assert meta["designs"] == [0, 11] and "versions" in meta
+    assert (tmp_path / "a" / "maps.csv").exists()
+
+
+def test_resumed_evaluation_gives_the_same_table(tmp_path):
+    """Resume: a sweep interrupted after its first design (its part file kept, the rest lost) and re-run with
+    the same arguments skips the finished design and writes the same table as an uninterrupted sweep."""
+    full = evaluate("zero", tmp_path / "full", TINY, designs=[2, 8], progress=False)
+    partial = tmp_path / "partial"
+    evaluate("zero", partial, TINY, designs=[2], progress=False)
+    meta = json.loads((partial / "meta.json").read_text())
+    meta["designs"] = [2, 8]
+    (partial / "meta.json").write_text(json.dumps(meta))
+    (partial / "trials.csv").unlink()
+    resumed = evaluate("zero", partial, TINY, designs=[2, 8], progress=False)
+    assert resumed.read_text() == full.read_text()
+
+
+def test_evaluation_refuses_other_arguments_in_the_same_folder(tmp_path):
+    """No lost data: re-using a results folder with different arguments is refused, naming the problem."""
+    evaluate("zero", tmp_path, TINY, designs=[0], progress=False)
+    with pytest.raises(ValueError, match="other arguments"):
+        evaluate("zero", tmp_path, EvalConfig(trials=3, cells="start", batch_robots=8, seconds=0.3,
+                                              settle_seconds=0.1), designs=[0], progress=False)
+
+
+def test_bad_evaluation_input_names_the_field():
+    """Bad input: an out-of-range design or trial count is refused with the field and its range."""
+    with pytest.raises(ValueError, match="trials"):
+        EvalConfig(trials=0).validate()
+    with pytest.raises(ValueError, match=r"\[0, 14\]"):
+        evaluate("zero", "/tmp/never", TINY, designs=[len(DESIGNS)], progress=False)
+
+
+def test_evaluate_cli_smoke(tmp_path, capsys):
+    """CLI smoke path: `legrepurpose evaluate --policy zero --cells start` writes trials.csv and maps.csv."""
+    from legrepurpose.cli import main
+
+    code = main(["evaluate", "--policy", "zero", "--cells", "start", "--trials", "1", "--designs", "5",
+                 "--seconds", "0.3", "--batch-robots", "4", "--out", str(tmp_path), "--quiet"])
+    assert code == 0
+    assert (tmp_path / "trials.csv").exists() and (tmp_path / "maps.csv").exists()
