@@ -29,7 +29,8 @@ test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
 
 bench: $(STAMP)
-	$(PY) scripts/bench_sim.py
+	$(PY) scripts/bench_sim.py --json results/bench_sim.json
+	$(PY) scripts/bench_env.py --json results/bench_env.json
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

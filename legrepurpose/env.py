@@ -290,7 +290,7 @@ class LegEnv(EnvBase):
         rv_mean = self.rv_sum / np.maximum(self.steps, 1)
         td = TensorDict({
             "observation": col(obs),
-            "design": torch.as_tensor(self.design_idx, dtype=torch.int64),
+            "design": torch.tensor(self.design_idx, dtype=torch.int64),
             "force_application": col(self.force_app),
             "velocity_command": col(self.vel_cmd),
             "reward_terms": TensorDict({k: col(v) for k, v in terms.items()}, batch_size=[n]),
@@ -307,6 +307,15 @@ class LegEnv(EnvBase):
             return torch.as_tensor(np.asarray(x, bool)).reshape(self.n, 1)
 
         return {"terminated": flag(terminated), "truncated": flag(truncated), "done": flag(terminated | truncated)}
+
+    def _close(self, raise_if_closed: bool = True) -> None:
+        """Disconnect every PyBullet client."""
+        for g in getattr(self, "groups", []):
+            try:
+                g.c.disconnect()
+            except Exception:  # already disconnected (pybullet.error)
+                pass
+        self.groups = []
 
     # ----- introspection -----------------------------------------------------------------------
     def robot(self, i: int) -> tuple[RobotGroup, int]:

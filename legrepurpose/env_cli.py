@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .design import GRAVITY_M_PER_S2
+
 INPUT_LIMITS = {"vx": 0.3, "wz": 0.3, "px": 0.15, "pz": 0.075, "fx": 4.0, "fz": 4.0}
 """Largest magnitude of each task input (m/s, rad/s, m, m, N, N): the env's default sampling box."""
 COT_MIN_COMMAND_M_PER_S = 0.1
@@ -49,7 +51,8 @@ class RolloutInputs:
         return self
 
 
-def cost_of_transport(power_w: np.ndarray, vx_m_per_s: np.ndarray, mass_kg: float, g_m_per_s2: float = 9.81) -> float:
+def cost_of_transport(power_w: np.ndarray, vx_m_per_s: np.ndarray, mass_kg: float,
+                      g_m_per_s2: float = GRAVITY_M_PER_S2) -> float:
     """COT = mean positive mechanical power / (m g |mean vx|), over the samples given (power [T] W, vx [T] m/s)."""
     speed = abs(float(np.mean(vx_m_per_s)))
     return float(np.mean(power_w)) / (mass_kg * g_m_per_s2 * speed) if speed > 0 else float("inf")
@@ -70,55 +73,58 @@ def make_policy(spec: str, seed: int = 0):
     return load_policy(path)
 
 
-def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | Path | None = None, seed: int = 0,
-                randomization: bool = True, every: int = 4, size: tuple[int, int] = (320, 240)) -> dict:
-    """Run one robot for `inputs.seconds`, optionally recording a GIF; returns per-step arrays and summary numbers.
-
-    Returns a dict with "r_v", "vx", "power" [T], "terminated_step" (or None),
-    "mean_r_v", "mean_r_v_settled" (t >= COT_SKIP_S), "cot" (None when the
-    command is slow or the run too short), "mass_kg" and "gif" (path or None).
-    """
+def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization: bool = True, visuals: bool = False):
+    """(env, first tensordict): `make_env(1)` for one episode of `inputs.seconds`, reset with the task inputs."""
     import torch
     from tensordict import TensorDict
 
     from . import task
     from .design import DESIGNS, get_design
     from .env import EnvConfig, make_env
-    from .render import Recorder
 
-    inputs.validate()
-    index = DESIGNS.index(get_design(design))
-    steps = max(int(round(inputs.seconds * 100)), 1)
+    steps = max(int(round(inputs.validate().seconds * 100)), 1)
     cfg = EnvConfig(episode_steps=steps, robots_per_client=1)
     if not randomization:
         cfg = replace(cfg, randomization=task.Randomization.none())
-    env = make_env(1, seed=seed, config=cfg, visuals=gif is not None)
-    act = make_policy(policy, seed)
-    force = [inputs.px, inputs.pz, inputs.fx, inputs.fz]
+    env = make_env(1, seed=seed, config=cfg, visuals=visuals)
     td = env.reset(TensorDict({
-        "design": torch.tensor([index]),
-        "force_application": torch.tensor([force], dtype=torch.float32),
+        "design": torch.tensor([DESIGNS.index(get_design(design))]),
+        "force_application": torch.tensor([[inputs.px, inputs.pz, inputs.fx, inputs.fz]], dtype=torch.float32),
         "velocity_command": torch.tensor([[inputs.vx, inputs.wz]], dtype=torch.float32),
     }, batch_size=[1]))
-    group, local = env.robot(0)
-    recorder = Recorder(group, local, *size, every=every) if gif is not None else None
+    return env, td
+
+
+def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | Path | None = None, seed: int = 0,
+                randomization: bool = True, every: int = 4, size: tuple[int, int] = (320, 240)) -> dict:
+    """Run one robot for `inputs.seconds` (until it fails), optionally recording a GIF; returns the numbers.
+
+    Returns `summarise`'s dict plus "terminated_step" (or None) and "gif" (path or None).
+    """
+    import torch
+
+    from .render import Recorder
+
+    env, td = make_rollout_env(design, inputs, seed, randomization, visuals=gif is not None)
+    act = make_policy(policy, seed)
+    force = [inputs.px, inputs.pz, inputs.fx, inputs.fz]
+    recorder = Recorder(*env.robot(0), *size, every=every) if gif is not None else None
     rv, vx, power, ended = [], [], [], None
-    for t in range(steps):
+    for t in range(env.cfg.episode_steps):
         if recorder is not None:
             recorder.capture(t, force)
         td["action"] = torch.as_tensor(np.asarray(act(td["observation"].numpy())), dtype=torch.float32)
-        nxt = env.step(td)["next"]
-        rv.append(float(nxt["reward_terms", "r_v"]))
-        vx.append(float(nxt["vx"]))
-        power.append(float(nxt["power"]))
-        if bool(nxt["terminated"]):
+        td = env.step(td)["next"]
+        rv.append(float(td["reward_terms", "r_v"]))
+        vx.append(float(td["vx"]))
+        power.append(float(td["power"]))
+        if bool(td["terminated"]):
             ended = t + 1
             break
-        td = nxt
-    out = summarise(np.array(rv), np.array(vx), np.array(power), float(env.masses()[0]), inputs.vx,
-                    cfg.sim.control_dt_s)
+    dt = env.cfg.sim.control_dt_s
+    out = summarise(np.array(rv), np.array(vx), np.array(power), float(env.masses()[0]), inputs.vx, dt)
     out["terminated_step"] = ended
-    out["gif"] = recorder.save_gif(gif, cfg.sim.control_dt_s) if recorder is not None else None
+    out["gif"] = recorder.save_gif(gif, dt) if recorder is not None else None
     env.close()
     return out
 
@@ -150,9 +156,10 @@ def cmd_rollout(args) -> int:
         mean_vx = float(np.mean(out["vx"][int(COT_SKIP_S * 100):]))
         slow = " (|mean vx| <= 0.1 m/s: the study leaves such trials out)" if abs(mean_vx) <= 0.1 else ""
         print(f"cost of transport {out['cot']:.3f} (t >= {COT_SKIP_S:g} s, mean vx {mean_vx:.3f} m/s){slow}")
+    elif abs(inputs.vx) <= COT_MIN_COMMAND_M_PER_S:
+        print(f"cost of transport: n/a (|vx_cmd| <= {COT_MIN_COMMAND_M_PER_S} m/s)")
     else:
-        print(f"cost of transport: n/a (needs |vx_cmd| > {COT_MIN_COMMAND_M_PER_S} m/s and more than "
-              f"{COT_SKIP_S:g} s)")
+        print(f"cost of transport: n/a (the run ended before t = {COT_SKIP_S:g} s)")
     if out["gif"] is not None:
         print(f"wrote {out['gif']}")
     return 0
@@ -171,7 +178,8 @@ def register(sub, add) -> None:
     p.add_argument("--fx", type=float, default=-1.0, help="horizontal force, N, heading frame (|fx| <= 4)")
     p.add_argument("--fz", type=float, default=0.0, help="vertical force, N (|fz| <= 4)")
     p.add_argument("--policy", default="zero", help="'zero', 'random' or a checkpoint file")
-    p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--seconds", type=float, default=5.0, help="duration, s (> 0; episodes beyond 5 s are longer "
+                   "than in training)")
     p.add_argument("--gif", help="write the animation to this GIF file")
     p.add_argument("--every", type=int, default=4, help="render every k-th control step")
     p.add_argument("--seed", type=int, default=0)

@@ -212,7 +212,10 @@ class Trainer:
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.curriculum = ForceCurriculum(len(DESIGNS))
         probe = make_env(1, config=replace(cfg.env, robots_per_client=1))
-        self.actor, self.critic = make_actor_critic(probe)
+        with torch.random.fork_rng(devices=[]):
+            # The initial weights come from the run's seed, not from whatever ran before in this process.
+            torch.manual_seed(cfg.seed)
+            self.actor, self.critic = make_actor_critic(probe)
         probe.close()
         self.loss, self.gae = make_loss(cfg, self.actor, self.critic)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr)

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 
+PRESET_NAMES = ("smoke", "laptop", "paper")
+"""Named presets of legrepurpose.train.PRESETS (kept here so the parser starts without torch)."""
+
 
 def cmd_train(args) -> int:
     from .train import PRESETS, train
@@ -25,10 +28,8 @@ def cmd_train(args) -> int:
 
 def register(sub, add) -> None:
     """Add the `train` subcommand."""
-    from .train import PRESETS
-
     p = add(sub, "train", cmd_train, "train the shared policy with PPO and the force curriculum")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="laptop")
+    p.add_argument("--preset", choices=PRESET_NAMES, default="laptop")
     p.add_argument("--run-dir", help="new run folder")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR exactly where its last checkpoint left")
     p.add_argument("--num-workers", type=int)

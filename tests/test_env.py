@@ -177,8 +177,6 @@ def test_partial_reset_does_not_change_other_robots_trajectories():
         assert torch.equal(ra[-1]["observation"][i], rb[-1]["observation"][i])
 
 
-@pytest.mark.xfail(strict=True, reason="env._outputs returns torch.as_tensor(self.design_idx), a view of the env's "
-                                       "int64 array, which a later reset overwrites in place (fix: torch.tensor(...))")
 def test_returned_tensors_never_share_memory_with_later_steps():
     """No tensor returned by reset or step is changed by later steps or resets (every output is a fresh copy)."""
     env = make_env(3, seed=1, config=EnvConfig(robots_per_client=2))
@@ -247,7 +245,7 @@ def test_default_reset_samples_the_full_box_with_vx_opposite_to_fx():
     force, command, design = [], [], []
     for _ in range(4):
         td = env.reset()
-        # clone: "design" is a view of the env's own array (see the xfail above), the next reset would overwrite it
+        # clone: keep this reset's values independent of later ones
         force.append(td["force_application"].clone().numpy())
         command.append(td["velocity_command"].clone().numpy())
         design.append(td["design"].clone().numpy())

@@ -20,6 +20,7 @@ from PIL import Image
 from legrepurpose import cli, task
 from legrepurpose import train as train_mod
 from legrepurpose.design import DESIGNS
+from legrepurpose.env_cli import summarise
 from legrepurpose.policy import load_policy
 from legrepurpose.train import Trainer, config_from_dict, latest_checkpoint, smoke, train
 
@@ -139,8 +140,6 @@ def test_resume_is_exact(tmp_path):
         assert [r[key] for r in la] == [r[key] for r in lb], key
 
 
-@pytest.mark.xfail(strict=True, reason="Trainer.__init__ builds the networks from torch's global RNG, not from "
-                                       "cfg.seed: a run's initial weights depend on what ran before in the process")
 def test_two_trainers_with_the_same_seed_start_from_the_same_weights(tmp_path):
     """Two Trainers built one after the other in one process with the same config start from identical weights."""
     a, b = Trainer(smoke(), tmp_path / "a"), Trainer(smoke(), tmp_path / "b")
@@ -221,6 +220,18 @@ def test_rollout_cli_rejects_bad_inputs_naming_the_field(args, field, capsys):
     """Out-of-range task inputs or a missing policy file exit with code 2 and a message naming the field."""
     assert cli.main(["rollout", *args]) == 2
     assert field in capsys.readouterr().err
+
+
+def test_rollout_cot_and_settled_reward_in_closed_form():
+    """COT = mean positive power / (m g |mean vx|) over t >= 1 s only, and only for |vx_cmd| > 0.1 m/s."""
+    t = np.arange(300) * 0.01
+    power, vx = np.where(t < 1.0, 50.0, 2.0), np.where(t < 1.0, 0.0, -0.2)
+    rv = np.where(t < 1.0, 0.0, 1.5)
+    out = summarise(rv, vx, power, mass_kg=0.5, vx_cmd=-0.2)
+    assert out["cot"] == pytest.approx(2.0 / (0.5 * 9.81 * 0.2))
+    assert out["mean_r_v_settled"] == pytest.approx(1.5) and out["mean_r_v"] == pytest.approx(1.0)
+    assert summarise(rv, vx, power, mass_kg=0.5, vx_cmd=0.1)["cot"] is None
+    assert summarise(rv[:100], vx[:100], power[:100], mass_kg=0.5, vx_cmd=0.2)["cot"] is None
 
 
 def test_render_cli_writes_a_png(tmp_path):

@@ -397,7 +397,9 @@ def run_trial(port_url: str, design_index: int, policy, vx: float, wz: float, fx
     vx (m/s), wz (rad/s): the velocity command; fx, fz (N): the load at the body centre, heading frame,
     as the policy is told it. condition: anything JSON-able, stored in meta.json. virtual: None reads
     it from the INFO robot id. A folder that already holds a trial is refused unless overwrite=True.
-    KeyboardInterrupt propagates after the stop commands were sent.
+    Before the port opens the policy is called 6 times on a neutral observation (warm-up, and a
+    policy slower than MAX_POLICY_LATENCY_S is refused). KeyboardInterrupt propagates after the stop
+    commands were sent.
     """
     check_trial_inputs(design_index, vx, wz, fx, fz, duration_s, telemetry_hz)
     if (Path(out_dir) / "meta.json").exists() and not overwrite:
