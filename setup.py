@@ -24,7 +24,7 @@ setup(
     ],
     extras_require={
         "dev": ["pytest>=8", "ruff>=0.6", "yourdfpy>=0.0.56"],
-        "ray": ["ray[default]>=2.30"],
+        "ray": ["ray==2.61.0"],
     },
     entry_points={"console_scripts": ["legrepurpose=legrepurpose.cli:main"]},
 )

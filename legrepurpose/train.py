@@ -141,9 +141,14 @@ def make_collector(cfg: TrainConfig, curriculum: ForceCurriculum, actor):
     if cfg.backend == "ray":
         from torchrl.collectors.distributed import RayCollector
 
-        return RayCollector([EnvCreator(factory(i)) for i in range(cfg.num_workers)], actor,
-                            frames_per_batch=cfg.frames_per_update, total_frames=-1,
-                            num_collectors=cfg.num_workers, sync=True)
+        # Each Ray worker holds its own copy of the curriculum; `push_curriculum` refreshes it every update.
+        # (RayCollector stops at once with total_frames=-1: give it the run's whole budget.)
+        return RayCollector([factory(i) for i in range(max(cfg.num_workers, 1))], actor,
+                            frames_per_batch=cfg.frames_per_update,
+                            total_frames=cfg.frames_per_update * cfg.total_updates,
+                            num_collectors=max(cfg.num_workers, 1), sync=True,
+                            ray_init_config={"include_dashboard": False, "log_to_driver": False},
+                            remote_configs={"num_cpus": 1})
     if cfg.num_workers == 0:
         return Collector(factory(0)(), actor, frames_per_batch=cfg.frames_per_update, total_frames=-1)
     return MultiSyncCollector([EnvCreator(factory(i)) for i in range(cfg.num_workers)], actor,
@@ -157,6 +162,22 @@ def make_loss(cfg: TrainConfig, actor, critic):
                        clip_value=cfg.value_clip)
     gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
     return loss, gae
+
+
+def _set_worker_curriculum(collector, unlocked: torch.Tensor) -> None:
+    """Runs inside a Ray collector actor: copy the trainer's unlocked mask into its env's curriculum."""
+    transform = collector.env.transform
+    for t in getattr(transform, "transforms", [transform]):
+        if isinstance(t, CurriculumTransform):
+            t.curriculum.unlocked_tensor.copy_(unlocked)
+
+
+def push_curriculum(collector, curriculum: ForceCurriculum) -> None:
+    """Send the trainer's unlocked mask to every Ray worker (local workers share its memory instead)."""
+    import ray
+
+    mask = curriculum.unlocked_tensor.clone()
+    ray.get([a.__ray_call__.remote(_set_worker_curriculum, mask) for a in collector.remote_collectors])
 
 
 class ReturnNormalizer:
@@ -308,6 +329,10 @@ class Trainer:
     def _boundary(self, collector) -> None:
         """Rebuild and reset all envs from a seed derived from (run seed, update): the exact-resume point."""
         collector.set_seed(self.cfg.seed * 1_000_003 + self.update)
+        if self.cfg.backend == "ray":
+            # RayCollector has no reset(): exact resume holds for the local backends only.
+            push_curriculum(collector, self.curriculum)
+            return
         collector.reset()
 
     # --- the loop
@@ -322,6 +347,8 @@ class Trainer:
         bar = tqdm(total=cfg.total_updates, initial=self.update, disable=not progress, unit="upd",
                    dynamic_ncols=True)
         try:
+            if cfg.backend == "ray":
+                collector.update_policy_weights_()
             self._boundary(collector)
             iterator = iter(collector)
             while self.update < cfg.total_updates:
@@ -330,8 +357,10 @@ class Trainer:
                 t_collect = time.time() - t0
                 flat, stats = self._prepare(batch)
                 losses = self._ppo_epochs(flat)
-                if cfg.num_workers > 0:
+                if cfg.num_workers > 0 or cfg.backend == "ray":
                     collector.update_policy_weights_()
+                if cfg.backend == "ray":
+                    push_curriculum(collector, self.curriculum)
                 self.update += 1
                 self.frames += flat.shape[0]
                 dt = time.time() - t0
