@@ -1,0 +1,69 @@
+"""Shipping a trained policy: copy its checkpoint and run files, and compare it with the zero-action baseline."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from .design import DESIGNS
+from .train import latest_checkpoint
+
+UNLOCK_THRESHOLD = 1.21
+RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv")
+
+
+def ship_checkpoint(run_dir, out_dir) -> Path:
+    """Copy a run's latest checkpoint (as policy.pt) and its self-description files into out_dir."""
+    run_dir, out = Path(run_dir), Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = latest_checkpoint(run_dir)
+    shutil.copy(ckpt, out / "policy.pt")
+    for name in RUN_FILES:
+        if (run_dir / name).exists():
+            shutil.copy(run_dir / name, out / name)
+    source = {"run_dir": run_dir.resolve().name, "checkpoint": ckpt.name}
+    (out / "source.json").write_text(json.dumps(source, indent=2) + "\n")
+    return out / "policy.pt"
+
+
+def per_design_rv(trials_csv) -> dict[int, tuple[float, float, int]]:
+    """Per design: mean r_v over trials, its 95 % half-width (normal approximation), trial count."""
+    by: dict[int, list[float]] = {}
+    with open(trials_csv, newline="") as f:
+        for r in csv.DictReader(f):
+            by.setdefault(int(r["design"]), []).append(float(r["r_v"]))
+    out = {}
+    for d, v in sorted(by.items()):
+        a = np.asarray(v)
+        out[d] = (float(a.mean()), float(1.96 * a.std(ddof=1) / np.sqrt(len(a))) if len(a) > 1 else np.nan, len(a))
+    return out
+
+
+def start_cell_comparison(policy_trials, zero_trials) -> list[dict]:
+    """Rows per design: mean r_v on the four start cells for the policy and the zero-action baseline."""
+    pol, zero = per_design_rv(policy_trials), per_design_rv(zero_trials)
+    rows = []
+    for d in sorted(pol):
+        rows.append({"design": d, "front": DESIGNS[d].front.name, "rear": DESIGNS[d].rear.name,
+                     "policy_r_v": pol[d][0], "policy_ci95": pol[d][1], "zero_r_v": zero[d][0],
+                     "zero_ci95": zero[d][1], "trials": pol[d][2], "reaches_threshold": pol[d][0] >= UNLOCK_THRESHOLD})
+    return rows
+
+
+def format_comparison(rows: list[dict]) -> str:
+    """Markdown table of `start_cell_comparison` plus a summary line."""
+    lines = ["| design | front | rear | policy r_v | zero-action r_v | trials |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['design']} | {r['front']} | {r['rear']} | {r['policy_r_v']:.3f} +- {r['policy_ci95']:.3f} "
+                     f"| {r['zero_r_v']:.3f} +- {r['zero_ci95']:.3f} | {r['trials']} |")
+    hits = sum(r["reaches_threshold"] for r in rows)
+    lines.append("")
+    lines.append(f"Designs whose policy r_v on the start cells reaches {UNLOCK_THRESHOLD}: {hits} of {len(rows)}; "
+                 f"mean policy r_v {np.mean([r['policy_r_v'] for r in rows]):.3f}, "
+                 f"zero-action {np.mean([r['zero_r_v'] for r in rows]):.3f}.")
+    return "\n".join(lines)

@@ -1,0 +1,57 @@
+"""Ship a training run's latest checkpoint to results/policy/ with its curve and a start-cell comparison.
+
+Then (with --hardware) run the paper's experiment against the virtual robot for designs 2, 8 and 11 with
+the shipped policy, into results/hardware/virtual/, and draw Fig. 9, Fig. 10 and Table II from those logs.
+"""
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run(*cmd):
+    print("$", " ".join(str(c) for c in cmd), flush=True)
+    subprocess.run([str(c) for c in cmd], check=True, cwd=REPO)
+
+
+if __name__ == "__main__":
+    from legrepurpose.report import format_comparison, ship_checkpoint, start_cell_comparison
+
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--run", default=str(REPO / "runs" / "laptop"))
+    p.add_argument("--out", default=str(REPO / "results" / "policy"))
+    p.add_argument("--trials", type=int, default=8, help="trials per start cell")
+    p.add_argument("--hardware", action="store_true", help="also run the virtual-robot experiment")
+    p.add_argument("--hardware-trials", type=int, default=3)
+    args = p.parse_args()
+    out = Path(args.out)
+    policy = ship_checkpoint(args.run, out)
+    print(f"shipped {policy}")
+    py, cli = sys.executable, [sys.executable, "-m", "legrepurpose.cli"]
+    run(py, REPO / "paper_figures" / "training_curve.py", "--results", out, "--out", out / "training_curve.png")
+    for name, pol in (("policy", policy), ("zero", "zero")):
+        target = out / f"eval_start_{name}"
+        if target.exists():
+            import shutil
+
+            shutil.rmtree(target)
+        run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,
+            "--batch-robots", 4 * args.trials, "--quiet")
+    rows = start_cell_comparison(out / "eval_start_policy" / "trials.csv", out / "eval_start_zero" / "trials.csv")
+    text = format_comparison(rows)
+    (out / "start_cells.md").write_text(text + "\n")
+    print(text)
+    if args.hardware:
+        hw = REPO / "results" / "hardware" / "virtual"
+        for d in (2, 8, 11):
+            run(*cli, "experiment", "--virtual", "--lockstep", "--design", d, "--policy", policy,
+                "--trials", args.hardware_trials, "--out", hw / f"design_{d}")
+        run(py, REPO / "paper_figures" / "fig9_real_speed.py", "--results", hw, "--out", hw / "fig9_speed.png")
+        run(py, REPO / "paper_figures" / "fig10_real_cot.py", "--results", hw, "--out", hw / "fig10_cot.png")
+        run(py, REPO / "paper_figures" / "table2_sim_vs_real.py", "--results", hw, "--sim-source", "paper",
+            "--out", hw / "table2_paper_sim_vs_virtual.png")
+        run(py, REPO / "paper_figures" / "table2_sim_vs_real.py", "--results", hw, "--sim", out / "eval_start_policy",
+            "--out", hw / "table2_our_start_cells_vs_virtual.png")
