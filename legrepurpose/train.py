@@ -150,9 +150,11 @@ def make_collector(cfg: TrainConfig, curriculum: ForceCurriculum, actor):
                             ray_init_config={"include_dashboard": False, "log_to_driver": False},
                             remote_configs={"num_cpus": 1})
     if cfg.num_workers == 0:
-        return Collector(factory(0)(), actor, frames_per_batch=cfg.frames_per_update, total_frames=-1)
+        return Collector(factory(0)(), actor, frames_per_batch=cfg.frames_per_update, total_frames=-1,
+                         auto_register_policy_transforms=False)
     return MultiSyncCollector([EnvCreator(factory(i)) for i in range(cfg.num_workers)], actor,
-                              frames_per_batch=cfg.frames_per_update, total_frames=-1, cat_results=0)
+                              frames_per_batch=cfg.frames_per_update, total_frames=-1, cat_results=0,
+                              auto_register_policy_transforms=False)
 
 
 def make_loss(cfg: TrainConfig, actor, critic):
