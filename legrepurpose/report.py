@@ -17,14 +17,24 @@ RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv")
 
 
 def ship_checkpoint(run_dir, out_dir) -> Path:
-    """Copy a run's latest checkpoint (as policy.pt) and its self-description files into out_dir."""
+    """Copy a run's latest checkpoint (as policy.pt) and its self-description files into out_dir.
+
+    out_dir/run/ receives a resumable copy of the run folder (its files and the
+    latest checkpoint), so that `legrepurpose train --resume out_dir/run` continues it.
+    """
     run_dir, out = Path(run_dir), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt = latest_checkpoint(run_dir)
     shutil.copy(ckpt, out / "policy.pt")
+    resumable = out / "run"
+    if resumable.exists():
+        shutil.rmtree(resumable)
+    (resumable / "checkpoints").mkdir(parents=True)
+    shutil.copy(ckpt, resumable / "checkpoints" / ckpt.name)
     for name in RUN_FILES:
         if (run_dir / name).exists():
             shutil.copy(run_dir / name, out / name)
+            shutil.copy(run_dir / name, resumable / name)
     source = {"run_dir": run_dir.resolve().name, "checkpoint": ckpt.name}
     (out / "source.json").write_text(json.dumps(source, indent=2) + "\n")
     return out / "policy.pt"
