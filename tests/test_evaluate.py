@@ -101,3 +101,43 @@ def test_evaluate_cli_smoke(tmp_path, capsys):
                  "--seconds", "0.3", "--batch-robots", "4", "--out", str(tmp_path), "--quiet"])
     assert code == 0
     assert (tmp_path / "trials.csv").exists() and (tmp_path / "maps.csv").exists()
+
+
+def test_start_cell_comparison_counts_designs_over_the_threshold(tmp_path):
+    """Shipping report: per-design mean r_v of policy and baseline from trials tables, and the count of designs
+    whose policy mean reaches the 1.21 unlock threshold (hand-built: design 0 at 1.3, design 1 at 1.0)."""
+    from legrepurpose.report import format_comparison, start_cell_comparison
+
+    def table(path, values):
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=["design", "r_v"])
+            w.writeheader()
+            for d, v in values:
+                w.writerow({"design": d, "r_v": v})
+        return path
+
+    pol = table(tmp_path / "p.csv", [(0, 1.2), (0, 1.4), (1, 0.9), (1, 1.1)])
+    zero = table(tmp_path / "z.csv", [(0, 0.6), (0, 0.6), (1, 0.7), (1, 0.7)])
+    rows = start_cell_comparison(pol, zero)
+    assert [r["policy_r_v"] for r in rows] == pytest.approx([1.3, 1.0])
+    assert [r["zero_r_v"] for r in rows] == pytest.approx([0.6, 0.7])
+    assert [r["reaches_threshold"] for r in rows] == [True, False]
+    assert "1 of 2" in format_comparison(rows)
+
+
+def test_ship_checkpoint_makes_a_resumable_copy(tmp_path):
+    """Shipping: the latest checkpoint becomes policy.pt, and out/run/ holds config, log and that checkpoint, so
+    that `--resume out/run` finds what a resume needs."""
+    from legrepurpose.report import ship_checkpoint
+    from legrepurpose.train import latest_checkpoint
+
+    run = tmp_path / "run_src"
+    (run / "checkpoints").mkdir(parents=True)
+    for name in ("ckpt_0000002.pt", "ckpt_0000004.pt"):
+        (run / "checkpoints" / name).write_bytes(name.encode())
+    (run / "config.json").write_text("{}")
+    (run / "log.csv").write_text("update\n1\n")
+    policy = ship_checkpoint(run, tmp_path / "out")
+    assert policy.read_bytes() == b"ckpt_0000004.pt"
+    assert latest_checkpoint(tmp_path / "out" / "run").name == "ckpt_0000004.pt"
+    assert (tmp_path / "out" / "run" / "config.json").exists()
