@@ -109,8 +109,15 @@ def smoke() -> TrainConfig:
 
 
 def laptop() -> TrainConfig:
-    """The default: one collector worker per core of a 2-core machine."""
-    return TrainConfig(preset="laptop", trainer_threads=2)
+    """The default: one collector worker per core of a 2-core machine.
+
+    Entropy coefficient 0.001 instead of the study's 0.01: Adam moves the
+    state-independent log-std by about lr per step under the entropy bonus
+    alone, and 2k-sample updates give too weak a policy gradient to hold it; in
+    our first laptop run at 0.01 the action std rose from 0.15 to 0.24 between
+    updates 600 and 1200 and the mean r_v fell from 0.65 to 0.5.
+    """
+    return TrainConfig(preset="laptop", trainer_threads=2, entropy_coef=0.001)
 
 
 def paper() -> TrainConfig:
