@@ -31,6 +31,7 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(PY) scripts/bench_sim.py --json results/bench_sim.json
 	$(PY) scripts/bench_env.py --json results/bench_env.json
+	$(PY) scripts/bench_eval.py --json results/bench_eval.json
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -188,3 +188,24 @@ def bench_train(updates: int = 6, **overrides) -> dict:
         "collect_samples_per_s": collect, "train_over_collect": end_to_end / collect,
         "update_share_of_time": 1.0 - end_to_end / collect,
     }
+
+
+def bench_evaluate(trials: int = 8, robots: int = 32, seed: int = 0) -> dict:
+    """Evaluation throughput: trial-seconds simulated per wall second (zero-action policy, one design's start
+    cells, `trials` per cell, 2 s trials), next to the bare env rollout rate of the same batch."""
+    import torch
+
+    from .env import make_env
+    from .evaluate import EvalConfig, checkpoint_cells, design_trials, load_policy_fn
+
+    torch.set_num_threads(1)
+    cfg = EvalConfig(trials=trials, cells="start", batch_robots=robots, seed=seed)
+    env = make_env(robots, seed=seed)
+    cells = checkpoint_cells({}, "start", len(DESIGNS))[0]
+    t0 = time.perf_counter()
+    rows = design_trials(env, load_policy_fn("zero"), 0, cells, cfg)
+    wall = time.perf_counter() - t0
+    env.close()
+    trial_seconds = len(rows) * cfg.seconds
+    return {"trials": len(rows), "wall_s": wall, "trial_seconds_per_s": trial_seconds / wall,
+            "robot_control_steps_per_s": trial_seconds / 0.01 / wall}

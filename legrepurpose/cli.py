@@ -105,6 +105,7 @@ EXTENSION_MODULES = (
     "legrepurpose.train_cli",
     "legrepurpose.evaluate_cli",
     "legrepurpose.select_cli",
+    "legrepurpose.analyze_cli",
     "legrepurpose.hardware.cli",
 )
 """Modules whose `register(sub, add)` adds their subcommands (imports inside their handlers stay lazy)."""

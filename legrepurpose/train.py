@@ -408,12 +408,26 @@ def batch_statistics(batch: TensorDict) -> dict:
 
 
 class CsvLogger:
-    """Appends one row per update to a CSV file (header from the first row), flushed every row."""
+    """Appends one row per update to a CSV file (header from the first row), flushed every row.
+
+    Also writes TensorBoard scalars under `tensorboard/` beside it when the
+    tensorboard package is installed.
+    """
 
     def __init__(self, path: Path):
         self.path, self.file, self.writer = path, None, None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(path.parent / "tensorboard"))
+        except ImportError:  # tensorboard is optional
+            self.tb = None
 
     def write(self, row: dict) -> None:
+        if self.tb is not None:
+            for key, value in row.items():
+                if key != "update" and isinstance(value, (int, float)):
+                    self.tb.add_scalar(key, value, row["update"])
         if self.writer is None:
             new = not self.path.exists() or self.path.stat().st_size == 0
             self.file = open(self.path, "a", newline="")
@@ -426,6 +440,8 @@ class CsvLogger:
     def close(self) -> None:
         if self.file:
             self.file.close()
+        if self.tb is not None:
+            self.tb.close()
 
 
 def config_to_dict(cfg: TrainConfig) -> dict:

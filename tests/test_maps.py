@@ -177,3 +177,14 @@ def test_rank_agreement_paper_with_itself(paper):
     for key in ("spearman_total_velocity_reward", "spearman_average_cot", "cell_spearman_velocity_reward",
                 "cell_pearson_cot"):
         assert r[key] == pytest.approx(1.0)
+
+
+def test_analyze_cli_prints_and_saves_the_paper_analyses(tmp_path, capsys):
+    """`legrepurpose analyze --source paper --out DIR` prints the Section III-A analyses (Table II totals among
+    them) and saves analysis.txt and the per-design totals table."""
+    from legrepurpose.cli import main
+
+    assert main(["analyze", "--source", "paper", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "374.9" in text and "Friction-cone ratio" in text
+    assert (tmp_path / "analysis.txt").exists() and (tmp_path / "design_totals.csv").exists()

@@ -1,0 +1,44 @@
+"""`legrepurpose analyze`: the paper's Section III-A analyses of a performance map, printed and saved."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    if not rows:
+        return
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def cmd_analyze(args) -> int:
+    from . import maps
+
+    pmap = maps.load_paper_maps() if args.source == "paper" else maps.load_maps_dir(args.maps)
+    report = maps.format_report(pmap)
+    if args.source != "paper":
+        agreement = maps.rank_agreement(pmap, maps.load_paper_maps())
+        report += "\n\nAgreement with the paper's maps (reference data):\n" + "\n".join(
+            f"  {k}: {v}" for k, v in agreement.items())
+    print(report)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "analysis.txt").write_text(report + "\n")
+        _write_csv(out / "design_totals.csv", maps.design_totals(pmap))
+        _write_csv(out / "symmetric_parent_prediction.csv", maps.symmetric_parent_prediction(pmap))
+        print(f"wrote {out / 'analysis.txt'}, design_totals.csv, symmetric_parent_prediction.csv")
+    return 0
+
+
+def register(sub, add) -> None:
+    """Add the `analyze` subcommand."""
+    p = add(sub, "analyze", cmd_analyze, "totals, heading differences, friction cones, parent predictions, "
+                                         "agreement with the paper")
+    p.add_argument("--maps", help="our results folder (maps.csv or trials.csv)")
+    p.add_argument("--source", choices=["ours", "paper"], default="ours")
+    p.add_argument("--out", help="folder for analysis.txt and the tables")
