@@ -68,8 +68,9 @@ def run_demo(out_dir: Path) -> int:
         paper_figure(script).main(eval_dir, target, source=source)
         print(f"wrote {target}")
 
-    _section("which legs to pull a 1.5 N load at 0.2 m/s?")
-    base = dict(task="pull", force=1.5, speed=0.2, payload=0.0, point=None)
+    # 0.4 N stays inside the curriculum's start cells, which is all our short training has unlocked so far.
+    _section("which legs to pull a 0.4 N load at 0.2 m/s?")
+    base = dict(task="pull", force=0.4, speed=0.2, payload=0.0, point=None)
     select_cli(Namespace(**base, maps=str(eval_dir), source="ours"))
     print()
     select_cli(Namespace(**base, maps=None, source="paper"))
