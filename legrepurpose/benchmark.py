@@ -59,17 +59,25 @@ def time_physics_floor(groups: list[RobotGroup], steps: int) -> float:
 
 
 def bench_sim(robot_counts=(1, 16, 64), steps: int = 200, seed: int = 0) -> dict:
-    """Full model and floor throughput for each robot count, with their ratio, measured back to back."""
+    """Full model and floor throughput for each robot count, with their ratio, measured back to back.
+
+    Two floors: `floor_steps_per_s`, the same bodies stepped with constant torques and no Python work
+    (robots then sag into other contact states, so it is only roughly the same physics), and
+    `physics_only_steps_per_s`, robot steps per second of the time the full model itself spent inside
+    stepSimulation (the same trajectories; its ratio is the physics share of the full step).
+    """
     rng = np.random.default_rng(seed)
     out = {}
     for n in robot_counts:
         groups = make_groups(n)
         time_full_model(groups, 20, rng)  # warm-up: let the robots settle into contact
+        for g in groups:
+            g.physics_time_s = 0.0
         full = time_full_model(groups, steps, rng)
+        physics_only = n * steps / sum(g.physics_time_s for g in groups)
         floor = time_physics_floor(groups, steps)
-        full2 = time_full_model(groups, steps, rng)
-        full = 0.5 * (full + full2)
-        out[f"robots_{n}"] = {"full_steps_per_s": full, "floor_steps_per_s": floor, "ratio": full / floor}
+        out[f"robots_{n}"] = {"full_steps_per_s": full, "floor_steps_per_s": floor, "ratio": full / floor,
+                              "physics_only_steps_per_s": physics_only, "physics_share": full / physics_only}
     return out
 
 

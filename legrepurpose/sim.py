@@ -18,6 +18,7 @@ damper (see `series_damping_ns_per_m`).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -150,6 +151,8 @@ class RobotGroup:
         self._read_state()
         self.torque = np.zeros((n, N_JOINTS))
         self.power_sum = np.zeros((n, N_JOINTS))
+        self.physics_time_s = 0.0
+        """Wall time spent inside stepSimulation (benchmarks: the physics share of a step)."""
 
     # ----- construction -------------------------------------------------------------------------
     def _load(self, design: Design, origin) -> int:
@@ -366,7 +369,9 @@ class RobotGroup:
                 pb.setJointMotorControlArray(b, joints, torque_mode, forces=efforts[i], physicsClientId=cid)
                 pb.applyExternalForce(b, -1, force[i], pos[i], world, physicsClientId=cid)
                 pb.applyExternalTorque(b, -1, moment[i], world, physicsClientId=cid)
+            t0 = time.perf_counter()
             pb.stepSimulation(physicsClientId=cid)
+            self.physics_time_s += time.perf_counter() - t0
             self._read_state()
         self.power_sum /= self.cfg.substeps
         self._read_velocities()

@@ -13,7 +13,8 @@ if __name__ == "__main__":
     result = {"sim": bench_sim(steps=args.steps)}
     for name, row in result["sim"].items():
         print(f"sim {name:>10}: full {row['full_steps_per_s']:8.0f}  floor {row['floor_steps_per_s']:8.0f}  "
-              f"ratio {row['ratio']:.2f}  (robot control steps/s, one core)")
+              f"ratio {row['ratio']:.2f}  | physics-only {row['physics_only_steps_per_s']:8.0f}  "
+              f"share {row['physics_share']:.2f}  (robot control steps/s, one core)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)
