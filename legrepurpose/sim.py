@@ -276,13 +276,14 @@ class RobotGroup:
     def _read_state(self) -> None:
         """Read base pose/velocity and joint states of all robots into [n, ...] arrays."""
         n, cid = self.n, self.cid
-        js = np.empty((n, N_JOINTS, 2))
-        pos, quat = np.empty((n, 3)), np.empty((n, 4))
-        joints = _JOINT_LIST
-        for i, b in enumerate(self.bodies):
-            states = pb.getJointStates(b, joints, physicsClientId=cid)
-            js[i] = [s[:2] for s in states]
-            pos[i], quat[i] = pb.getBasePositionAndOrientation(b, physicsClientId=cid)
+        joints, states, poses = _JOINT_LIST, [], []
+        for b in self.bodies:
+            # One list of plain tuples, converted once: per-robot numpy assignment costs more than the call.
+            states.extend(s[:2] for s in pb.getJointStates(b, joints, physicsClientId=cid))
+            poses.append(pb.getBasePositionAndOrientation(b, physicsClientId=cid))
+        js = np.array(states).reshape(n, N_JOINTS, 2)
+        pos = np.array([p for p, _ in poses])
+        quat = np.array([q for _, q in poses])
         self.joint_pos, self.joint_vel = js[..., 0], js[..., 1]
         self.base_pos, self.base_quat = pos, quat
 
