@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from legrepurpose.design import DESIGNS
+from legrepurpose.hardware import framing
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.deploy import (
     TELEMETRY_COLUMNS,
@@ -87,9 +88,9 @@ def csv_rows(path: Path) -> tuple[list[str], list[list[str]]]:
     return rows[0], rows[1:]
 
 
-def decoded_raw(trial_dir: Path) -> list[p.Frame]:
+def decoded_raw(trial_dir: Path) -> list[framing.Frame]:
     """The frames in raw.bin, decoded offline."""
-    return p.FrameDecoder().feed((trial_dir / "raw.bin").read_bytes())
+    return framing.FrameDecoder().feed((trial_dir / "raw.bin").read_bytes())
 
 
 # --- one trial ---
@@ -277,7 +278,7 @@ def test_virtual_robot_follows_the_firmware_contract(robot):
 
     r = robot()
     port = serial.serial_for_url(r.path, timeout=0.01)
-    decoder, seq = p.FrameDecoder(), iter(range(10_000))
+    decoder, seq = framing.FrameDecoder(), iter(range(10_000))
 
     def talk(*msgs, raw: bytes = b"", wait_s: float = 0.05) -> list:
         port.write(b"".join(p.encode(m, next(seq)) for m in msgs) + raw)

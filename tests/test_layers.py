@@ -7,7 +7,7 @@ import pytest
 
 NUMPY_ONLY = ["legrepurpose.design", "legrepurpose.urdf", "legrepurpose.laws", "legrepurpose.task",
               "legrepurpose.observation", "legrepurpose.sim", "legrepurpose.maps", "legrepurpose.select",
-              "legrepurpose.hardware.protocol", "legrepurpose.hardware.link"]
+              "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing", "legrepurpose.hardware.link"]
 
 
 @pytest.mark.parametrize("module", NUMPY_ONLY)

@@ -12,6 +12,7 @@ import tty
 
 import pytest
 
+from legrepurpose.hardware import framing
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.link import (
     CommandRefused,
@@ -57,7 +58,7 @@ class FakeFirmware(threading.Thread):
         self._seq = 0
         self._next_due_s = 0.0
         self._halt = threading.Event()
-        self._decoder = p.FrameDecoder()
+        self._decoder = framing.FrameDecoder()
 
     def stop(self) -> None:
         """Ask the loop to end and wait for it."""

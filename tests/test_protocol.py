@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from legrepurpose.hardware import framing
 from legrepurpose.hardware import protocol as p
 
 # Values exactly representable in float32, so round trips compare equal.
@@ -94,10 +95,10 @@ def test_decode_payload_of_hand_built_bytes(msg, type_byte, payload):
 @pytest.mark.parametrize("msg, type_byte, payload", CASES, ids=IDS)
 def test_round_trip_through_decoder(msg, type_byte, payload):
     """A frame from encode, fed to a FrameDecoder, gives the same message, type and seq."""
-    decoder = p.FrameDecoder()
+    decoder = framing.FrameDecoder()
     (frame,) = decoder.feed(p.encode(msg, 200))
     assert (frame.type, frame.seq, frame.payload, frame.message) == (type_byte, 200, payload, msg)
-    assert decoder.stats == p.DecoderStats(frames_ok=1)
+    assert decoder.stats == framing.DecoderStats(frames_ok=1)
 
 
 def test_telemetry_payload_is_129_bytes():
@@ -128,7 +129,7 @@ def test_sequence_numbers_wrap_at_255():
 def test_frames_missed_counts_sequence_gaps_across_wrap():
     """Gaps in the sender's seq, including across 255 -> 0, are counted as missed frames."""
     stream = b"".join(p.encode(p.Ping(), s) for s in (254, 255, 0, 2, 3))
-    decoder = p.FrameDecoder()
+    decoder = framing.FrameDecoder()
     assert len(decoder.feed(stream)) == 5
     assert decoder.stats.frames_missed == 1
 
@@ -143,23 +144,23 @@ def test_stream_cut_at_every_byte_boundary():
     """Splitting the stream into two feeds at any byte gives the same frames."""
     stream, msgs = mixed_stream()
     for cut in range(len(stream) + 1):
-        decoder = p.FrameDecoder()
+        decoder = framing.FrameDecoder()
         frames = decoder.feed(stream[:cut]) + decoder.feed(stream[cut:])
         assert [f.message for f in frames] == msgs, f"cut at byte {cut}"
-        assert decoder.stats == p.DecoderStats(frames_ok=len(msgs))
+        assert decoder.stats == framing.DecoderStats(frames_ok=len(msgs))
 
 
 def test_stream_fed_one_byte_at_a_time():
     """Feeding one byte per call gives the same frames as one big feed."""
     stream, msgs = mixed_stream()
-    decoder = p.FrameDecoder()
+    decoder = framing.FrameDecoder()
     frames = [f for i in range(len(stream)) for f in decoder.feed(stream[i : i + 1])]
     assert [f.message for f in frames] == msgs
 
 
-def decode_with_fault(fault: bytes) -> tuple[list, p.DecoderStats]:
+def decode_with_fault(fault: bytes) -> tuple[list, framing.DecoderStats]:
     """Decode good frame, `fault`, good frame; return the messages and the stats."""
-    decoder = p.FrameDecoder()
+    decoder = framing.FrameDecoder()
     stream = p.encode(p.Stream(100), 1) + fault + p.encode(p.Targets(Q), 3)
     frames = decoder.feed(stream)
     return [f.message for f in frames], decoder.stats
@@ -179,7 +180,7 @@ def test_garbage_between_frames_is_counted_and_skipped():
 
 def test_garbage_before_first_frame_and_trailing_half_sync():
     """Leading garbage is skipped; a trailing 0xA5 waits for its 0x5A in the next feed."""
-    decoder = p.FrameDecoder()
+    decoder = framing.FrameDecoder()
     frame = p.encode(p.Ping(), 9)
     assert decoder.feed(b"noise" + frame[:1]) == []
     (got,) = decoder.feed(frame[1:])
@@ -265,7 +266,7 @@ def test_decoder_keeps_up_with_500_hz_telemetry():
     """Ten seconds of 500 Hz telemetry, in 4 kB reads, decode in well under a second."""
     frames = [p.encode(telemetry(t_us=i), i) for i in range(5000)]
     stream = b"".join(frames)
-    decoder = p.FrameDecoder()
+    decoder = framing.FrameDecoder()
     start = time.perf_counter()
     n = sum(len(decoder.feed(stream[i : i + 4096])) for i in range(0, len(stream), 4096))
     elapsed_s = time.perf_counter() - start

@@ -31,15 +31,13 @@ from typing import Self
 
 import serial
 
+from legrepurpose.hardware.framing import DecoderStats, Frame, FrameDecoder
 from legrepurpose.hardware.protocol import (
     N_JOINTS,
     PROTOCOL_VERSION,
     Ack,
-    DecoderStats,
     Enable,
     Error,
-    Frame,
-    FrameDecoder,
     Info,
     Message,
     MsgType,

@@ -52,6 +52,7 @@ import numpy as np
 
 from legrepurpose.design import get_design
 from legrepurpose.hardware import protocol as p
+from legrepurpose.hardware.framing import FrameDecoder
 
 _log = logging.getLogger(__name__)
 
@@ -343,7 +344,7 @@ class VirtualRobot:
         self._thread: threading.Thread | None = None
         self._transport = None
         self._body: _SimulatedBody | None = None
-        self._decoder = p.FrameDecoder()
+        self._decoder = FrameDecoder()
         self._bad_seen = 0
         self._tx_seq = 0
         self._torque_on = False
