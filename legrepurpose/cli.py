@@ -124,14 +124,19 @@ def _extensions():
         yield module.register
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script."""
-    args = build_parser().parse_args(argv)
+def run(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
+    """Parse argv and run the chosen subcommand; bad input becomes a one-line error and exit code 2."""
+    args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as e:
         print(f"legrepurpose {args.command}: error: {e}", file=sys.stderr)
         return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script."""
+    return run(build_parser(), argv)
 
 
 if __name__ == "__main__":

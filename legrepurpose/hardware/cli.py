@@ -205,12 +205,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(prog="legrepurpose", description=__doc__.splitlines()[0])
     register(parser.add_subparsers(dest="command", required=True), cli._add)
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"legrepurpose {args.command}: error: {e}", file=sys.stderr)
-        return 2
+    return cli.run(parser, argv)
 
 
 if __name__ == "__main__":
