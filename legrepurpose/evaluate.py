@@ -161,7 +161,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
         if t >= settle:
             torque += nxt["abs_torque"].numpy()
         td = env.step_mdp(out)
-    mass = DESIGNS[design].total_mass_kg if design < len(DESIGNS) else env.designs[design].total_mass_kg
+    mass = env.designs[design].total_mass_kg
     m = trial_metrics(series["r_v"][:k], series["vx"][:k], series["power"][:k], series["alive"][:k], settle,
                       commands[:, 0], mass, cfg.cot_gate, cfg.cot_min_speed_m_per_s)
     m["mean_abs_torque"] = torque[:k] / max(steps - settle, 1)

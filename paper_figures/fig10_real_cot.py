@@ -1,6 +1,6 @@
 """Fig. 10: cost of transport of the tested designs under each loading condition; shaded: the trials' range.
 
-Same layout and data as Fig. 9 (`fig9_real_speed.condition_figure`), with
+Same layout and data as Fig. 9 (`legrepurpose.figures.conditions.condition_figure`), with
 COT = mean positive mechanical power (servo current x torque constant x
 joint velocity) / (m g speed) per trial. Trials without a COT (no forward
 progress) are left out of the mean and the band.
@@ -9,27 +9,18 @@ progress) are left out of the mean and the band.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 from pathlib import Path
 
 from legrepurpose.figures import style
+from legrepurpose.figures.conditions import condition_figure, default_results_dir, load_rows
 
 NAME = "fig10_real_cot"
 
 
-def _fig9():
-    """The sibling Fig. 9 script (paper_figures/ is not a package), for its shared drawing function."""
-    spec = importlib.util.spec_from_file_location("paper_figures_fig9", Path(__file__).with_name("fig9_real_speed.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def main(results_dir: str | Path | None, out_path: str | Path) -> Path:
     """Draw Fig. 10 from the trials.csv files under `results_dir` (default results/hardware)."""
-    fig9 = _fig9()
-    rows = fig9.load_rows(fig9.default_results_dir() if results_dir is None else results_dir)
-    fig = fig9.condition_figure(rows, "cot", "COT",
+    rows = load_rows(default_results_dir() if results_dir is None else results_dir)
+    fig = condition_figure(rows, "cot", "COT",
                                 "Cost of transport under loading conditions (line: mean of trials, band: their range)")
     return style.save(fig, out_path)
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from legrepurpose.design import DESIGNS
+from legrepurpose.figures.conditions import condition_figure
 from legrepurpose.hardware import framing
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.deploy import (
@@ -417,7 +418,7 @@ def test_figure_scripts_run_on_the_trials_and_say_virtual(virtual_results, tmp_p
     mark = "virtual robot (simulation), not hardware"
     assert virtual_label(rows) == mark
     fig9, fig10, table2 = (load_script(n) for n in ("fig9_real_speed", "fig10_real_cot", "table2_sim_vs_real"))
-    fig = fig9.condition_figure(rows, "speed_m_per_s", "speed", "Fig. 9")
+    fig = condition_figure(rows, "speed_m_per_s", "speed", "Fig. 9")
     assert mark in fig._suptitle.get_text()
     for module, name in ((fig9, "fig9"), (fig10, "fig10")):
         out = module.main(virtual_results, tmp_path / f"{name}.png")
