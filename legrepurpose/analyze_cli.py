@@ -16,12 +16,12 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def cmd_analyze(args) -> int:
-    from . import maps
+    from . import map_analysis, maps
 
     pmap = maps.load_paper_maps() if args.source == "paper" else maps.load_maps_dir(args.maps)
-    report = maps.format_report(pmap)
+    report = map_analysis.format_report(pmap)
     if args.source != "paper":
-        agreement = maps.rank_agreement(pmap, maps.load_paper_maps())
+        agreement = map_analysis.rank_agreement(pmap, maps.load_paper_maps())
         report += "\n\nAgreement with the paper's maps (reference data):\n" + "\n".join(
             f"  {k}: {v}" for k, v in agreement.items())
     print(report)
@@ -29,8 +29,8 @@ def cmd_analyze(args) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "analysis.txt").write_text(report + "\n")
-        _write_csv(out / "design_totals.csv", maps.design_totals(pmap))
-        _write_csv(out / "symmetric_parent_prediction.csv", maps.symmetric_parent_prediction(pmap))
+        _write_csv(out / "design_totals.csv", map_analysis.design_totals(pmap))
+        _write_csv(out / "symmetric_parent_prediction.csv", map_analysis.symmetric_parent_prediction(pmap))
         print(f"wrote {out / 'analysis.txt'}, design_totals.csv, symmetric_parent_prediction.csv")
     return 0
 

@@ -34,14 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from legrepurpose.design import DESIGNS
-from legrepurpose.maps import (
-    PX_CENTRES_M,
-    PerformanceMap,
-    design_label,
-    format_table,
-    load_maps_dir,
-    load_paper_maps,
-)
+from legrepurpose.map_analysis import design_label, format_table
+from legrepurpose.maps import PX_CENTRES_M, PerformanceMap, load_maps_dir, load_paper_maps
 
 TASKS = ("pull", "push", "carry")
 POINTS = ("rear", "center", "front")

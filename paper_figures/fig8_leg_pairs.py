@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt
 
 from legrepurpose.figures import style
 from legrepurpose.figures.panels import draw_leg_pair_matrix
-from legrepurpose.maps import leg_pair_matrices
+from legrepurpose.map_analysis import leg_pair_matrices
 
 NAME = "fig8_leg_pairs"
 

@@ -4,7 +4,7 @@ Real: every results/hardware/**/trials.csv; a design's average speed (and
 COT) is the mean over its loading conditions of the mean over that
 condition's trials, as the paper averages "all the conditions for each
 design" (speed stands in for the velocity reward, which the tape cannot
-give). Sim: the per-design totals (`maps.design_totals`) of our evaluation
+give). Sim: the per-design totals (`map_analysis.design_totals`) of our evaluation
 maps (`--sim DIR`, maps.csv or trials.csv) or, with `--sim-source paper`, of
 the paper's maps, labelled as the paper's. The rank agreement is Spearman's
 rho over the designs in both: sim total velocity reward vs real average
@@ -27,7 +27,8 @@ from scipy import stats
 from legrepurpose.design import DESIGNS
 from legrepurpose.figures import style
 from legrepurpose.hardware.experiment import condition_summary, load_trials, virtual_label
-from legrepurpose.maps import design_totals, shared_dir
+from legrepurpose.map_analysis import design_totals
+from legrepurpose.maps import shared_dir
 
 NAME = "table2_sim_vs_real"
 COLUMNS = ("design", "rear_leg", "front_leg", "sim_total_velocity_reward", "sim_average_cot",

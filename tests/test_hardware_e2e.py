@@ -23,15 +23,7 @@ from legrepurpose.design import DESIGNS
 from legrepurpose.figures.conditions import condition_figure
 from legrepurpose.hardware import framing
 from legrepurpose.hardware import protocol as p
-from legrepurpose.hardware.deploy import (
-    TELEMETRY_COLUMNS,
-    TrialAborted,
-    float32_safe_limits,
-    read_meta,
-    read_telemetry,
-    run_trial,
-    trial_power_w,
-)
+from legrepurpose.hardware.deploy import TrialAborted, float32_safe_limits, run_trial
 from legrepurpose.hardware.experiment import (
     Condition,
     load_trials,
@@ -41,7 +33,9 @@ from legrepurpose.hardware.experiment import (
     virtual_label,
 )
 from legrepurpose.hardware.link import RobotLink
-from legrepurpose.hardware.virtual_robot import Faults, VirtualRobot, VirtualRobotConfig
+from legrepurpose.hardware.trial_log import TELEMETRY_COLUMNS, read_meta, read_telemetry, trial_power_w
+from legrepurpose.hardware.virtual_config import Faults, VirtualRobotConfig
+from legrepurpose.hardware.virtual_robot import VirtualRobot
 
 REPO = Path(__file__).resolve().parents[1]
 FIGURES = REPO / "paper_figures"

@@ -6,8 +6,9 @@ import sys
 import pytest
 
 NUMPY_ONLY = ["legrepurpose.design", "legrepurpose.urdf", "legrepurpose.laws", "legrepurpose.task",
-              "legrepurpose.observation", "legrepurpose.sim", "legrepurpose.maps", "legrepurpose.select",
-              "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing", "legrepurpose.hardware.link"]
+              "legrepurpose.observation", "legrepurpose.sim", "legrepurpose.maps", "legrepurpose.map_analysis",
+              "legrepurpose.select", "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing",
+              "legrepurpose.hardware.link"]
 
 
 @pytest.mark.parametrize("module", NUMPY_ONLY)

@@ -9,20 +9,22 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from legrepurpose.maps import (
-    TORQUE_COLUMNS,
-    PerformanceMap,
+from legrepurpose.map_analysis import (
     design_totals,
     friction_cone_ratio,
     heading_summary,
     leg_pair_matrices,
+    rank_agreement,
+    symmetric_parent_prediction,
+)
+from legrepurpose.maps import (
+    TORQUE_COLUMNS,
+    PerformanceMap,
     load_maps,
     load_paper_maps,
     maps_from_trials,
     paper_maps_path,
-    rank_agreement,
     save_maps,
-    symmetric_parent_prediction,
 )
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v", "cot",

@@ -15,7 +15,7 @@ from legrepurpose.hardware.experiment import (
     load_trials,
     virtual_label,
 )
-from legrepurpose.maps import design_label
+from legrepurpose.map_analysis import design_label
 
 LINESTYLES = ("-", "--", ":", "-.")
 

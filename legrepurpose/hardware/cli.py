@@ -71,7 +71,8 @@ def _add_task_args(p: argparse.ArgumentParser) -> None:
 
 def cmd_virtual_robot(args) -> int:
     from legrepurpose.hardware.deploy import MAX_FORCE_N
-    from legrepurpose.hardware.virtual_robot import Faults, VirtualRobot, VirtualRobotConfig
+    from legrepurpose.hardware.virtual_config import Faults, VirtualRobotConfig
+    from legrepurpose.hardware.virtual_robot import VirtualRobot
 
     for name, value in (("fx", args.fx), ("fz", args.fz)):
         if abs(value) > MAX_FORCE_N:
@@ -134,7 +135,8 @@ def cmd_experiment(args) -> int:
         raise ValueError(f"duration must be in (0, {MAX_DURATION_S:g}] s; got {args.duration!r}")
     robot = None
     if args.virtual:
-        from legrepurpose.hardware.virtual_robot import VirtualRobot, VirtualRobotConfig
+        from legrepurpose.hardware.virtual_config import VirtualRobotConfig
+        from legrepurpose.hardware.virtual_robot import VirtualRobot
 
         robot = VirtualRobot(VirtualRobotConfig(design_index=args.design, realtime=not args.lockstep)).start()
         print(f"virtual robot (simulation) on {robot.path}; distances and times from its true motion")

@@ -11,8 +11,8 @@ has to clip). However the trial ends (its clock, Ctrl-C, an exception, a
 telemetry timeout, a watchdog trip, a lost port) ENABLE 0 and STREAM 0 are
 sent (`link.safe_stop()`) before the port closes.
 
-A trial folder holds, each file flushed row by row so a crash keeps what
-came before:
+A trial folder (`trial_log.TrialLog`) holds, each file flushed row by row so
+a crash keeps what came before:
 
 - raw.bin: every byte received, undecoded;
 - telemetry.csv: `TELEMETRY_COLUMNS`, one row per telemetry frame received;
@@ -23,19 +23,16 @@ came before:
   whether the robot was virtual; written at the start with completed=false
   and rewritten when the trial ends.
 
-No torch and no PyBullet here: a checkpoint is loaded (torch) only when a
-path is given as the policy.
+No torch and no PyBullet here: a checkpoint is loaded (torch, in
+`host_policy.resolve_policy`) only when a path is given as the policy.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import datetime
-import json
 import logging
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -45,9 +42,11 @@ import numpy as np
 
 from legrepurpose.design import Design, DesignError, get_design
 from legrepurpose.hardware import protocol as p
+from legrepurpose.hardware.host_policy import policy_latency_s, resolve_policy
 from legrepurpose.hardware.link import LinkConfig, LinkTimeout, RobotLink, RobotLinkError
-from legrepurpose.hardware.virtual_robot import is_virtual_robot_id
-from legrepurpose.observation import OBS_SIZE, build_observation, design_vector, sensor_vector
+from legrepurpose.hardware.trial_log import TrialLog
+from legrepurpose.hardware.virtual_config import is_virtual_robot_id
+from legrepurpose.observation import build_observation, design_vector, sensor_vector
 
 _log = logging.getLogger(__name__)
 
@@ -69,14 +68,6 @@ MAX_POLICY_LATENCY_S = 0.008
 """A policy slower than this per call cannot keep the 100 Hz loop (with the link's own work) and is refused."""
 TORQUE_ON_TIMEOUT_S = 1.0
 """Telemetry must show torque on within this long after ENABLE 1 was acknowledged."""
-
-_VEC8 = tuple(range(p.N_JOINTS))
-TELEMETRY_COLUMNS = ("t_us", *(f"q{i}" for i in _VEC8), *(f"dq{i}" for i in _VEC8),
-                     *(f"current{i}" for i in _VEC8), "gyro_x", "gyro_y", "gyro_z",
-                     "gravity_x", "gravity_y", "gravity_z", "battery_v", "status")
-"""Columns of telemetry.csv (rad, rad/s, A, rad/s, unit vector, V, status bits)."""
-COMMAND_COLUMNS = ("t_host_s", *(f"target{i}" for i in _VEC8))
-"""Columns of commands.csv (s, rad)."""
 
 
 class TrialAborted(RuntimeError):
@@ -127,11 +118,6 @@ def targets_from_action(action: np.ndarray, nominal_q: np.ndarray, lower: np.nda
     return np.clip(nominal_q + ACTION_SCALE_RAD * np.clip(action, -1.0, 1.0), lower, upper)
 
 
-def positive_power_w(current_a: np.ndarray, dq_rad_per_s: np.ndarray, kt_nm_per_a: np.ndarray) -> np.ndarray:
-    """[n] positive mechanical power summed over servos: sum_j max(kt_j I_j dq_j, 0), W; inputs [n, 8]."""
-    return np.maximum(np.asarray(kt_nm_per_a) * np.asarray(current_a) * np.asarray(dq_rad_per_s), 0.0).sum(-1)
-
-
 def _as_float(value) -> float:
     """`value` as a float; NaN (which fails every range check) if it is not a real number."""
     try:
@@ -160,58 +146,7 @@ def check_trial_inputs(design_index: int, vx: float, wz: float, fx: float, fz: f
                          f"got {telemetry_hz!r}")
 
 
-# --- policies ---
-
-
-def zero_policy(obs: np.ndarray) -> np.ndarray:
-    """The 'zero' policy: action 0 (the nominal pose) for every robot; obs [n, 46] -> [n, 8]."""
-    return np.zeros((len(obs), p.N_JOINTS))
-
-
-@dataclass(frozen=True)
-class NamedPolicy:
-    """A policy callable and what meta.json calls it ('zero', a checkpoint path, a function name)."""
-
-    fn: Callable[[np.ndarray], np.ndarray]
-    label: str
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self.fn(obs)
-
-
-def resolve_policy(policy) -> NamedPolicy:
-    """'zero', a checkpoint path (loaded with torch, here only), a callable or a NamedPolicy, as a NamedPolicy."""
-    if isinstance(policy, NamedPolicy):
-        return policy
-    if isinstance(policy, str) and policy == "zero":
-        return NamedPolicy(zero_policy, "zero")
-    if isinstance(policy, (str, os.PathLike)):
-        path = Path(policy)
-        if not path.is_file():
-            raise FileNotFoundError(f"policy checkpoint {path} not found (or pass 'zero')")
-        import torch
-
-        from legrepurpose.policy import load_policy
-
-        # One small MLP every 10 ms: a single thread is fastest and leaves the other cores to the link's reader
-        # (on a 2-core laptop two torch threads took 34 ms a step against 0.4 ms for one).
-        torch.set_num_threads(1)
-        return NamedPolicy(load_policy(path), str(path.resolve()))
-    if callable(policy):
-        return NamedPolicy(policy, getattr(policy, "__name__", type(policy).__name__))
-    raise TypeError(f"policy must be 'zero', a checkpoint path or a callable; got {policy!r}")
-
-
-def policy_latency_s(policy: Callable[[np.ndarray], np.ndarray], calls: int = 5) -> float:
-    """Median time of one policy call on a neutral observation, s, after a warm-up call (lazy initialisation)."""
-    obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
-    policy(obs)
-    times = []
-    for _ in range(calls):
-        t = time.perf_counter()
-        policy(obs)
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
+# --- the policy step ---
 
 
 class Controller:
@@ -242,60 +177,6 @@ class Controller:
             raise ValueError(f"policy must return 8 finite actions; got {action!r}")
         self.last_action = np.clip(action.reshape(1, p.N_JOINTS), -1.0, 1.0)
         return targets_from_action(self.last_action, self.nominal, self.lower, self.upper)[0]
-
-
-# --- the trial folder ---
-
-
-def _fmt(v: float) -> str:
-    return format(float(v), ".9g")  # 9 significant digits round-trip a float32
-
-
-def _write_json(path: Path, data: dict) -> None:
-    """Write atomically: a crash leaves the old file or the new one, never half of one."""
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
-
-
-class TrialLog:
-    """The open files of one trial folder; every row is flushed as it is written."""
-
-    def __init__(self, out_dir: str | Path) -> None:
-        self.dir = Path(out_dir)
-        self.dir.mkdir(parents=True, exist_ok=True)
-        self._raw = open(self.dir / "raw.bin", "wb", buffering=0)  # unbuffered: each chunk lands as it comes
-        self._telemetry = open(self.dir / "telemetry.csv", "w", newline="")
-        self._commands = open(self.dir / "commands.csv", "w", newline="")
-        self._tw, self._cw = csv.writer(self._telemetry), csv.writer(self._commands)
-        self._tw.writerow(TELEMETRY_COLUMNS)
-        self._cw.writerow(COMMAND_COLUMNS)
-        self._telemetry.flush()
-        self._commands.flush()
-        self.telemetry_rows = self.command_rows = 0
-
-    def raw(self, data: bytes) -> None:
-        """RobotLink's raw_sink (called on its reader thread)."""
-        if not self._raw.closed:
-            self._raw.write(data)
-
-    def telemetry(self, t: p.Telemetry) -> None:
-        self._tw.writerow([t.t_us, *map(_fmt, t.q_rad), *map(_fmt, t.dq_rad_per_s), *map(_fmt, t.current_a),
-                           *map(_fmt, t.gyro_rad_per_s), *map(_fmt, t.gravity), _fmt(t.battery_v), t.status])
-        self._telemetry.flush()
-        self.telemetry_rows += 1
-
-    def command(self, t_host_s: float, targets: np.ndarray) -> None:
-        self._cw.writerow([f"{t_host_s:.6f}", *map(_fmt, targets)])
-        self._commands.flush()
-        self.command_rows += 1
-
-    def meta(self, meta: dict) -> None:
-        _write_json(self.dir / "meta.json", meta)
-
-    def close(self) -> None:
-        for f in (self._raw, self._telemetry, self._commands):
-            f.close()
 
 
 # --- the trial ---
@@ -466,38 +347,3 @@ def _finish(meta: dict, log: TrialLog, link: RobotLink, loop: _TrialLoop, error:
     log.meta(meta)
     return TrialResult(log.dir, error is None, bool(meta["virtual"]), log.telemetry_rows, log.command_rows,
                        stats.frames_ok, bad, loop.elapsed_us / 1e6, host_elapsed_s, meta["error"])
-
-
-# --- reading a trial folder back ---
-
-
-def read_meta(trial_dir: str | Path) -> dict:
-    """The trial's meta.json."""
-    return json.loads((Path(trial_dir) / "meta.json").read_text())
-
-
-def read_telemetry(trial_dir: str | Path) -> dict[str, np.ndarray]:
-    """telemetry.csv as column arrays (t_us and status as int)."""
-    with open(Path(trial_dir) / "telemetry.csv", newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader)
-        rows = [r for r in reader if len(r) == len(header)]
-    data = np.array(rows, dtype=np.float64).reshape(-1, len(header))
-    cols = {name: data[:, i] for i, name in enumerate(header)}
-    cols["t_us"], cols["status"] = cols["t_us"].astype(np.int64), cols["status"].astype(np.int64)
-    return cols
-
-
-def trial_power_w(trial_dir: str | Path) -> float:
-    """Mean positive mechanical power (W) over the trial's torque-on telemetry rows; NaN if there are none.
-
-    Power per row = sum over servos of max(kt x current x joint velocity, 0), kt from meta.json (INFO).
-    """
-    cols = read_telemetry(trial_dir)
-    kt = read_meta(trial_dir).get("torque_constants_nm_per_a") or [math.nan] * p.N_JOINTS
-    on = (cols["status"] & p.STATUS_TORQUE_ENABLED) != 0
-    if not on.any():
-        return math.nan
-    current = np.stack([cols[f"current{i}"] for i in _VEC8], -1)[on]
-    dq = np.stack([cols[f"dq{i}"] for i in _VEC8], -1)[on]
-    return float(positive_power_w(current, dq, np.asarray(kt, dtype=float)).mean())

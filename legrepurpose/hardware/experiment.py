@@ -37,7 +37,9 @@ from pathlib import Path
 import numpy as np
 
 from legrepurpose.design import GRAVITY_M_PER_S2, get_design
-from legrepurpose.hardware.deploy import TrialAborted, resolve_policy, run_trial, trial_power_w
+from legrepurpose.hardware.deploy import TrialAborted, run_trial
+from legrepurpose.hardware.host_policy import resolve_policy
+from legrepurpose.hardware.trial_log import trial_power_w
 
 COMMAND_SPEED_M_PER_S = 0.2
 """|v_x| commanded in every trial."""

@@ -34,18 +34,16 @@ time stamps in simulated time and no watchdog (its clock only moves with
 TARGETS), for fast tests that check no rates. Faults (`Faults`) corrupt
 outgoing bytes, drop telemetry frames or close the port after a while.
 PyBullet is imported when a robot starts, so the helpers here stay light.
+
+Its configuration, faults, robot-id range and records live in
+`virtual_config`; the port and the PyBullet body it drives in `virtual_devices`.
 """
 
 from __future__ import annotations
 
 import logging
-import math
-import os
-import select
 import threading
 import time
-import tty
-from dataclasses import dataclass, field
 from typing import Self
 
 import numpy as np
@@ -53,11 +51,11 @@ import numpy as np
 from legrepurpose.design import get_design
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.framing import FrameDecoder
+from legrepurpose.hardware.virtual_config import TorqueRun, VirtualRobotConfig, VirtualRobotStats, virtual_robot_id
+from legrepurpose.hardware.virtual_devices import PtyTransport, SerialTransport, SimulatedBody
 
 _log = logging.getLogger(__name__)
 
-VIRTUAL_ROBOT_ID_BASE = 0xF000
-"""Robot ids 0xF000..0xF0FF are virtual robots (low byte: design index); hardware ids lie below."""
 FIRMWARE_VERSION = 0x0100
 """Firmware build number the virtual robot reports."""
 CONTROL_DT_S = 0.01
@@ -70,257 +68,6 @@ RESYNC_S = 0.1
 """A pacing clock more than this far behind the wall clock skips ahead (counted as an overrun)."""
 _EPS_S = 1e-6
 """Slack in due-time comparisons, so that float sums of periods never skip a frame in lockstep."""
-
-
-def virtual_robot_id(design_index: int) -> int:
-    """The INFO robot id of a virtual robot of design `design_index`."""
-    return VIRTUAL_ROBOT_ID_BASE | (int(design_index) & 0xFF)
-
-
-def is_virtual_robot_id(robot_id: int) -> bool:
-    """True for robot ids that the virtual robot reports (0xF000..0xF0FF)."""
-    return (int(robot_id) & 0xFF00) == VIRTUAL_ROBOT_ID_BASE
-
-
-def _check_fraction(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and 0.0 <= value < 1.0):
-        raise ValueError(f"{name} must be a fraction in [0, 1); got {value!r}")
-
-
-@dataclass(frozen=True)
-class Faults:
-    """Faults the virtual robot injects into its side of the link."""
-
-    corrupt_fraction: float = 0.0
-    """Fraction of outgoing bytes replaced by another byte value."""
-    drop_fraction: float = 0.0
-    """Fraction of telemetry frames not sent (their sequence numbers are still used)."""
-    disconnect_after_s: float | None = None
-    """Close the port this long after start (simulated seconds in lockstep); None: never."""
-
-    def __post_init__(self) -> None:
-        _check_fraction("corrupt_fraction", self.corrupt_fraction)
-        _check_fraction("drop_fraction", self.drop_fraction)
-        if self.disconnect_after_s is not None and not self.disconnect_after_s > 0:
-            raise ValueError(f"disconnect_after_s must be > 0 s or None; got {self.disconnect_after_s!r}")
-
-
-@dataclass(frozen=True)
-class VirtualRobotConfig:
-    """What the virtual robot is and how it runs."""
-
-    design_index: int = 2
-    """Index into DESIGNS of the robot's legs."""
-    fx_n: float = 0.0
-    """Horizontal load at the body centre, heading frame, N (negative: pulls backward)."""
-    fz_n: float = 0.0
-    """Vertical load at the body centre, N (negative: a payload's weight)."""
-    realtime: bool = True
-    """Pace by the wall clock; False: one physics step per TARGETS frame (lockstep)."""
-    faults: Faults = field(default_factory=Faults)
-    """Injected link faults."""
-    seed: int = 0
-    """Seed of the fault injection's random generator."""
-    place_on_enable: bool = True
-    """ENABLE 1 with torque off places the robot standing on the start mark (the operator's job)."""
-    battery_start_v: float = 7.4
-    """Battery voltage at boot, V (2S LiPo)."""
-    battery_decay_v_per_s: float = 2e-4
-    """Slow discharge of the battery, V per second."""
-    battery_resistance_ohm: float = 0.1
-    """Internal resistance: the voltage sags by this times the summed |motor current|."""
-
-    def __post_init__(self) -> None:
-        get_design(self.design_index)  # DesignError names the allowed range
-
-
-@dataclass
-class TorqueRun:
-    """One torque-on period: what a stopwatch and a tape measure see of a trial."""
-
-    start_s: float
-    """Robot time when torque went on, s."""
-    start_xy_m: tuple[float, float]
-    """Body centre on the floor when torque went on, world frame, m."""
-    end_s: float | None = None
-    """Robot time when torque went off (ENABLE 0 or watchdog), s; None while on."""
-    end_xy_m: tuple[float, float] | None = None
-    """Body centre when torque went off, m."""
-    ended_by: str = ""
-    """'enable 0', 'watchdog' or 'stop'."""
-
-    @property
-    def time_s(self) -> float:
-        """Stopwatch time of the run, s (NaN while it lasts)."""
-        return math.nan if self.end_s is None else self.end_s - self.start_s
-
-    @property
-    def distance_m(self) -> float:
-        """Horizontal distance between the start and end positions, m (NaN while it lasts)."""
-        if self.end_xy_m is None:
-            return math.nan
-        return math.hypot(self.end_xy_m[0] - self.start_xy_m[0], self.end_xy_m[1] - self.start_xy_m[1])
-
-    def progress_m(self, direction: int) -> float:
-        """Ground gained along the commanded direction (+1: +x, the heading it is placed with), m, >= 0.
-
-        What a tape laid from the start mark along the walking line reads; a robot pushed back by its
-        load gains nothing (NaN while the run lasts).
-        """
-        if self.end_xy_m is None:
-            return math.nan
-        return max(0.0, (self.end_xy_m[0] - self.start_xy_m[0]) * (1.0 if direction > 0 else -1.0))
-
-
-@dataclass
-class VirtualRobotStats:
-    """Running counts of what the virtual robot received and sent."""
-
-    frames_received: int = 0
-    bad_frames_received: int = 0
-    targets_received: int = 0
-    targets_clipped: int = 0
-    """TARGETS frames with at least one joint outside its limits."""
-    targets_refused: int = 0
-    """TARGETS frames that arrived while torque was off."""
-    enable_on: int = 0
-    enable_off: int = 0
-    stream_commands: int = 0
-    telemetry_sent: int = 0
-    telemetry_dropped: int = 0
-    errors_sent: dict = field(default_factory=dict)
-    """ERROR frames sent, by code."""
-    bytes_sent: int = 0
-    bytes_corrupted: int = 0
-    frames_corrupted: int = 0
-    bytes_lost: int = 0
-    """Bytes the port would not take (nobody reading the other end)."""
-    physics_steps: int = 0
-    overruns: int = 0
-    """Times the pacing fell more than RESYNC_S behind the wall clock."""
-    watchdog_trips: list = field(default_factory=list)
-    """Seconds since the last TARGETS at each watchdog trip."""
-    disconnected: bool = False
-
-
-class _PtyTransport:
-    """The master end of a new pseudo-terminal; the host opens `path` (the slave)."""
-
-    def __init__(self) -> None:
-        self.master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        # Holding the slave open keeps master reads from failing while no host has the port open.
-        os.set_blocking(self.master, False)
-        self.path = os.ttyname(self._slave)
-
-    def read(self, timeout_s: float) -> bytes:
-        readable, _, _ = select.select([self.master], [], [], max(0.0, timeout_s))
-        if not readable:
-            return b""
-        try:
-            return os.read(self.master, 4096)
-        except BlockingIOError:
-            return b""
-
-    def write(self, data: bytes) -> int:
-        """Bytes the pty did not take (its buffer is full when nobody reads)."""
-        try:
-            written = os.write(self.master, data)
-        except BlockingIOError:
-            written = 0
-        return len(data) - written
-
-    def close(self) -> None:
-        """Close both ends once (a second close could hit a reused descriptor number)."""
-        fds, self._fds = getattr(self, "_fds", (self.master, self._slave)), ()
-        for fd in fds:
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-
-
-class _SerialTransport:
-    """A port that `serial.serial_for_url` opens (a device, one end of a socat pty pair, ...)."""
-
-    POLL_S = 0.002
-
-    def __init__(self, url: str) -> None:
-        import serial
-
-        self._timeout_error = serial.SerialTimeoutException
-        self.port = serial.serial_for_url(url, timeout=self.POLL_S, write_timeout=0.05)
-        self.path = url
-
-    def read(self, timeout_s: float) -> bytes:
-        return self.port.read(self.port.in_waiting or 1)
-
-    def write(self, data: bytes) -> int:
-        try:
-            self.port.write(data)
-        except self._timeout_error:
-            return len(data)
-        return 0
-
-    def close(self) -> None:
-        self.port.close()
-
-
-class _SimulatedBody:
-    """The PyBullet model of one robot, seen as the firmware sees its servos."""
-
-    def __init__(self, design) -> None:
-        import pybullet as pb
-        from pybullet_utils import bullet_client
-
-        from legrepurpose import laws
-        from legrepurpose.sim import RobotGroup, SimConfig
-
-        self._laws = laws
-        self.client = bullet_client.BulletClient(pb.DIRECT)
-        self.group = RobotGroup(self.client, [design], SimConfig())
-        self.group.reset([0])
-        self._gain = self.group.servo.gain.copy()
-        self._damping = self.group.servo.damping.copy()
-        self.kt = np.full(p.N_JOINTS, design.body.servo.torque_constant_nm_per_a)
-        self.set_torque(False)
-        self.snapshot = self._snapshot(False)
-
-    def set_torque(self, on: bool) -> None:
-        """Torque off: no position drive and no back-EMF damping (windings open); gear friction stays."""
-        self.group.servo.gain[:] = self._gain if on else 0.0
-        self.group.servo.damping[:] = self._damping if on else 0.0
-
-    def place(self) -> None:
-        """Standing at rest in the nominal pose on the start mark, targets = that pose."""
-        self.group.reset([0])
-
-    def hold(self) -> None:
-        """Targets := present angles (torque comes on without a jump)."""
-        self.group.set_targets(self.group.servo_angles)
-
-    def step(self, fx_n: float, fz_n: float, torque_on: bool) -> None:
-        """One 10 ms control step under the load [fx, fz] at the body centre, heading frame."""
-        yaw = self._laws.heading_yaw(self._laws.quat_to_matrix(self.group.base_quat))
-        force, moment = self._laws.heading_wrench(np.array([[0.0, 0.0, fx_n, fz_n]]), yaw)
-        self.group.set_wrench(force, moment)
-        self.group.step()
-        self.snapshot = self._snapshot(torque_on)
-
-    def _snapshot(self, torque_on: bool) -> dict:
-        kin = self.group.kinematics()
-        current = self.group.torque[0] / self.kt if torque_on else np.zeros(p.N_JOINTS)
-        return {
-            "q": tuple(self.group.servo_angles[0]), "dq": tuple(self.group.servo_speeds[0]),
-            "current": tuple(current), "gyro": tuple(kin["gyro"][0]), "gravity": tuple(kin["gravity"][0]),
-            "current_sum": float(np.abs(current).sum()),
-        }
-
-    def xy(self) -> tuple[float, float]:
-        return float(self.group.base_pos[0, 0]), float(self.group.base_pos[0, 1])
-
-    def close(self) -> None:
-        self.client.disconnect()
 
 
 class VirtualRobot:
@@ -343,7 +90,7 @@ class VirtualRobot:
         self._halt = threading.Event()
         self._thread: threading.Thread | None = None
         self._transport = None
-        self._body: _SimulatedBody | None = None
+        self._body: SimulatedBody | None = None
         self._decoder = FrameDecoder()
         self._bad_seen = 0
         self._tx_seq = 0
@@ -363,8 +110,8 @@ class VirtualRobot:
         """Open the port, build the simulation and start the firmware thread; returns self."""
         if self._thread is not None:
             raise RuntimeError("virtual robot already started")
-        self._transport = _PtyTransport() if self.port_url is None else _SerialTransport(self.port_url)
-        self._body = _SimulatedBody(self.design)
+        self._transport = PtyTransport() if self.port_url is None else SerialTransport(self.port_url)
+        self._body = SimulatedBody(self.design)
         self._boot = time.monotonic()
         self._thread = threading.Thread(target=self._run, name=f"VirtualRobot {self.path}", daemon=True)
         self._thread.start()

@@ -1,0 +1,73 @@
+"""The policy as the host runs it on the robot, and how fast it answers.
+
+`resolve_policy` turns 'zero' (action 0: the nominal pose), a checkpoint
+path (loaded with torch, here only, on one thread), a callable obs [n, 46]
+float32 -> actions [n, 8], or a `NamedPolicy` into a `NamedPolicy`, whose
+label meta.json records. `policy_latency_s` times one call on a neutral
+observation, the check `deploy.run_trial` makes before it touches the robot.
+Importing this module imports no torch.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from legrepurpose.hardware import protocol as p
+from legrepurpose.observation import OBS_SIZE
+
+
+def zero_policy(obs: np.ndarray) -> np.ndarray:
+    """The 'zero' policy: action 0 (the nominal pose) for every robot; obs [n, 46] -> [n, 8]."""
+    return np.zeros((len(obs), p.N_JOINTS))
+
+
+@dataclass(frozen=True)
+class NamedPolicy:
+    """A policy callable and what meta.json calls it ('zero', a checkpoint path, a function name)."""
+
+    fn: Callable[[np.ndarray], np.ndarray]
+    label: str
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.fn(obs)
+
+
+def resolve_policy(policy) -> NamedPolicy:
+    """'zero', a checkpoint path (loaded with torch, here only), a callable or a NamedPolicy, as a NamedPolicy."""
+    if isinstance(policy, NamedPolicy):
+        return policy
+    if isinstance(policy, str) and policy == "zero":
+        return NamedPolicy(zero_policy, "zero")
+    if isinstance(policy, (str, os.PathLike)):
+        path = Path(policy)
+        if not path.is_file():
+            raise FileNotFoundError(f"policy checkpoint {path} not found (or pass 'zero')")
+        import torch
+
+        from legrepurpose.policy import load_policy
+
+        # One small MLP every 10 ms: a single thread is fastest and leaves the other cores to the link's reader
+        # (on a 2-core laptop two torch threads took 34 ms a step against 0.4 ms for one).
+        torch.set_num_threads(1)
+        return NamedPolicy(load_policy(path), str(path.resolve()))
+    if callable(policy):
+        return NamedPolicy(policy, getattr(policy, "__name__", type(policy).__name__))
+    raise TypeError(f"policy must be 'zero', a checkpoint path or a callable; got {policy!r}")
+
+
+def policy_latency_s(policy: Callable[[np.ndarray], np.ndarray], calls: int = 5) -> float:
+    """Median time of one policy call on a neutral observation, s, after a warm-up call (lazy initialisation)."""
+    obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
+    policy(obs)
+    times = []
+    for _ in range(calls):
+        t = time.perf_counter()
+        policy(obs)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
