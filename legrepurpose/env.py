@@ -253,8 +253,9 @@ class LegEnv(EnvBase):
         up_z = kin["rot"][:, 2, 2]
         base = self._gather(lambda g: g.base_pos)
         origin = self._gather(lambda g: g.origins)
-        terminated = task.failed(base, up_z, hips, np.pi / 2, origin, self.cfg.termination)
-        truncated = (self.steps >= self.cfg.episode_steps) & ~terminated
+        terminated = task.failed(base, up_z, hips, np.pi / 2, self.cfg.termination)
+        truncated = ((self.steps >= self.cfg.episode_steps) | task.off_patch(base, origin, self.cfg.termination))
+        truncated &= ~terminated
         obs = self._observation()
         obs = np.where(np.isfinite(obs), obs, 0.0)
         out = self._outputs(obs, terms=terms, kin=metrics)

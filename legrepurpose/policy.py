@@ -16,8 +16,12 @@ from torch import nn
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOperator
 
 HIDDEN = (512, 256, 128)
-INIT_LOG_STD = -1.2
-"""Initial exploration: std 0.3 in action units (0.15 rad); 0.5 topples many robots before they learn anything."""
+INIT_LOG_STD = 0.0
+"""Initial exploration: std 1 in action units (0.5 rad), the study's (its actor's log-std starts at 0).
+
+The servos (about 9 Hz bandwidth) low-pass the 100 Hz target noise, so the
+joints move far less than the targets; our first two laptop runs started at
+std 0.3 and never explored a gait (results/training_runs/)."""
 
 
 class GaussianHead(nn.Module):

@@ -115,20 +115,37 @@ class Randomization:
 
 @dataclass(frozen=True)
 class Termination:
-    """Physics-failure limits that end an episode (never the whole batch)."""
+    """When an episode ends before its time limit.
+
+    As in the study, an episode is *terminated* only when the simulation has
+    failed (NaN state, a hip far beyond its limit). A flipped robot is not a
+    failure: it lies there, penalised for each body contact, until the time
+    limit. Ending it early would pay whenever the per-step reward is negative,
+    as it is under the study's initial action noise (std 1: the action-rate
+    term alone is about -0.8 per step), and would teach the policy to flip;
+    our third laptop run showed exactly that. Leaving the robot's floor patch
+    *truncates* the episode (bootstrapped), like the study's out-of-bounds.
+    """
 
     max_hip_excess_rad: float = 0.3
-    """A hip this far beyond its limit."""
+    """A hip this far beyond its limit: the simulation has failed."""
+    end_on_flip: bool = False
+    """Also terminate a flipped robot (body z axis' world-up component below `min_up_z`)."""
     min_up_z: float = 0.0
-    """Body z axis' world-up component below this: flipped."""
+    """Flip threshold used when `end_on_flip` is set."""
     max_patch_radius_m: float = 1.8
-    """Leaving the robot's own floor patch (4 m square)."""
+    """Leaving the robot's own floor patch (4 m square) truncates the episode."""
 
 
-def failed(base_pos, up_z, hip, hip_limit, origin, cfg: Termination = Termination()) -> np.ndarray:
-    """[n] bool: NaN state, flipped body, a hip far outside its limits, or off the floor patch."""
+def failed(base_pos, up_z, hip, hip_limit, cfg: Termination = Termination()) -> np.ndarray:
+    """[n] bool, episodes to terminate: NaN state, a hip far outside its limits, or (optionally) a flipped body."""
     bad = ~np.isfinite(base_pos).all(-1) | ~np.isfinite(hip).all(-1)
-    bad |= up_z < cfg.min_up_z
+    if cfg.end_on_flip:
+        bad |= up_z < cfg.min_up_z
     bad |= (np.abs(np.nan_to_num(hip)) > hip_limit + cfg.max_hip_excess_rad).any(-1)
-    bad |= np.linalg.norm(np.nan_to_num(base_pos[:, :2] - origin[:, :2]), axis=-1) > cfg.max_patch_radius_m
     return bad
+
+
+def off_patch(base_pos, origin, cfg: Termination = Termination()) -> np.ndarray:
+    """[n] bool, episodes to truncate: the body has left its own floor patch."""
+    return np.linalg.norm(np.nan_to_num(base_pos[:, :2] - origin[:, :2]), axis=-1) > cfg.max_patch_radius_m

@@ -65,6 +65,8 @@ class TrainConfig:
     lr_factor: float = 1.5
     lr_min: float = 1e-5
     lr_max: float = 1e-2
+    adam_eps: float = 1e-5
+    """Adam's epsilon (the study's): below it, tiny noisy gradients no longer make full lr-sized steps."""
     checkpoint_every: int = 50
     keep_checkpoints: int = 3
     seed: int = 0
@@ -109,15 +111,20 @@ def smoke() -> TrainConfig:
 
 
 def laptop() -> TrainConfig:
-    """The default: one collector worker per core of a 2-core machine.
+    """The default: one collector worker per core of a 2-core machine, 128 robots, 4096 samples per update.
 
-    Entropy coefficient 0.001 instead of the study's 0.01: Adam moves the
-    state-independent log-std by about lr per step under the entropy bonus
-    alone, and 2k-sample updates give too weak a policy gradient to hold it; in
-    our first laptop run at 0.01 the action std rose from 0.15 to 0.24 between
-    updates 600 and 1200 and the mean r_v fell from 0.65 to 0.5.
+    The study's PPO settings (entropy 0.01, initial action std 1, Adam eps
+    1e-5) at a batch 12 times smaller than its 51,200. Chosen after two
+    earlier laptop runs (results/training_runs/), both at 64 robots x 32 steps
+    = 2048 samples per update and an initial std of 0.3, neither of which
+    explored a gait (mean r_v stayed at the zero-action level, about 0.62):
+    with entropy 0.01 the std fell to 0.15, rose to 0.24 while bodies dragged
+    on the floor, and the run was stopped after 43 minutes; with entropy 0.001
+    the std collapsed steadily to 0.13 over 3292 updates (75 minutes) and the
+    KL-adapted learning rate fell to 4e-5. The doubled batch halves the
+    variance of the minibatch gradients that the per-minibatch KL rule reacts to.
     """
-    return TrainConfig(preset="laptop", trainer_threads=2, entropy_coef=0.001)
+    return TrainConfig(preset="laptop", robots_per_worker=64, trainer_threads=2)
 
 
 def paper() -> TrainConfig:
@@ -248,7 +255,7 @@ class Trainer:
             self.actor, self.critic = make_actor_critic(probe)
         probe.close()
         self.loss, self.gae = make_loss(cfg, self.actor, self.critic)
-        self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr)
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         self.lr, self.update, self.frames = cfg.lr, 0, 0
         self.normalizer = ReturnNormalizer(cfg.gamma, cfg.n_envs)
         self.gen = torch.Generator().manual_seed(cfg.seed)
@@ -463,6 +470,8 @@ def config_from_dict(d: dict) -> TrainConfig:
         termination=task.Termination(**env.get("termination", {})),
     )
     top = {k: v for k, v in d.items() if k != "env"}
+    # Runs written before the field existed used torch's default epsilon: resume them as they ran.
+    top.setdefault("adam_eps", 1e-8)
     return TrainConfig(**top, env=env_cfg)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -390,14 +391,30 @@ def test_heading_frame_follows_the_robots_yaw():
 
 # ---------------------------------------------------------------- done flags
 
-def test_termination_of_one_robot_flags_only_that_robot():
-    """A robot turned upside down terminates alone: the others carry on, the batch does not crash, and a
-    partial reset brings it back upright."""
-    env = make_env(4, config=QUIET)
-    td = env.reset()
-    g, j = env.robot(2)
+def _flip(env, robot: int) -> None:
+    g, j = env.robot(robot)
     pos = (g.origins[j] + [0, 0, 0.3]).tolist()
     g.c.resetBasePositionAndOrientation(g.bodies[j], pos, pb.getQuaternionFromEuler([np.pi, 0, 0]))
+
+
+def test_flipped_robot_carries_on_penalised():
+    """As in the study, a flipped robot is not a failure: its episode goes on (no done flag), and once it lies
+    on its back the body-contact penalty applies to it alone."""
+    env = make_env(4, config=QUIET)
+    td = env.reset(TensorDict({"force_application": torch.zeros(4, 4)}, [4]))
+    _flip(env, 2)
+    steps = zero_steps(env, td, 60)
+    assert not any(s["done"].any() for s in steps)
+    contacts = torch.stack([s["reward_terms", "contacts"].ravel() for s in steps[-10:]])
+    assert (contacts[:, 2] > 0).all() and (contacts[:, [0, 1, 3]] == 0).all()
+
+
+def test_termination_of_one_robot_flags_only_that_robot():
+    """With `end_on_flip`, a robot turned upside down terminates alone: the others carry on, the batch does not
+    crash, and a partial reset brings it back upright."""
+    env = make_env(4, config=dataclasses.replace(QUIET, termination=task.Termination(end_on_flip=True)))
+    td = env.reset()
+    _flip(env, 2)
     td = zero_steps(env, td, 1)[-1]
     assert td["terminated"].ravel().tolist() == [False, False, True, False]
     assert td["done"].ravel().tolist() == [False, False, True, False]
@@ -409,6 +426,19 @@ def test_termination_of_one_robot_flags_only_that_robot():
     td = zero_steps(env, td, 1)[-1]
     assert not td["done"].any()
     assert env.robot(2)[0].kinematics()["rot"][env.robot(2)[1], 2, 2] > 0.9
+
+
+def test_leaving_the_floor_patch_truncates():
+    """A robot beyond `max_patch_radius_m` from its patch centre is truncated (bootstrapped), not terminated,
+    like the study's out-of-bounds; the others carry on."""
+    env = make_env(3, config=QUIET)
+    td = env.reset()
+    g, j = env.robot(1)
+    pos, orn = g.c.getBasePositionAndOrientation(g.bodies[j])
+    g.c.resetBasePositionAndOrientation(g.bodies[j], [pos[0] + 1.9, pos[1], pos[2]], orn)
+    td = zero_steps(env, td, 1)[-1]
+    assert td["truncated"].ravel().tolist() == [False, True, False]
+    assert not td["terminated"].any()
 
 
 def test_episodes_truncate_after_episode_steps():
