@@ -444,7 +444,13 @@ def test_foot_penetration_counts_feet_only(client):
 
 PENETRATION_AT_2MS_M = 5e-3
 """What a 2 ms step allows: a foot arriving at 1-2.8 m/s (per-step random targets ring the undamped series
-springs) sinks speed x dt before Bullet makes the contact. Measured 2.0-4.5 mm; walking-like motion 0.4-1 mm."""
+springs) sinks speed x dt before Bullet makes the contact. Measured 2.0-4.5 mm; walking-like motion 0.4-1 mm.
+
+Why: Bullet makes no speculative (positive-distance) contact for a foot above the height field. Its triangles
+are only gathered within the field's collision margin (0 by default), and the contact breaking threshold is
+`contactBreakingThreshold` (0.02) times the shape's size, about 0.2 mm for a 6 mm foot. A 5 mm floor margin
+with a factor of 0.3 brings the 10 s maximum down to 1.7-2.3 mm (two seeds), but a factor of 0.4 already
+flings a robot on one seed. Contact ERP, solver iterations, split impulse and contact stiffness do not help."""
 
 
 def test_random_targets_two_seconds_no_nan_no_deep_penetration():
