@@ -64,6 +64,24 @@ def start_cell_comparison(policy_trials, zero_trials) -> list[dict]:
     return rows
 
 
+def command_following(trials_csv) -> dict[str, float]:
+    """Does the robot move as commanded? Least-squares slope of the trials' mean vx on their vx command
+    (1: tracks it, 0: ignores it), their correlation, and the mean |vx| (m/s)."""
+    with open(trials_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    cmd = np.array([float(r["vx_cmd"]) for r in rows])
+    vx = np.array([float(r["mean_vx"]) for r in rows])
+    slope = float(np.polyfit(cmd, vx, 1)[0]) if np.ptp(cmd) > 0 else float("nan")
+    corr = float(np.corrcoef(cmd, vx)[0, 1]) if np.std(vx) > 0 and np.std(cmd) > 0 else float("nan")
+    return {"slope": slope, "correlation": corr, "mean_abs_vx_m_per_s": float(np.abs(vx).mean())}
+
+
+def format_following(name: str, f: dict[str, float]) -> str:
+    """One line of `command_following`."""
+    return (f"{name}: mean vx = {f['slope']:.3f} x vx command (correlation {f['correlation']:.2f}), "
+            f"mean |vx| {f['mean_abs_vx_m_per_s']:.3f} m/s")
+
+
 def format_comparison(rows: list[dict]) -> str:
     """Markdown table of `start_cell_comparison` plus a summary line."""
     lines = ["| design | front | rear | policy r_v | zero-action r_v | trials |",

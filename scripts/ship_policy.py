@@ -18,7 +18,13 @@ def run(*cmd):
 
 
 if __name__ == "__main__":
-    from legrepurpose.report import format_comparison, ship_checkpoint, start_cell_comparison
+    from legrepurpose.report import (
+        command_following,
+        format_comparison,
+        format_following,
+        ship_checkpoint,
+        start_cell_comparison,
+    )
 
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--run", default=str(REPO / "runs" / "laptop"))
@@ -41,7 +47,9 @@ if __name__ == "__main__":
         run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,
             "--batch-robots", 4 * args.trials, "--quiet")
     rows = start_cell_comparison(out / "eval_start_policy" / "trials.csv", out / "eval_start_zero" / "trials.csv")
-    text = format_comparison(rows)
+    text = format_comparison(rows) + "\n\nCommand following on the same trials:\n\n" + "\n".join(
+        f"- {format_following(name, command_following(out / f'eval_start_{name}' / 'trials.csv'))}"
+        for name in ("policy", "zero"))
     (out / "start_cells.md").write_text(text + "\n")
     print(text)
     if args.hardware:

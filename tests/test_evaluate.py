@@ -125,6 +125,28 @@ def test_start_cell_comparison_counts_designs_over_the_threshold(tmp_path):
     assert "1 of 2" in format_comparison(rows)
 
 
+def test_command_following_slope_is_one_when_tracking_and_zero_when_standing(tmp_path):
+    """Shipping report: the slope of mean vx on the vx command is 1 for trials that move exactly as commanded,
+    0 for trials that stand still, and 0.5 for half speed (hand-built tables)."""
+    from legrepurpose.report import command_following
+
+    def table(path, pairs):
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=["vx_cmd", "mean_vx"])
+            w.writeheader()
+            for c, v in pairs:
+                w.writerow({"vx_cmd": c, "mean_vx": v})
+        return path
+
+    cmds = [-0.3, -0.1, 0.05, 0.2]
+    tracking = command_following(table(tmp_path / "t.csv", [(c, c) for c in cmds]))
+    assert tracking["slope"] == pytest.approx(1.0) and tracking["correlation"] == pytest.approx(1.0)
+    assert tracking["mean_abs_vx_m_per_s"] == pytest.approx(np.mean(np.abs(cmds)))
+    assert command_following(table(tmp_path / "h.csv", [(c, c / 2) for c in cmds]))["slope"] == pytest.approx(0.5)
+    standing = command_following(table(tmp_path / "s.csv", [(c, 0.0) for c in cmds]))
+    assert standing["slope"] == pytest.approx(0.0, abs=1e-12) and standing["mean_abs_vx_m_per_s"] == 0.0
+
+
 def test_ship_checkpoint_makes_a_resumable_copy(tmp_path):
     """Shipping: the latest checkpoint becomes policy.pt, and out/run/ holds config, log and that checkpoint, so
     that `--resume out/run` finds what a resume needs."""
