@@ -103,18 +103,22 @@ def test_evaluate_cli_smoke(tmp_path, capsys):
     assert (tmp_path / "trials.csv").exists() and (tmp_path / "maps.csv").exists()
 
 
+def _write_csv(path, columns, rows):
+    """A hand-built trials table: `columns` as the header, one line per tuple of `rows`; returns path."""
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(columns)
+        w.writerows(rows)
+    return path
+
+
 def test_start_cell_comparison_counts_designs_over_the_threshold(tmp_path):
     """Shipping report: per-design mean r_v of policy and baseline from trials tables, and the count of designs
     whose policy mean reaches the 1.21 unlock threshold (hand-built: design 0 at 1.3, design 1 at 1.0)."""
     from legrepurpose.report import format_comparison, start_cell_comparison
 
     def table(path, values):
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=["design", "r_v"])
-            w.writeheader()
-            for d, v in values:
-                w.writerow({"design": d, "r_v": v})
-        return path
+        return _write_csv(path, ("design", "r_v"), values)
 
     pol = table(tmp_path / "p.csv", [(0, 1.2), (0, 1.4), (1, 0.9), (1, 1.1)])
     zero = table(tmp_path / "z.csv", [(0, 0.6), (0, 0.6), (1, 0.7), (1, 0.7)])
@@ -131,12 +135,7 @@ def test_command_following_slope_is_one_when_tracking_and_zero_when_standing(tmp
     from legrepurpose.report import command_following
 
     def table(path, pairs):
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=["vx_cmd", "mean_vx"])
-            w.writeheader()
-            for c, v in pairs:
-                w.writerow({"vx_cmd": c, "mean_vx": v})
-        return path
+        return _write_csv(path, ("vx_cmd", "mean_vx"), pairs)
 
     cmds = [-0.3, -0.1, 0.05, 0.2]
     tracking = command_following(table(tmp_path / "t.csv", [(c, c) for c in cmds]))
