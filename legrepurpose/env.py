@@ -51,6 +51,8 @@ class EnvConfig:
     randomization: task.Randomization = field(default_factory=task.Randomization)
     task_ranges: task.TaskRanges = field(default_factory=task.TaskRanges)
     termination: task.Termination = field(default_factory=task.Termination)
+    gait_clock_hz: float = 0.0
+    """Frequency of the gait clock appended to the observation (observation module); 0 = none, the study's."""
 
 
 class LegEnv(EnvBase):
@@ -93,13 +95,14 @@ class LegEnv(EnvBase):
         self.history = observation.SensorHistory(n)
         self.hip_window = np.zeros((n, HIP_WINDOW_STEPS, 4))
         self.rv_sum = np.zeros(n)
+        self.clock_phase = np.zeros(n)
 
     def _make_specs(self) -> None:
         n, f32 = self.n, torch.float32
         scalar = Unbounded(shape=(n, 1), dtype=f32)
         terms = Composite({k: scalar.clone() for k in task.REWARD_WEIGHTS}, shape=(n,))
         self.observation_spec = Composite(
-            observation=Unbounded(shape=(n, observation.OBS_SIZE), dtype=f32),
+            observation=Unbounded(shape=(n, observation.observation_size(self.cfg.gait_clock_hz > 0)), dtype=f32),
             design=Categorical(len(self.designs), shape=(n,), dtype=torch.int64),
             force_application=Unbounded(shape=(n, 4), dtype=f32),
             velocity_command=Unbounded(shape=(n, 2), dtype=f32),
@@ -162,8 +165,9 @@ class LegEnv(EnvBase):
         jitter = self.rng.uniform(-r.latency_jitter_s, r.latency_jitter_s, self.n)
         delayed = self.history.read(np.maximum(self.latency + jitter, 0.0))
         dv = self._design_vectors[self.design_idx]
+        clock = self.clock_phase if self.cfg.gait_clock_hz > 0 else None
         return observation.build_observation(self.vel_cmd, delayed, self._nominal(), self.last_action, dv,
-                                             self.force_app)
+                                             self.force_app, clock)
 
     # ----- reset -------------------------------------------------------------------------------
     def _task_inputs(self, tensordict, ids: np.ndarray) -> None:
@@ -209,6 +213,7 @@ class LegEnv(EnvBase):
         self.last_action[ids] = 0.0
         self.steps[ids] = 0
         self.rv_sum[ids] = 0.0
+        self.clock_phase[ids] = self.rng.uniform(0.0, 2.0 * np.pi, len(ids)) if self.cfg.gait_clock_hz > 0 else 0.0
         hips = self._gather(lambda g: g.joint_pos[:, HIP])
         self.hip_window[ids] = hips[ids, None, :]
         sensors = self._sensors(self._kinematics())
@@ -239,6 +244,8 @@ class LegEnv(EnvBase):
         for g in self.groups:
             g.step()
         self.steps += 1
+        self.clock_phase = np.mod(self.clock_phase + 2.0 * np.pi * self.cfg.gait_clock_hz * self.cfg.sim.control_dt_s,
+                                  2.0 * np.pi)
         kin = self._kinematics()
         sensors = self._sensors(kin)
         self.history.push(self._noisy(sensors))

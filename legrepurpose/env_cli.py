@@ -73,8 +73,12 @@ def make_policy(spec: str, seed: int = 0):
     return load_policy(path)
 
 
-def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization: bool = True, visuals: bool = False):
-    """(env, first tensordict): `make_env(1)` for one episode of `inputs.seconds`, reset with the task inputs."""
+def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization: bool = True, visuals: bool = False,
+                     gait_clock_hz: float = 0.0):
+    """(env, first tensordict): `make_env(1)` for one episode of `inputs.seconds`, reset with the task inputs.
+
+    `gait_clock_hz` is the policy's observation contract (`policy.gait_clock_hz`).
+    """
     import torch
     from tensordict import TensorDict
 
@@ -83,7 +87,7 @@ def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization
     from .env import EnvConfig, make_env
 
     steps = max(int(round(inputs.validate().seconds * 100)), 1)
-    cfg = EnvConfig(episode_steps=steps, robots_per_client=1)
+    cfg = EnvConfig(episode_steps=steps, robots_per_client=1, gait_clock_hz=gait_clock_hz)
     if not randomization:
         cfg = replace(cfg, randomization=task.Randomization.none())
     env = make_env(1, seed=seed, config=cfg, visuals=visuals)
@@ -105,8 +109,9 @@ def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | 
 
     from .render import Recorder
 
-    env, td = make_rollout_env(design, inputs, seed, randomization, visuals=gif is not None)
     act = make_policy(policy, seed)
+    env, td = make_rollout_env(design, inputs, seed, randomization, visuals=gif is not None,
+                               gait_clock_hz=float(getattr(act, "gait_clock_hz", 0.0)))
     force = [inputs.px, inputs.pz, inputs.fx, inputs.fz]
     recorder = Recorder(*env.robot(0), *size, every=every) if gif is not None else None
     rv, vx, power, ended = [], [], [], None

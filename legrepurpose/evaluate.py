@@ -23,7 +23,7 @@ import csv
 import hashlib
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -218,6 +218,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
 
     from . import maps
     from .env import EnvConfig, make_env
+    from .policy import gait_clock_hz
     from .runinfo import package_versions
 
     cfg = cfg.validate()
@@ -244,7 +245,9 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
             raise ValueError(f"evaluate: {out} holds a sweep with other arguments; use another --out")
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     policy_fn = load_policy_fn(policy)
-    env = make_env(cfg.batch_robots, seed=cfg.seed, config=env_config or EnvConfig())
+    # The policy's own observation contract (gait clock or not) decides the env's observation.
+    env_config = replace(env_config or EnvConfig(), gait_clock_hz=gait_clock_hz(policy_fn))
+    env = make_env(cfg.batch_robots, seed=cfg.seed, config=env_config)
     total = sum(len(cells[d]) for d in designs)
     bar = tqdm(total=total, unit="cell", disable=not progress, dynamic_ncols=True)
     t0 = time.time()

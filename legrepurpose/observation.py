@@ -19,6 +19,11 @@ force application     4      px x 5, pz x 5, fx x 0.2, fz x 0.2
 
 The whole vector is clipped to +-3. The sensor block (joint angles to angular
 velocity) is what the robot's telemetry carries.
+
+Optionally (not in the study) a gait clock, [sin phase, cos phase] of a fixed
+frequency oscillator, is appended as floats 46 and 47 (`observation_size`):
+an MLP without memory can then make a periodic gait as a function of the
+clock instead of having to find a limit cycle through the body's feedback.
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ import numpy as np
 from .design import Design
 
 OBS_SIZE = 46
+"""The study's observation; `observation_size(clock=True)` adds the gait clock."""
+CLOCK_SIZE = 2
 SENSOR_SIZE = 22
 """Joint angles (8), joint velocities (8), gravity (3), gyro (3)."""
 COMMAND_SCALE = np.array([2.0, 0.25])
@@ -57,6 +64,17 @@ SLICES = {
 }
 
 
+def observation_size(clock: bool) -> int:
+    """Length of the observation with or without the gait clock."""
+    return OBS_SIZE + (CLOCK_SIZE if clock else 0)
+
+
+def clock_vector(phase_rad) -> np.ndarray:
+    """[n, 2] gait clock block: sin and cos of each robot's oscillator phase (rad)."""
+    phase = np.asarray(phase_rad, dtype=float)
+    return np.stack([np.sin(phase), np.cos(phase)], -1)
+
+
 def design_vector(design: Design) -> np.ndarray:
     """[10] front then rear leg parameters, each mapped linearly from DESIGN_RANGES to [-1, 1]."""
     raw = np.array([design.front.design_vector(), design.rear.design_vector()])
@@ -69,12 +87,14 @@ def sensor_vector(q, dq, gravity, gyro) -> np.ndarray:
     return np.concatenate([q, dq, gravity, gyro], axis=-1)
 
 
-def build_observation(velocity_command, sensors, nominal_q, last_action, design_vectors, force_application):
+def build_observation(velocity_command, sensors, nominal_q, last_action, design_vectors, force_application,
+                      clock_phase_rad=None):
     """[n, 46] observation from task inputs and (delayed, noisy or real) sensor readings.
 
     velocity_command [n, 2] (m/s, rad/s); sensors [n, 22] from `sensor_vector`;
     nominal_q [n, 8] (rad); last_action [n, 8]; design_vectors [n, 10]
-    (`design_vector`); force_application [n, 4] (m, m, N, N).
+    (`design_vector`); force_application [n, 4] (m, m, N, N). With
+    `clock_phase_rad` [n] the gait clock is appended ([n, 48]).
     """
     s = np.array(sensors, dtype=float, copy=True)
     s[:, :8] -= nominal_q
@@ -84,6 +104,7 @@ def build_observation(velocity_command, sensors, nominal_q, last_action, design_
         last_action,
         design_vectors,
         np.asarray(force_application) * FORCE_SCALE,
+        *([] if clock_phase_rad is None else [clock_vector(clock_phase_rad)]),
     ], axis=-1)
     return np.clip(obs, -CLIP, CLIP)
 

@@ -15,6 +15,8 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOperator
 
+from .observation import observation_size
+
 HIDDEN = (512, 256, 128)
 INIT_LOG_STD = 0.0
 """Initial exploration: std 1 in action units (0.5 rad), the study's (its actor's log-std starts at 0).
@@ -72,10 +74,17 @@ def make_actor_critic(env) -> tuple[ProbabilisticActor, ValueOperator]:
 
 
 class DeterministicPolicy:
-    """numpy in, numpy out: the actor's mean action, clipped to [-1, 1] (deployment and evaluation)."""
+    """numpy in, numpy out: the actor's mean action, clipped to [-1, 1] (deployment and evaluation).
 
-    def __init__(self, head: GaussianHead):
+    `gait_clock_hz` is the observation contract the policy was trained with
+    (0: the study's 46 floats; else the gait clock is appended): whoever
+    builds its observations (evaluation env, host controller) reads it here.
+    """
+
+    def __init__(self, head: GaussianHead, gait_clock_hz: float = 0.0):
         self.head = head.eval()
+        self.gait_clock_hz = float(gait_clock_hz)
+        self.obs_dim = head.mlp[0].in_features
 
     @torch.no_grad()
     def __call__(self, obs: np.ndarray) -> np.ndarray:
@@ -92,4 +101,13 @@ def load_policy(path: str | Path) -> DeterministicPolicy:
     actor_state = state["actor"]
     head_state = {k[len(prefix):]: v for k, v in actor_state.items() if k.startswith(prefix)}
     head.load_state_dict(head_state)
-    return DeterministicPolicy(head)
+    clock_hz = state.get("config", {}).get("env", {}).get("gait_clock_hz", 0.0)
+    if obs_dim != observation_size(clock_hz > 0):
+        raise ValueError(f"policy {path}: obs_dim {obs_dim} does not match its gait_clock_hz {clock_hz} "
+                         f"(expected {observation_size(clock_hz > 0)})")
+    return DeterministicPolicy(head, clock_hz)
+
+
+def gait_clock_hz(policy) -> float:
+    """The gait clock frequency a policy callable expects in its observation (0 for 'zero' and plain callables)."""
+    return float(getattr(policy, "gait_clock_hz", 0.0))

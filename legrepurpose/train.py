@@ -468,6 +468,7 @@ def config_from_dict(d: dict) -> TrainConfig:
         task_ranges=task.TaskRanges(**{k: tuple(v) if isinstance(v, list) else v
                                        for k, v in env.get("task_ranges", {}).items()}),
         termination=task.Termination(**env.get("termination", {})),
+        gait_clock_hz=env.get("gait_clock_hz", 0.0),
     )
     top = {k: v for k, v in d.items() if k != "env"}
     # Runs written before the field existed used torch's default epsilon: resume them as they ran.

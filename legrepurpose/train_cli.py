@@ -16,6 +16,10 @@ def cmd_train(args) -> int:
                                                "total_updates", "max_minutes", "seed", "backend",
                                                "checkpoint_every") if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
+    if args.gait_clock_hz is not None:
+        if not 0.0 <= args.gait_clock_hz <= 10.0:
+            raise ValueError(f"train: --gait-clock-hz = {args.gait_clock_hz} is outside the allowed range [0, 10] Hz")
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, gait_clock_hz=args.gait_clock_hz))
     if args.resume:
         last = train(cfg, args.resume, resume=True, overrides=overrides, progress=not args.quiet)
     else:
@@ -40,4 +44,6 @@ def register(sub, add) -> None:
     p.add_argument("--checkpoint-every", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--backend", choices=["local", "ray"])
+    p.add_argument("--gait-clock-hz", type=float,
+                   help="append a gait clock of this frequency to the observation (0: none, the study's)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

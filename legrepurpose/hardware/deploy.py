@@ -161,13 +161,17 @@ class Controller:
         self.command = np.array([[vx, wz]])
         self.force_application = np.array([[0.0, 0.0, fx, fz]])  # p = 0: the body centre
         self.last_action = np.zeros((1, p.N_JOINTS))
+        # A policy trained with a gait clock gets one here too: it advances one control period per policy step,
+        # as in the simulation (`env.EnvConfig.gait_clock_hz`), from phase 0 at the trial's start.
+        self.clock_hz = float(getattr(policy, "gait_clock_hz", 0.0))
+        self.clock_phase = np.zeros(1)
 
     def observation(self, tel: p.Telemetry) -> np.ndarray:
-        """[1, 46] float32 observation of one telemetry sample."""
+        """[1, 46] float32 observation of one telemetry sample ([1, 48] for a policy with a gait clock)."""
         sensors = sensor_vector(np.array([tel.q_rad]), np.array([tel.dq_rad_per_s]), np.array([tel.gravity]),
                                 np.array([tel.gyro_rad_per_s]))
         obs = build_observation(self.command, sensors, self.nominal, self.last_action, self.design_vector,
-                                self.force_application)
+                                self.force_application, self.clock_phase if self.clock_hz > 0 else None)
         return obs.astype(np.float32)
 
     def step(self, tel: p.Telemetry) -> np.ndarray:
@@ -176,6 +180,7 @@ class Controller:
         if action.size != p.N_JOINTS or not np.all(np.isfinite(action)):
             raise ValueError(f"policy must return 8 finite actions; got {action!r}")
         self.last_action = np.clip(action.reshape(1, p.N_JOINTS), -1.0, 1.0)
+        self.clock_phase = np.mod(self.clock_phase + 2.0 * np.pi * self.clock_hz * CONTROL_PERIOD_S, 2.0 * np.pi)
         return targets_from_action(self.last_action, self.nominal, self.lower, self.upper)[0]
 
 

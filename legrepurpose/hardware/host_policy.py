@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from legrepurpose.hardware import protocol as p
-from legrepurpose.observation import OBS_SIZE
+from legrepurpose.observation import observation_size
 
 
 def zero_policy(obs: np.ndarray) -> np.ndarray:
@@ -36,6 +36,11 @@ class NamedPolicy:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return self.fn(obs)
+
+    @property
+    def gait_clock_hz(self) -> float:
+        """The gait clock the policy expects in its observation (0: none, the study's 46 floats)."""
+        return float(getattr(self.fn, "gait_clock_hz", 0.0))
 
 
 def resolve_policy(policy) -> NamedPolicy:
@@ -63,7 +68,7 @@ def resolve_policy(policy) -> NamedPolicy:
 
 def policy_latency_s(policy: Callable[[np.ndarray], np.ndarray], calls: int = 5) -> float:
     """Median time of one policy call on a neutral observation, s, after a warm-up call (lazy initialisation)."""
-    obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
+    obs = np.zeros((1, observation_size(getattr(policy, "gait_clock_hz", 0.0) > 0)), dtype=np.float32)
     policy(obs)
     times = []
     for _ in range(calls):
