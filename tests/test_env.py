@@ -459,3 +459,29 @@ def test_episodes_truncate_after_episode_steps():
             td = env.reset(td)
     truncated_at = {r: [s + 1 for s, f in enumerate(flags) if f[r]] for r in range(2)}
     assert truncated_at == {0: [7], 1: [5]}
+
+
+def trot_actions(steps: int, direction: np.ndarray, hz: float = 4.0, hip: float = 0.6, knee: float = 0.5):
+    """[steps, n, 8] open-loop trot: diagonal pairs (FL+RR, FR+RL) half a period apart, hips swinging
+    hip x sin(phase), knees knee x sin(phase + direction x pi / 2): the knee's quarter-period lead or lag
+    decides which half of the hip swing the foot is loaded in, hence the walking direction (+1 or -1 per robot)."""
+    t = np.arange(steps)[:, None, None] * 0.01
+    phase = 2 * np.pi * hz * t + np.array([0.0, np.pi, np.pi, 0.0])
+    lead = np.asarray(direction, float)[None, :, None] * np.pi / 2
+    a = np.empty((steps, len(direction), 8))
+    a[..., 0::2] = hip * np.sin(phase)
+    a[..., 1::2] = knee * np.sin(phase + lead)
+    return torch.as_tensor(a, dtype=torch.float32)
+
+
+def test_an_open_loop_trot_walks_both_ways():
+    """Walking is physically reachable in the model: an open-loop 4 Hz trot within the action range moves each of
+    the paper's three hardware designs (2, 8, 11) faster than 0.1 m/s, forward with the knee leading and backward
+    with it lagging (the learned policy's task is reachable; friction and contacts propel the body)."""
+    designs = [2, 8, 11]
+    direction = np.array([1.0, -1.0] * len(designs))
+    env = make_env(6, config=QUIET)
+    td = env.reset(task_td(design=np.repeat(designs, 2), force=np.zeros((6, 4)), command=np.zeros((6, 2))))
+    vx = torch.stack([o["vx"].ravel() for o in run(env, td, trot_actions(300, direction))])[100:].mean(0).numpy()
+    env.close()
+    assert np.all(vx * direction > 0.1), dict(zip(np.repeat(designs, 2).tolist(), np.round(vx, 3)))
