@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import functools
 import json
+import math
 import os
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -25,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torchrl.envs import EnvCreator, TransformedEnv
+from torchrl.envs import Compose, EnvCreator, TransformedEnv
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
@@ -33,8 +34,10 @@ from . import task
 from .curriculum import CurriculumTransform, ForceCurriculum
 from .design import DESIGNS
 from .env import EnvConfig, make_env
+from .exploration import GaitNoise, collection_policy
 from .policy import make_actor_critic
 from .runinfo import write_run_info
+from .sim import N_JOINTS
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,12 @@ class TrainConfig:
     lr_min: float = 1e-5
     lr_max: float = 1e-2
     adam_eps: float = 1e-5
+    init_std: float = 1.0
+    """Initial std of the white action noise (action units; the study's 1)."""
+    gait_noise_std: float = 0.0
+    """Initial sigma of the gait exploration noise (`exploration`); 0 = white noise only, the study's."""
+    gait_noise_steps: int = 100
+    """Steps between redraws of each robot's gait noise (and at every reset)."""
     """Adam's epsilon (the study's): below it, tiny noisy gradients no longer make full lr-sized steps."""
     checkpoint_every: int = 50
     keep_checkpoints: int = 3
@@ -94,11 +103,15 @@ class TrainConfig:
             "steps_per_update": (self.steps_per_update, 2, 10_000), "epochs": (self.epochs, 1, 100),
             "minibatches": (self.minibatches, 1, 1024), "total_updates": (self.total_updates, 1, 10**9),
             "lr": (self.lr, 1e-7, 1.0), "checkpoint_every": (self.checkpoint_every, 1, 10**9),
-            "keep_checkpoints": (self.keep_checkpoints, 1, 1000),
+            "keep_checkpoints": (self.keep_checkpoints, 1, 1000), "init_std": (self.init_std, 0.01, 2.7),
+            "gait_noise_std": (self.gait_noise_std, 0.0, 2.7), "gait_noise_steps": (self.gait_noise_steps, 1, 10**6),
         }
         for name, (value, low, high) in checks.items():
             if not low <= value <= high:
                 raise ValueError(f"train config: field '{name}' = {value} is outside the allowed range [{low}, {high}]")
+        if self.gait_noise_std > 0 and self.env.gait_clock_hz <= 0:
+            raise ValueError("train config: field 'gait_noise_std' > 0 needs the gait clock: env.gait_clock_hz must be "
+                             "in (0, 10] Hz")
         if self.backend not in ("local", "ray"):
             raise ValueError(f"train config: field 'backend' = {self.backend!r}; allowed: 'local', 'ray'")
         return self
@@ -138,10 +151,13 @@ PRESETS = {"smoke": smoke, "laptop": laptop, "paper": paper}
 
 # ----- building blocks ---------------------------------------------------------------------------
 def make_training_env(curriculum: ForceCurriculum, num_robots: int, seed: int, env_config: EnvConfig,
-                      robots_per_client: int):
-    """A LegEnv whose resets are drawn from the curriculum."""
+                      robots_per_client: int, gait_noise_steps: int = 0):
+    """A LegEnv whose resets are drawn from the curriculum (and, with gait_noise_steps > 0, carrying gait noise)."""
     cfg = replace(env_config, robots_per_client=robots_per_client)
-    return TransformedEnv(make_env(num_robots, seed=seed, config=cfg), CurriculumTransform(curriculum))
+    env = make_env(num_robots, seed=seed, config=cfg)
+    if gait_noise_steps <= 0:
+        return TransformedEnv(env, CurriculumTransform(curriculum))
+    return TransformedEnv(env, Compose(CurriculumTransform(curriculum), GaitNoise(N_JOINTS, gait_noise_steps)))
 
 
 def make_collector(cfg: TrainConfig, curriculum: ForceCurriculum, actor):
@@ -150,7 +166,10 @@ def make_collector(cfg: TrainConfig, curriculum: ForceCurriculum, actor):
 
     def factory(i):
         return functools.partial(make_training_env, curriculum, cfg.robots_per_worker, cfg.seed + 1000 * i,
-                                 cfg.env, cfg.robots_per_client)
+                                 cfg.env, cfg.robots_per_client, cfg.gait_noise_steps if cfg.gait_noise_std > 0 else 0)
+
+    if cfg.gait_noise_std > 0:
+        actor = collection_policy(actor)
 
     if cfg.backend == "ray":
         from torchrl.collectors.distributed import RayCollector
@@ -252,7 +271,7 @@ class Trainer:
         with torch.random.fork_rng(devices=[]):
             # The initial weights come from the run's seed, not from whatever ran before in this process.
             torch.manual_seed(cfg.seed)
-            self.actor, self.critic = make_actor_critic(probe)
+            self.actor, self.critic = make_actor_critic(probe, cfg.gait_noise_std, math.log(cfg.init_std))
         probe.close()
         self.loss, self.gae = make_loss(cfg, self.actor, self.critic)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, eps=cfg.adam_eps)

@@ -14,7 +14,8 @@ def cmd_train(args) -> int:
     cfg = PRESETS[args.preset]()
     overrides = {k: getattr(args, k) for k in ("num_workers", "robots_per_worker", "steps_per_update",
                                                "total_updates", "max_minutes", "seed", "backend",
-                                               "checkpoint_every") if getattr(args, k) is not None}
+                                               "checkpoint_every", "init_std", "gait_noise_std", "gait_noise_steps")
+                 if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     if args.gait_clock_hz is not None:
         if not 0.0 <= args.gait_clock_hz <= 10.0:
@@ -46,4 +47,8 @@ def register(sub, add) -> None:
     p.add_argument("--backend", choices=["local", "ray"])
     p.add_argument("--gait-clock-hz", type=float,
                    help="append a gait clock of this frequency to the observation (0: none, the study's)")
+    p.add_argument("--init-std", type=float, help="initial std of the white action noise (study: 1)")
+    p.add_argument("--gait-noise-std", type=float,
+                   help="initial sigma of the gait exploration noise (needs a gait clock; 0: white noise only)")
+    p.add_argument("--gait-noise-steps", type=int, help="steps between redraws of each robot's gait noise")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
