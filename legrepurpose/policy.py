@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torch.distributions import LowRankMultivariateNormal
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOperator
 
 from .observation import CLOCK_SIZE, OBS_SIZE, observation_size
@@ -27,30 +28,13 @@ joints move far less than the targets; our first two laptop runs started at
 std 0.3 and never explored a gait (results/training_runs/)."""
 
 
-GAIT_FEATURES = 3
-"""Features of the gait noise (exploration module): sin and cos of the gait clock, and 1."""
-
-
 class GaussianHead(nn.Module):
-    """Maps observations to (loc, scale) with a learned state-independent log-std.
+    """Maps observations to (loc, scale) with a learned state-independent log-std."""
 
-    With `gait_noise_std` > 0 (needs the gait clock in the observation) the
-    head also holds learned log-sigmas [GAIT_FEATURES, act_dim] of the gait
-    noise (`exploration`), and its scale is the state-dependent
-    sqrt(sigma_w^2 + sum_j f_j^2 sigma_ji^2), f = [sin, cos, 1].
-    """
-
-    def __init__(self, obs_dim: int, act_dim: int, hidden=HIDDEN, gait_noise_std: float = 0.0,
-                 init_log_std: float = INIT_LOG_STD):
+    def __init__(self, obs_dim: int, act_dim: int, hidden=HIDDEN, init_log_std: float = INIT_LOG_STD):
         super().__init__()
         self.mlp = MLP(in_features=obs_dim, out_features=act_dim, num_cells=list(hidden), activation_class=nn.ELU)
         self.log_std = nn.Parameter(torch.full((act_dim,), init_log_std))
-        self.gait = gait_noise_std > 0
-        if self.gait:
-            if obs_dim != observation_size(clock=True):
-                raise ValueError(f"gait noise needs the gait clock in the observation ({observation_size(True)} "
-                                 f"floats); got obs_dim {obs_dim}")
-            self.log_std_gait = nn.Parameter(torch.full((GAIT_FEATURES, act_dim), math.log(gait_noise_std)))
         with torch.no_grad():
             # Small initial actions: the robot starts near its nominal pose.
             last = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
@@ -58,29 +42,74 @@ class GaussianHead(nn.Module):
             last.bias.zero_()
 
     def white_std(self) -> torch.Tensor:
-        """[act_dim] std of the white (per-step) part of the noise."""
+        """[act_dim] std of the per-step (white) noise."""
         return self.log_std.clamp(-5.0, 1.0).exp()
-
-    def gait_std(self) -> torch.Tensor:
-        """[GAIT_FEATURES, act_dim] sigmas of the gait noise."""
-        return self.log_std_gait.clamp(-5.0, 1.0).exp()
-
-    @staticmethod
-    def gait_features(obs: torch.Tensor) -> torch.Tensor:
-        """[..., GAIT_FEATURES]: the clock block of the observation, and 1."""
-        clock = obs[..., OBS_SIZE:OBS_SIZE + CLOCK_SIZE]
-        return torch.cat([clock, torch.ones_like(clock[..., :1])], -1)
-
-    def gait_noise(self, obs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-        """[..., act_dim] gait part of the noise for standard-normal draws w [..., GAIT_FEATURES, act_dim]."""
-        return (self.gait_features(obs)[..., :, None] * self.gait_std() * w).sum(-2)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         loc = self.mlp(obs)
-        if not self.gait:
-            return loc, self.white_std().expand_as(loc)
-        var = self.white_std() ** 2 + self.gait_features(obs) ** 2 @ self.gait_std() ** 2
-        return loc, var.sqrt()
+        return loc, self.white_std().expand_as(loc)
+
+
+GAIT_BASIS = 4
+"""Gait exploration patterns: a forward and a backward trot of the left legs, the same of the right legs."""
+TROT_SIGN = np.array([1.0, -1.0, -1.0, 1.0])
+"""Per leg (FL, FR, RL, RR): the diagonal pairs FL+RR and FR+RL swing half a period apart."""
+KNEE_TO_HIP = 0.8
+"""Knee amplitude relative to the hip's in a basis pattern (the open-loop trot of tests/test_env.py)."""
+
+
+def _trot_matrices() -> tuple[torch.Tensor, torch.Tensor]:
+    """(S, C), each [8, GAIT_BASIS]: a basis pattern is sin(phase) S + cos(phase) C.
+
+    Column 2 side + d (side 0 left, 1 right; d 0 forward, 1 backward) moves
+    that side's two legs: hip = g sin(phase), knee = +-KNEE_TO_HIP g cos(phase)
+    with g the leg's trot sign; the knee leading the hip by a quarter period
+    walks forward, lagging walks backward.
+    """
+    sin_part, cos_part = np.zeros((8, GAIT_BASIS)), np.zeros((8, GAIT_BASIS))
+    for leg, g in enumerate(TROT_SIGN):
+        side = 0 if leg in (0, 2) else 1
+        for d, lead in enumerate((1.0, -1.0)):
+            col = 2 * side + d
+            sin_part[2 * leg, col] = g
+            cos_part[2 * leg + 1, col] = lead * KNEE_TO_HIP * g
+    return torch.as_tensor(sin_part, dtype=torch.float32), torch.as_tensor(cos_part, dtype=torch.float32)
+
+
+class GaitBasisHead(GaussianHead):
+    """A Gaussian head whose covariance adds a low-rank gait part (exploration module).
+
+    Given the observation the action is N(loc, F F^T + diag(sigma_w^2)) with
+    F = trot_basis(clock) diag(sigma_b) [8, GAIT_BASIS]: the same mean as
+    GaussianHead, plus exploration along four trot patterns at the gait
+    clock's phase, each with a learned sigma. Needs the gait clock.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden=HIDDEN, init_log_std: float = INIT_LOG_STD,
+                 gait_noise_std: float = 0.5):
+        if obs_dim != observation_size(clock=True) or act_dim != 8:
+            raise ValueError(f"gait noise needs the gait clock in the observation ({observation_size(True)} floats) "
+                             f"and 8 actions; got obs_dim {obs_dim}, act_dim {act_dim}")
+        super().__init__(obs_dim, act_dim, hidden, init_log_std)
+        self.log_std_gait = nn.Parameter(torch.full((GAIT_BASIS,), math.log(gait_noise_std)))
+        sin_part, cos_part = _trot_matrices()
+        self.register_buffer("sin_part", sin_part, persistent=False)
+        self.register_buffer("cos_part", cos_part, persistent=False)
+
+    def gait_std(self) -> torch.Tensor:
+        """[GAIT_BASIS] sigma of each basis pattern's amplitude."""
+        return self.log_std_gait.clamp(-5.0, 1.0).exp()
+
+    def trot_basis(self, obs: torch.Tensor) -> torch.Tensor:
+        """[..., 8, GAIT_BASIS] the basis patterns at the phase the observation's clock block shows."""
+        clock = obs[..., OBS_SIZE:OBS_SIZE + CLOCK_SIZE]
+        return clock[..., 0, None, None] * self.sin_part + clock[..., 1, None, None] * self.cos_part
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(loc [..., 8], cov_factor [..., 8, GAIT_BASIS], cov_diag [..., 8])."""
+        loc = self.mlp(obs)
+        factor = self.trot_basis(obs) * self.gait_std()
+        return loc, factor, (self.white_std() ** 2).expand_as(loc)
 
 
 def spec_sizes(env) -> tuple[int, int]:
@@ -92,13 +121,18 @@ def spec_sizes(env) -> tuple[int, int]:
 
 def make_actor(obs_dim: int, act_dim: int, action_spec=None, gait_noise_std: float = 0.0,
                init_log_std: float = INIT_LOG_STD) -> ProbabilisticActor:
-    """The stochastic actor: writes "loc", "scale", "action" and its log-probability."""
-    head = TensorDictModule(GaussianHead(obs_dim, act_dim, gait_noise_std=gait_noise_std, init_log_std=init_log_std),
-                            in_keys=["observation"], out_keys=["loc", "scale"])
-    return ProbabilisticActor(
-        head, in_keys=["loc", "scale"], out_keys=["action"], spec=action_spec,
-        distribution_class=IndependentNormal, return_log_prob=True,
-    )
+    """The stochastic actor: writes "loc" and "scale" (or, with gait noise, "cov_factor" and "cov_diag"),
+    "action" and its log-probability."""
+    if gait_noise_std <= 0:
+        head = TensorDictModule(GaussianHead(obs_dim, act_dim, init_log_std=init_log_std),
+                                in_keys=["observation"], out_keys=["loc", "scale"])
+        return ProbabilisticActor(head, in_keys=["loc", "scale"], out_keys=["action"], spec=action_spec,
+                                  distribution_class=IndependentNormal, return_log_prob=True)
+    keys = ["loc", "cov_factor", "cov_diag"]
+    head = TensorDictModule(GaitBasisHead(obs_dim, act_dim, init_log_std=init_log_std, gait_noise_std=gait_noise_std),
+                            in_keys=["observation"], out_keys=keys)
+    return ProbabilisticActor(head, in_keys=keys, out_keys=["action"], spec=action_spec,
+                              distribution_class=LowRankMultivariateNormal, return_log_prob=True)
 
 
 def make_critic(obs_dim: int) -> ValueOperator:
@@ -130,7 +164,7 @@ class DeterministicPolicy:
 
     @torch.no_grad()
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        loc, _ = self.head(torch.as_tensor(np.asarray(obs, np.float32)))
+        loc = self.head(torch.as_tensor(np.asarray(obs, np.float32)))[0]
         return loc.clamp(-1.0, 1.0).numpy().astype(np.float64)
 
 
@@ -142,7 +176,7 @@ def load_policy(path: str | Path) -> DeterministicPolicy:
     actor_state = state["actor"]
     head_state = {k[len(prefix):]: v for k, v in actor_state.items() if k.startswith(prefix)}
     # The gait sigmas only shape exploration; the mean action does not use them.
-    head = GaussianHead(obs_dim, act_dim, gait_noise_std=1.0 if "log_std_gait" in head_state else 0.0)
+    head = GaitBasisHead(obs_dim, act_dim) if "log_std_gait" in head_state else GaussianHead(obs_dim, act_dim)
     head.load_state_dict(head_state)
     clock_hz = state.get("config", {}).get("env", {}).get("gait_clock_hz", 0.0)
     if obs_dim != observation_size(clock_hz > 0):

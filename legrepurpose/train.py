@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDict
+from torch.distributions import LowRankMultivariateNormal, kl_divergence
 from torchrl.envs import Compose, EnvCreator, TransformedEnv
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
@@ -37,7 +38,6 @@ from .env import EnvConfig, make_env
 from .exploration import GaitNoise, collection_policy
 from .policy import make_actor_critic
 from .runinfo import write_run_info
-from .sim import N_JOINTS
 
 
 @dataclass(frozen=True)
@@ -157,7 +157,7 @@ def make_training_env(curriculum: ForceCurriculum, num_robots: int, seed: int, e
     env = make_env(num_robots, seed=seed, config=cfg)
     if gait_noise_steps <= 0:
         return TransformedEnv(env, CurriculumTransform(curriculum))
-    return TransformedEnv(env, Compose(CurriculumTransform(curriculum), GaitNoise(N_JOINTS, gait_noise_steps)))
+    return TransformedEnv(env, Compose(CurriculumTransform(curriculum), GaitNoise(gait_noise_steps)))
 
 
 def make_collector(cfg: TrainConfig, curriculum: ForceCurriculum, actor):
@@ -258,6 +258,15 @@ def gaussian_kl(loc0, scale0, loc1, scale1) -> torch.Tensor:
     return kl.sum(-1).mean()
 
 
+def policy_kl(head, mb: TensorDict) -> torch.Tensor:
+    """Mean KL(collection-time policy || head now) over a minibatch, for the diagonal or the gait-noise head."""
+    new = head(mb["observation"])
+    if len(new) == 2:
+        return gaussian_kl(mb["loc"], mb["scale"], *new)
+    old = LowRankMultivariateNormal(mb["loc"], mb["cov_factor"], mb["cov_diag"])
+    return kl_divergence(old, LowRankMultivariateNormal(*new)).mean()
+
+
 # ----- the trainer -------------------------------------------------------------------------------
 class Trainer:
     """Owns the networks, optimiser, curriculum and run folder; `run()` trains until done."""
@@ -346,8 +355,7 @@ class Trainer:
                 losses = self.loss(mb)
                 total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
                 with torch.no_grad():
-                    loc, scale = self.actor.module[0].module(mb["observation"])
-                    kl = float(gaussian_kl(mb["loc"], mb["scale"], loc, scale))
+                    kl = float(policy_kl(self.actor.module[0].module, mb))
                 self.lr = adapt_lr(self.lr, kl, cfg)
                 self._set_lr(self.lr)
                 self.optim.zero_grad()

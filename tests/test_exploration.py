@@ -1,5 +1,6 @@
-"""Gait exploration noise (gSDE on the gait clock): the transform's redraw rule, the head's closed-form
-variance, that collected noise is the periodic pattern it should be, config checks, and exact resume."""
+"""Gait exploration noise (low-rank trot patterns on the gait clock): the transform's redraw rule, the
+head's closed-form covariance, that the basis patterns walk, that collected noise is the pattern it should be,
+config checks, and exact resume."""
 
 from __future__ import annotations
 
@@ -8,13 +9,14 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from torch.distributions import Normal
+from tensordict import TensorDict
+from torch.distributions import LowRankMultivariateNormal
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 
 from legrepurpose.env import EnvConfig, make_env
 from legrepurpose.exploration import NOISE_KEY, GaitExplorer, GaitNoise, collection_policy
-from legrepurpose.policy import GAIT_FEATURES, GaussianHead, make_actor_critic
+from legrepurpose.policy import GAIT_BASIS, GaitBasisHead, make_actor_critic
 from legrepurpose.task import Randomization
 from legrepurpose.train import smoke, train
 
@@ -24,7 +26,7 @@ GAIT_SMOKE = dataclasses.replace(smoke(), init_std=0.1, gait_noise_std=0.5, gait
 
 
 def noisy_env(n: int = 3, steps: int = 4, seed: int = 0) -> TransformedEnv:
-    env = TransformedEnv(make_env(n, seed=seed, config=CLOCKED), GaitNoise(8, steps))
+    env = TransformedEnv(make_env(n, seed=seed, config=CLOCKED), GaitNoise(steps))
     env.set_seed(seed)
     return env
 
@@ -39,7 +41,7 @@ def test_noise_is_held_between_redraws_and_redrawn_every_k_steps_and_at_a_reset(
         td["action"] = torch.zeros(3, 8)
         td = env.step(td)["next"]
         w.append(td[NOISE_KEY].clone())
-    assert w[0].shape == (3, GAIT_FEATURES, 8)
+    assert w[0].shape == (3, GAIT_BASIS)
     assert all(torch.equal(w[0], w[k]) for k in range(1, 4))
     assert not torch.equal(w[3], w[4]) and torch.equal(w[4], w[5])
     td["_reset"] = torch.tensor([[False], [True], [False]])
@@ -57,42 +59,67 @@ def test_noise_is_reproducible_under_set_seed():
         e.close()
 
 
-def test_head_scale_is_the_closed_form_std_and_the_explorer_samples_it():
-    """scale^2 = sigma_w^2 + sin^2 s0^2 + cos^2 s1^2 + s2^2 per action, and over many draws of W and xi the
-    explorer's action - loc has mean 0 and that variance (within 5 %); its log-prob is Normal(loc, scale)'s."""
+def test_head_covariance_is_the_closed_form_and_the_explorer_samples_it():
+    """cov = F F^T + diag(sigma_w^2) with F = trot_basis(phase) diag(sigma_b); over many draws of alpha and xi
+    the explorer's action - loc has mean 0 and that covariance (within 0.01 absolute), and its log-prob is
+    the low-rank Gaussian's."""
     torch.manual_seed(0)
-    head = GaussianHead(48, 8, gait_noise_std=0.4, init_log_std=np.log(0.2))
+    head = GaitBasisHead(48, 8, init_log_std=np.log(0.1), gait_noise_std=0.4)
     with torch.no_grad():
-        head.log_std_gait.copy_(torch.log(torch.tensor([[0.3] * 8, [0.5] * 8, [0.2] * 8])))
-    phase = 1.1
-    obs = torch.zeros(20_000, 48)
+        head.log_std_gait.copy_(torch.log(torch.tensor([0.5, 0.2, 0.3, 0.1])))
+    phase, n = 1.1, 50_000
+    obs = torch.zeros(n, 48)
     obs[:, 46], obs[:, 47] = np.sin(phase), np.cos(phase)
-    loc, scale = head(obs)
-    expected = np.sqrt(0.2**2 + (np.sin(phase) * 0.3) ** 2 + (np.cos(phase) * 0.5) ** 2 + 0.2**2)
-    np.testing.assert_allclose(scale.detach().numpy(), expected, rtol=1e-5)
-    _, _, action, log_prob = GaitExplorer(head)(obs, torch.randn(20_000, GAIT_FEATURES, 8))
-    eps = (action - loc).detach()
-    assert abs(float(eps.mean())) < 0.01
-    assert float(eps.var(0).mean()) == pytest.approx(expected**2, rel=0.05)
-    torch.testing.assert_close(log_prob, Normal(loc, scale).log_prob(action).sum(-1))
+    loc, factor, diag = head(obs)
+    f = factor[0].detach().numpy()
+    expected = f @ f.T + np.diag(np.full(8, 0.1**2))
+    # Left forward pattern at this phase: hips g sin, knees 0.8 g cos on FL (g=+1) and RL (g=-1), times 0.5.
+    np.testing.assert_allclose(f[:, 0], 0.5 * np.array([np.sin(phase), 0.8 * np.cos(phase), 0, 0,
+                                                        -np.sin(phase), -0.8 * np.cos(phase), 0, 0]), atol=1e-6)
+    _, _, _, action, log_prob = GaitExplorer(head)(obs, torch.randn(n, GAIT_BASIS))
+    eps = (action - loc).detach().numpy()
+    assert np.abs(eps.mean(0)).max() < 0.01
+    np.testing.assert_allclose(np.cov(eps.T), expected, atol=0.01)
+    torch.testing.assert_close(log_prob, LowRankMultivariateNormal(loc, factor, diag).log_prob(action))
 
 
-def test_collected_noise_is_the_periodic_gait_pattern():
-    """Through a TorchRL Collector, action - loc equals the gait pattern sum_j f_j sigma_j W_j plus white noise
-    of the white std: its residual after removing the pattern has the white std (within 10 %), and the noise
-    is smooth (lag-1 autocorrelation above 0.9) where white noise alone would give about 0."""
+def test_forward_and_backward_basis_patterns_walk_that_way():
+    """The basis is physical: with a 4 Hz clock, driving design 2 with both sides' forward pattern (alpha = 1.5
+    on columns 0 and 2, sigma 0.5) walks it forward faster than 0.1 m/s, the backward patterns walk it
+    backward. (At 3 Hz the same patterns reach only 0.04 and -0.08 m/s.)"""
+    head = GaitBasisHead(48, 8, gait_noise_std=0.5)
+    env = make_env(2, config=dataclasses.replace(CLOCKED, gait_clock_hz=4.0))
+    td = env.reset(TensorDict({"design": torch.tensor([2, 2]), "force_application": torch.zeros(2, 4),
+                               "velocity_command": torch.zeros(2, 2)}, batch_size=[2]))
+    alpha = torch.tensor([[1.5, 0.0, 1.5, 0.0], [0.0, 1.5, 0.0, 1.5]])
+    vx = []
+    for t in range(300):
+        factor = head(td["observation"])[1].detach()
+        td["action"] = (factor @ alpha[..., None]).squeeze(-1)
+        td = env.step(td)["next"]
+        if t >= 100:
+            vx.append(td["vx"].ravel().numpy())
+    env.close()
+    vx = np.mean(vx, 0)
+    assert vx[0] > 0.1 and vx[1] < -0.1, vx
+
+
+def test_collected_noise_is_the_trot_pattern_plus_white_noise():
+    """Through a TorchRL Collector, action - loc is F alpha (alpha the transform's) plus white noise of the
+    white std (within 10 %), and it is smooth (lag-1 autocorrelation above 0.9)."""
     torch.manual_seed(0)
     env = noisy_env(n=4, steps=50)
     actor, _ = make_actor_critic(env, gait_noise_std=0.5, init_log_std=np.log(0.05))
     collector = Collector(env, collection_policy(actor), frames_per_batch=4 * 40, total_frames=4 * 40)
     batch = next(iter(collector))
     collector.shutdown()
-    head = actor.module[0].module
     eps = (batch["action"] - batch["loc"]).detach()
-    pattern = head.gait_noise(batch["observation"], batch[NOISE_KEY]).detach()
+    pattern = (batch["cov_factor"] @ batch[NOISE_KEY][..., None]).squeeze(-1)
     assert float((eps - pattern).std()) == pytest.approx(0.05, rel=0.10)
     x = eps.numpy()
-    lag1 = np.mean([np.corrcoef(x[i, :-1, j], x[i, 1:, j])[0, 1] for i in range(4) for j in range(8)])
+    active = [(i, j) for i in range(4) for j in range(8) if x[i, :, j].std() > 0.1]
+    assert len(active) >= 16
+    lag1 = np.mean([np.corrcoef(x[i, :-1, j], x[i, 1:, j])[0, 1] for i, j in active])
     assert lag1 > 0.9
 
 
