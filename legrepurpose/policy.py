@@ -86,19 +86,21 @@ class GaitBasisHead(GaussianHead):
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden=HIDDEN, init_log_std: float = INIT_LOG_STD,
-                 gait_noise_std: float = 0.5):
+                 gait_noise_std: float = 0.5, gait_noise_min: float = 0.0):
         if obs_dim != observation_size(clock=True) or act_dim != 8:
             raise ValueError(f"gait noise needs the gait clock in the observation ({observation_size(True)} floats) "
                              f"and 8 actions; got obs_dim {obs_dim}, act_dim {act_dim}")
         super().__init__(obs_dim, act_dim, hidden, init_log_std)
         self.log_std_gait = nn.Parameter(torch.full((GAIT_BASIS,), math.log(gait_noise_std)))
+        # An optional floor keeps the gait exploration alive while the mean learns (the mean alone is deployed).
+        self.min_log_gait = math.log(gait_noise_min) if gait_noise_min > 0 else -5.0
         sin_part, cos_part = _trot_matrices()
         self.register_buffer("sin_part", sin_part, persistent=False)
         self.register_buffer("cos_part", cos_part, persistent=False)
 
     def gait_std(self) -> torch.Tensor:
         """[GAIT_BASIS] sigma of each basis pattern's amplitude."""
-        return self.log_std_gait.clamp(-5.0, 1.0).exp()
+        return self.log_std_gait.clamp(self.min_log_gait, 1.0).exp()
 
     def trot_basis(self, obs: torch.Tensor) -> torch.Tensor:
         """[..., 8, GAIT_BASIS] the basis patterns at the phase the observation's clock block shows."""
@@ -120,7 +122,7 @@ def spec_sizes(env) -> tuple[int, int]:
 
 
 def make_actor(obs_dim: int, act_dim: int, action_spec=None, gait_noise_std: float = 0.0,
-               init_log_std: float = INIT_LOG_STD) -> ProbabilisticActor:
+               init_log_std: float = INIT_LOG_STD, gait_noise_min: float = 0.0) -> ProbabilisticActor:
     """The stochastic actor: writes "loc" and "scale" (or, with gait noise, "cov_factor" and "cov_diag"),
     "action" and its log-probability."""
     if gait_noise_std <= 0:
@@ -129,8 +131,8 @@ def make_actor(obs_dim: int, act_dim: int, action_spec=None, gait_noise_std: flo
         return ProbabilisticActor(head, in_keys=["loc", "scale"], out_keys=["action"], spec=action_spec,
                                   distribution_class=IndependentNormal, return_log_prob=True)
     keys = ["loc", "cov_factor", "cov_diag"]
-    head = TensorDictModule(GaitBasisHead(obs_dim, act_dim, init_log_std=init_log_std, gait_noise_std=gait_noise_std),
-                            in_keys=["observation"], out_keys=keys)
+    head = TensorDictModule(GaitBasisHead(obs_dim, act_dim, init_log_std=init_log_std, gait_noise_std=gait_noise_std,
+                                          gait_noise_min=gait_noise_min), in_keys=["observation"], out_keys=keys)
     return ProbabilisticActor(head, in_keys=keys, out_keys=["action"], spec=action_spec,
                               distribution_class=LowRankMultivariateNormal, return_log_prob=True)
 
@@ -141,11 +143,12 @@ def make_critic(obs_dim: int) -> ValueOperator:
     return ValueOperator(mlp, in_keys=["observation"])
 
 
-def make_actor_critic(env, gait_noise_std: float = 0.0,
-                      init_log_std: float = INIT_LOG_STD) -> tuple[ProbabilisticActor, ValueOperator]:
+def make_actor_critic(env, gait_noise_std: float = 0.0, init_log_std: float = INIT_LOG_STD,
+                      gait_noise_min: float = 0.0) -> tuple[ProbabilisticActor, ValueOperator]:
     """Actor and critic sized from the env's specs (no size typed twice)."""
     obs_dim, act_dim = spec_sizes(env)
-    actor = make_actor(obs_dim, act_dim, env.full_action_spec[env.action_key], gait_noise_std, init_log_std)
+    actor = make_actor(obs_dim, act_dim, env.full_action_spec[env.action_key], gait_noise_std, init_log_std,
+                       gait_noise_min)
     return actor, make_critic(obs_dim)
 
 

@@ -74,6 +74,8 @@ class TrainConfig:
     gait_noise_std: float = 0.0
     """Initial sigma of the gait exploration noise (`exploration`); 0 = white noise only, the study's."""
     gait_noise_steps: int = 100
+    gait_noise_min: float = 0.0
+    """Floor of the learned gait sigmas during training (0: none); evaluation uses the mean action anyway."""
     """Steps between redraws of each robot's gait noise (and at every reset)."""
     """Adam's epsilon (the study's): below it, tiny noisy gradients no longer make full lr-sized steps."""
     checkpoint_every: int = 50
@@ -105,6 +107,7 @@ class TrainConfig:
             "lr": (self.lr, 1e-7, 1.0), "checkpoint_every": (self.checkpoint_every, 1, 10**9),
             "keep_checkpoints": (self.keep_checkpoints, 1, 1000), "init_std": (self.init_std, 0.01, 2.7),
             "gait_noise_std": (self.gait_noise_std, 0.0, 2.7), "gait_noise_steps": (self.gait_noise_steps, 1, 10**6),
+            "gait_noise_min": (self.gait_noise_min, 0.0, 2.7),
         }
         for name, (value, low, high) in checks.items():
             if not low <= value <= high:
@@ -280,7 +283,8 @@ class Trainer:
         with torch.random.fork_rng(devices=[]):
             # The initial weights come from the run's seed, not from whatever ran before in this process.
             torch.manual_seed(cfg.seed)
-            self.actor, self.critic = make_actor_critic(probe, cfg.gait_noise_std, math.log(cfg.init_std))
+            self.actor, self.critic = make_actor_critic(probe, cfg.gait_noise_std, math.log(cfg.init_std),
+                                                        cfg.gait_noise_min)
         probe.close()
         self.loss, self.gae = make_loss(cfg, self.actor, self.critic)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, eps=cfg.adam_eps)

@@ -14,7 +14,8 @@ def cmd_train(args) -> int:
     cfg = PRESETS[args.preset]()
     overrides = {k: getattr(args, k) for k in ("num_workers", "robots_per_worker", "steps_per_update",
                                                "total_updates", "max_minutes", "seed", "backend",
-                                               "checkpoint_every", "init_std", "gait_noise_std", "gait_noise_steps")
+                                               "checkpoint_every", "init_std", "gait_noise_std", "gait_noise_steps",
+                                               "gait_noise_min")
                  if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     if args.gait_clock_hz is not None:
@@ -51,4 +52,5 @@ def register(sub, add) -> None:
     p.add_argument("--gait-noise-std", type=float,
                    help="initial sigma of the gait exploration noise (needs a gait clock; 0: white noise only)")
     p.add_argument("--gait-noise-steps", type=int, help="steps between redraws of each robot's gait noise")
+    p.add_argument("--gait-noise-min", type=float, help="floor of the learned gait sigmas during training")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

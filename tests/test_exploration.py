@@ -156,3 +156,11 @@ def test_gait_checkpoint_loads_as_a_deterministic_policy(tmp_path):
     torch.manual_seed(0)
     policy = load_policy(train(cfg, tmp_path / "r", progress=False))
     assert policy.gait_clock_hz == 3.0 and policy(np.zeros((1, 48))).shape == (1, 8)
+
+
+def test_gait_sigma_floor_holds_the_exploration():
+    """With gait_noise_min the learned gait sigmas never act below the floor, however low their parameters go."""
+    head = GaitBasisHead(48, 8, gait_noise_std=0.4, gait_noise_min=0.3)
+    with torch.no_grad():
+        head.log_std_gait.copy_(torch.log(torch.tensor([0.01, 0.3, 0.5, 0.2])))
+    torch.testing.assert_close(head.gait_std(), torch.tensor([0.3, 0.3, 0.5, 0.3]))
