@@ -38,11 +38,13 @@ if __name__ == "__main__":
     print(f"shipped {policy}")
     py, cli = sys.executable, [sys.executable, "-m", "legrepurpose.cli"]
     run(py, REPO / "paper_figures" / "training_curve.py", "--results", out, "--out", out / "training_curve.png")
+    import shutil
+
     for name, pol in (("policy", policy), ("zero", "zero")):
         target = out / f"eval_start_{name}"
-        if target.exists():
-            import shutil
-
+        # A new policy needs a new sweep; the zero-action sweep is deterministic, and `evaluate` resumes it
+        # when its arguments match (and refuses it when they do not).
+        if target.exists() and name == "policy":
             shutil.rmtree(target)
         run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,
             "--batch-robots", 4 * args.trials, "--quiet")
@@ -55,6 +57,8 @@ if __name__ == "__main__":
     if args.hardware:
         hw = REPO / "results" / "hardware" / "virtual"
         for d in (2, 8, 11):
+            if (hw / f"design_{d}").exists():
+                shutil.rmtree(hw / f"design_{d}")  # the experiment resumes a folder: start it over for the new policy
             run(*cli, "experiment", "--virtual", "--lockstep", "--design", d, "--policy", policy,
                 "--trials", args.hardware_trials, "--out", hw / f"design_{d}")
         run(py, REPO / "paper_figures" / "fig9_real_speed.py", "--results", hw, "--out", hw / "fig9_speed.png")

@@ -275,7 +275,9 @@ def test_foot_stop_carries_a_load_beyond_the_travel(feet_on_stop):
 
 
 @pytest.mark.xfail(strict=True, reason="known defect: Bullet's multibody joint limit lets go for a step when the "
-                   "foot sits a hair inside its stop; with 1-5 N on the stop the foot overshoots by 0.4 mm/N "
+                   "foot sits a hair inside its stop (btMultiBodyJointLimitConstraint::createConstraintRows "
+                   "creates no row while the joint is strictly inside its limit, 'todo: consider adding some "
+                   "safety threshold here'); with 1-5 N on the stop the foot overshoots by 0.4 mm/N "
                    "(a 1 ms step removes it). Open, see README Status.")
 def test_foot_stop_is_not_overrun(feet_on_stop):
     """Foot stop as a hard limit: with 1 to 5 N bearing on the retracted stop, the foot never passes it by more
