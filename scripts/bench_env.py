@@ -5,6 +5,7 @@ import gc
 import json
 
 from legrepurpose.benchmark import bench_env, bench_train
+from legrepurpose.train_config import laptop
 
 
 def main() -> None:
@@ -12,8 +13,9 @@ def main() -> None:
     parser.add_argument("--robots", type=int, default=64, help="robots in the env (split over the workers)")
     parser.add_argument("--steps", type=int, default=200, help="control steps per env measurement")
     parser.add_argument("--workers", type=int, default=2, help="processes of the parallel measurements")
-    parser.add_argument("--updates", type=int, default=6,
-                        help="PPO updates of the training measurement (laptop preset, --workers x robots / workers)")
+    parser.add_argument("--updates", type=int, default=6, help="PPO updates of the training measurement")
+    parser.add_argument("--train-robots-per-worker", type=int, default=laptop().robots_per_worker,
+                        help="robots per collector worker in the training measurement (default: the laptop preset's)")
     parser.add_argument("--skip-train", action="store_true", help="only the env measurements")
     parser.add_argument("--json", help="also write the numbers to this JSON file")
     args = parser.parse_args()
@@ -32,7 +34,7 @@ def main() -> None:
           f"vs 1 process {env['collector_over_serial']:.2f}  vs floor {env['collector_over_floor']:.2f}")
     result = {"env": env}
     if not args.skip_train:
-        tr = bench_train(args.updates, num_workers=args.workers, robots_per_worker=max(args.robots // args.workers, 1))
+        tr = bench_train(args.updates, num_workers=args.workers, robots_per_worker=args.train_robots_per_worker)
         result["train"] = tr
         print(f"training samples/s ({tr['updates']} updates of {tr['frames_per_update']} samples, "
               f"{tr['num_workers']} workers x {tr['robots_per_worker']} robots):")

@@ -267,6 +267,7 @@ def test_bench_env_script_runs_on_a_tiny_budget(tmp_path):
     out = tmp_path / "bench.json"
     script = Path(__file__).resolve().parents[1] / "scripts" / "bench_env.py"
     done = subprocess.run([sys.executable, str(script), "--robots", "4", "--steps", "20", "--updates", "2",
+                           "--train-robots-per-worker", "2",
                            "--json", str(out)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(out.read_text())
