@@ -244,8 +244,8 @@ class LegEnv(EnvBase):
         for g in self.groups:
             g.step()
         self.steps += 1
-        self.clock_phase = np.mod(self.clock_phase + 2.0 * np.pi * self.cfg.gait_clock_hz * self.cfg.sim.control_dt_s,
-                                  2.0 * np.pi)
+        self.clock_phase = observation.advance_clock(self.clock_phase, self.cfg.gait_clock_hz,
+                                                     self.cfg.sim.control_dt_s)
         kin = self._kinematics()
         sensors = self._sensors(kin)
         self.history.push(self._noisy(sensors))

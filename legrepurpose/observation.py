@@ -75,6 +75,11 @@ def clock_vector(phase_rad) -> np.ndarray:
     return np.stack([np.sin(phase), np.cos(phase)], -1)
 
 
+def advance_clock(phase_rad, hz: float, dt_s: float) -> np.ndarray:
+    """The gait clock phase one control step of dt_s later, wrapped to [0, 2 pi)."""
+    return np.mod(np.asarray(phase_rad) + 2.0 * np.pi * hz * dt_s, 2.0 * np.pi)
+
+
 def design_vector(design: Design) -> np.ndarray:
     """[10] front then rear leg parameters, each mapped linearly from DESIGN_RANGES to [-1, 1]."""
     raw = np.array([design.front.design_vector(), design.rear.design_vector()])

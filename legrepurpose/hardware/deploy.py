@@ -46,7 +46,7 @@ from legrepurpose.hardware.host_policy import policy_latency_s, resolve_policy
 from legrepurpose.hardware.link import LinkConfig, LinkTimeout, RobotLink, RobotLinkError
 from legrepurpose.hardware.trial_log import TrialLog
 from legrepurpose.hardware.virtual_config import is_virtual_robot_id
-from legrepurpose.observation import build_observation, design_vector, sensor_vector
+from legrepurpose.observation import advance_clock, build_observation, design_vector, sensor_vector
 
 _log = logging.getLogger(__name__)
 
@@ -180,7 +180,7 @@ class Controller:
         if action.size != p.N_JOINTS or not np.all(np.isfinite(action)):
             raise ValueError(f"policy must return 8 finite actions; got {action!r}")
         self.last_action = np.clip(action.reshape(1, p.N_JOINTS), -1.0, 1.0)
-        self.clock_phase = np.mod(self.clock_phase + 2.0 * np.pi * self.clock_hz * CONTROL_PERIOD_S, 2.0 * np.pi)
+        self.clock_phase = advance_clock(self.clock_phase, self.clock_hz, CONTROL_PERIOD_S)
         return targets_from_action(self.last_action, self.nominal, self.lower, self.upper)[0]
 
 
