@@ -19,6 +19,7 @@ import functools
 import json
 import math
 import os
+import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -192,8 +193,12 @@ class Trainer:
         if resume:
             self.load(latest_checkpoint(self.run_dir))
         else:
+            if cfg.init_actor:
+                load_actor_mean(self.actor, cfg.init_actor)
             self.run_dir.mkdir(parents=True, exist_ok=True)
             write_run_info(self.run_dir, config_to_dict(cfg))
+            if cfg.init_actor:
+                shutil.copyfile(cfg.init_actor, self.run_dir / "init_actor.pt")  # the run describes itself
 
     # --- checkpoints
     def state(self) -> dict:
@@ -255,11 +260,15 @@ class Trainer:
             for k in range(cfg.minibatches):
                 mb = flat[perm[k * size:(k + 1) * size]]
                 losses = self.loss(mb)
-                total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
                 with torch.no_grad():
                     kl = float(policy_kl(self.actor.module[0].module, mb))
-                self.lr = adapt_lr(self.lr, kl, cfg)
-                self._set_lr(self.lr)
+                if self.update < cfg.critic_warmup_updates:
+                    # A warm-started actor waits for a critic that knows its returns; lr and actor are held.
+                    total = losses["loss_critic"]
+                else:
+                    total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+                    self.lr = adapt_lr(self.lr, kl, cfg)
+                    self._set_lr(self.lr)
                 self.optim.zero_grad()
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
@@ -378,6 +387,25 @@ class CsvLogger:
             self.file.close()
         if self.tb is not None:
             self.tb.close()
+
+
+def load_actor_mean(actor, path: str | Path) -> None:
+    """Copy the mean network (head.mlp) of the actor saved in `path` (a `warmstart` actor file or a training
+    checkpoint) into `actor`; its noise parameters stay as configured. Sizes must match."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"train config: field 'init_actor' = '{path}' is not a file")
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    prefix = "module.0.module.mlp."
+    mean = {k[len("module.0.module."):]: v for k, v in state["actor"].items() if k.startswith(prefix)}
+    head = actor.module[0].module
+    want = head.mlp[0].in_features
+    if state.get("obs_dim") != want:
+        raise ValueError(f"train config: field 'init_actor' = '{path}' has obs_dim {state.get('obs_dim')}; this run's "
+                         f"observation has {want} floats (check --gait-clock-hz)")
+    missing, unexpected = head.load_state_dict(mean, strict=False)
+    if unexpected or any(k.startswith("mlp.") for k in missing):
+        raise ValueError(f"init_actor '{path}': mean network does not match (missing {missing}, extra {unexpected})")
 
 
 def latest_checkpoint(run_dir: str | Path) -> Path:

@@ -15,7 +15,7 @@ def cmd_train(args) -> int:
     overrides = {k: getattr(args, k) for k in ("num_workers", "robots_per_worker", "steps_per_update",
                                                "total_updates", "max_minutes", "seed", "backend",
                                                "checkpoint_every", "init_std", "gait_noise_std", "gait_noise_steps",
-                                               "gait_noise_min")
+                                               "gait_noise_min", "init_actor", "critic_warmup_updates", "lr")
                  if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     if args.gait_clock_hz is not None:
@@ -29,6 +29,16 @@ def cmd_train(args) -> int:
             raise ValueError("train: --run-dir DIR is required (or --resume DIR)")
         last = train(cfg, args.run_dir, progress=not args.quiet)
     print(f"last checkpoint: {last}")
+    return 0
+
+
+def cmd_warmstart(args) -> int:
+    from .prior import WarmStartConfig, warm_start
+
+    fields = {f.name for f in dataclasses.fields(WarmStartConfig)}
+    given = {k: v for k, v in vars(args).items() if k in fields and v is not None}
+    path = warm_start(args.out, WarmStartConfig(**given), calibration=args.calibration)
+    print(f"actor: {path}")
     return 0
 
 
@@ -53,4 +63,19 @@ def register(sub, add) -> None:
                    help="initial sigma of the gait exploration noise (needs a gait clock; 0: white noise only)")
     p.add_argument("--gait-noise-steps", type=int, help="steps between redraws of each robot's gait noise")
     p.add_argument("--gait-noise-min", type=float, help="floor of the learned gait sigmas during training")
+    p.add_argument("--init-actor", metavar="FILE",
+                   help="start the actor's mean from this file (`legrepurpose warmstart`'s actor.pt, or a checkpoint)")
+    p.add_argument("--critic-warmup-updates", type=int, help="first updates train the critic alone")
+    p.add_argument("--lr", type=float, help="initial learning rate (then adapted on the KL; study: 1e-3)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    w = add(sub, "warmstart", cmd_warmstart,
+            "calibrate a scripted trot per design and clone it into an actor that PPO can start from")
+    w.add_argument("--out", required=True, help="folder for calibration.npz, actor.pt, warmstart.json")
+    w.add_argument("--calibration", metavar="FILE", help="reuse this calibration.npz instead of sweeping")
+    # The fields of prior.WarmStartConfig (listed here so the parser starts without torch; tests/test_prior.py
+    # passes every field through these flags).
+    for name, kind in (("gait-clock-hz", float), ("grid-points", int), ("calibration-repeats", int),
+                       ("calibration-steps", int), ("robots", int), ("episodes", int), ("steps", int),
+                       ("noise-std", float), ("epochs", int), ("init-std", float), ("seed", int)):
+        w.add_argument(f"--{name}", type=kind)

@@ -38,15 +38,19 @@ class TrainConfig:
     lr_min: float = 1e-5
     lr_max: float = 1e-2
     adam_eps: float = 1e-5
+    """Adam's epsilon (the study's): below it, tiny noisy gradients no longer make full lr-sized steps."""
     init_std: float = 1.0
     """Initial std of the white action noise (action units; the study's 1)."""
     gait_noise_std: float = 0.0
     """Initial sigma of the gait exploration noise (`exploration`); 0 = white noise only, the study's."""
     gait_noise_steps: int = 100
+    """Steps between redraws of each robot's gait noise (and at every reset)."""
     gait_noise_min: float = 0.0
     """Floor of the learned gait sigmas during training (0: none); evaluation uses the mean action anyway."""
-    """Steps between redraws of each robot's gait noise (and at every reset)."""
-    """Adam's epsilon (the study's): below it, tiny noisy gradients no longer make full lr-sized steps."""
+    init_actor: str = ""
+    """Actor file (`legrepurpose warmstart`, or a checkpoint) whose mean network starts a fresh run; '' = random."""
+    critic_warmup_updates: int = 0
+    """First updates that train the critic alone (the actor and the learning rate held), for a warm-started actor."""
     checkpoint_every: int = 50
     keep_checkpoints: int = 3
     seed: int = 0
@@ -77,6 +81,7 @@ class TrainConfig:
             "keep_checkpoints": (self.keep_checkpoints, 1, 1000), "init_std": (self.init_std, 0.01, 2.7),
             "gait_noise_std": (self.gait_noise_std, 0.0, 2.7), "gait_noise_steps": (self.gait_noise_steps, 1, 10**6),
             "gait_noise_min": (self.gait_noise_min, 0.0, 2.7),
+            "critic_warmup_updates": (self.critic_warmup_updates, 0, 10**6),
         }
         for name, (value, low, high) in checks.items():
             if not low <= value <= high:

@@ -1,0 +1,296 @@
+"""A scripted trot prior, and behaviour cloning of it into the actor (a warm start for PPO; beyond the paper).
+
+Why: the study trained from scratch for 1.5e10 samples. On a 2-core machine
+we reach about 1e7 in a session, and every from-scratch run we made
+(`results/training_runs/`) settled on standing still, although an open-loop
+trot earns about twice the per-step reward of standing (the calibration
+below measures it). So we start PPO from a policy that already walks:
+
+1. `calibrate` sweeps, per design and in the full randomised env, a grid of
+   signed trot amplitudes for the left and the right legs (positive: the
+   knee leads the hip, forward; negative: backward) and records the mean
+   heading-frame speeds vx and wz and the mean of the other reward terms;
+2. `GaitPrior` picks, per episode, the amplitude pair whose interpolated
+   outcome maximises the expected reward for the commanded (vx, wz), and
+   plays that trot open-loop on the gait clock (the same patterns as
+   `policy.GaitBasisHead`'s exploration);
+3. `demonstrations` rolls the prior out (with small action noise, so the
+   states it visits are not only its own) and `behaviour_clone` fits the
+   actor's mean to the prior's actions by least squares.
+
+PPO (`train --init-actor`) then improves on the prior with the study's
+reward and curriculum; the prior is used for nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from . import task
+from .observation import OBS_SIZE
+from .policy import _trot_matrices
+
+AMPLITUDE_MAX = 0.6
+"""Largest trot amplitude swept (action units of the hip): beyond it body contacts and roll cost more than
+walking earns (a first sweep to 0.8)."""
+GRID = np.round(np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, 9), 3)
+"""Signed trot amplitudes (knees KNEE_TO_HIP of the hip's) swept per side."""
+FINE = np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, 25)
+"""The finer grid the prior chooses from, by bilinear interpolation of the sweep."""
+SETTLE_STEPS = 100
+"""Steps of each calibration trial left out of its means (gait start-up)."""
+
+
+def side_coefficients(side: np.ndarray) -> np.ndarray:
+    """[n, 4] basis coefficients (forward left, backward left, forward right, backward right) of signed side
+    amplitudes [n, 2] (left, right): a positive amplitude plays the forward pattern, a negative one the backward."""
+    side = np.asarray(side, float)
+    out = np.zeros((len(side), 4))
+    out[:, 0::2] = np.maximum(side, 0.0)
+    out[:, 1::2] = np.maximum(-side, 0.0)
+    return out
+
+
+def trot_action(obs: np.ndarray, side: np.ndarray) -> np.ndarray:
+    """[n, 8] actions of the trot with signed side amplitudes [n, 2] at the phase in the observation's clock block."""
+    sin_part, cos_part = (m.numpy().astype(float) for m in _trot_matrices())
+    coeff = side_coefficients(side)
+    clock = np.asarray(obs, float)[:, OBS_SIZE:OBS_SIZE + 2]
+    action = clock[:, :1] * (coeff @ sin_part.T) + clock[:, 1:] * (coeff @ cos_part.T)
+    return np.clip(action, -1.0, 1.0)
+
+
+def _require_clock(env) -> None:
+    if env.cfg.gait_clock_hz <= 0:
+        raise ValueError("gait prior: the env needs a gait clock (EnvConfig.gait_clock_hz in (0, 10] Hz)")
+
+
+def calibrate(env, steps: int = 300, grid: np.ndarray = GRID, designs: list[int] | None = None,
+              repeats: int = 1) -> dict:
+    """Sweep every (left, right) amplitude pair of `grid` on every design, `repeats` randomised trials each,
+    unloaded and with a zero command, in `env` (which must hold repeats x len(designs) x len(grid)^2 robots and a
+    gait clock); the trials of a pair are averaged.
+
+    Returns {"grid": [g], "designs": [d], "vx", "wz", "penalty": [d, g, g]}: mean heading-frame speeds (m/s, rad/s)
+    and mean per-step sum of the weighted reward terms other than r_v, after SETTLE_STEPS.
+    """
+    _require_clock(env)
+    designs = list(range(len(env.designs))) if designs is None else list(designs)
+    g = len(grid)
+    left, right = np.meshgrid(grid, grid, indexing="ij")
+    side = np.tile(np.stack([left.ravel(), right.ravel()], -1), (repeats * len(designs), 1))
+    design = np.tile(np.repeat(designs, g * g), repeats)
+    n = len(design)
+    if env.n != n:
+        raise ValueError(f"calibrate: env has {env.n} robots; the sweep needs {n} "
+                         f"({repeats} repeats x {len(designs)} designs x {g}^2)")
+    td = env.reset(TensorDict({"design": torch.as_tensor(design), "force_application": torch.zeros(n, 4),
+                               "velocity_command": torch.zeros(n, 2)}, batch_size=[n]))
+    sums = {"vx": np.zeros(n), "wz": np.zeros(n), "penalty": np.zeros(n)}
+    for t in range(steps):
+        td["action"] = torch.as_tensor(trot_action(td["observation"].numpy(), side), dtype=torch.float32)
+        td = env.step(td)["next"]
+        if t < SETTLE_STEPS:
+            continue
+        weighted = task.weighted_terms({k: td["reward_terms", k].numpy().ravel() for k in task.REWARD_WEIGHTS})
+        sums["vx"] += td["vx"].numpy().ravel()
+        sums["wz"] += td["wz"].numpy().ravel()
+        sums["penalty"] += sum(v for k, v in weighted.items() if k != "r_v")
+    shape = (repeats, len(designs), g, g)
+    out = {k: (v / (steps - SETTLE_STEPS)).reshape(shape).mean(0) for k, v in sums.items()}
+    return {"grid": np.asarray(grid, float), "designs": np.asarray(designs), **out}
+
+
+def _bilinear(table: np.ndarray, grid: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Interpolate table [g, g] on grid x grid at points [m] x [m] (a fine square grid): [m, m]."""
+    rows = np.stack([np.interp(points, grid, table[:, j]) for j in range(len(grid))], -1)
+    return np.stack([np.interp(points, grid, r) for r in rows])
+
+
+@dataclass
+class GaitPrior:
+    """The scripted controller: per design the calibrated outcome of each (left, right) trot amplitude pair."""
+
+    grid: np.ndarray
+    designs: np.ndarray
+    vx: np.ndarray
+    wz: np.ndarray
+    penalty: np.ndarray
+
+    def __post_init__(self) -> None:
+        self._fine = {k: np.stack([_bilinear(t, self.grid, FINE) for t in getattr(self, k)])
+                      for k in ("vx", "wz", "penalty")}
+
+    @classmethod
+    def from_calibration(cls, c: dict) -> GaitPrior:
+        return cls(*(np.asarray(c[k]) for k in ("grid", "designs", "vx", "wz", "penalty")))
+
+    def save(self, path: str | Path) -> None:
+        np.savez(path, grid=self.grid, designs=self.designs, vx=self.vx, wz=self.wz, penalty=self.penalty)
+
+    @classmethod
+    def load(cls, path: str | Path) -> GaitPrior:
+        with np.load(path) as z:
+            return cls.from_calibration(dict(z))
+
+    def expected_reward(self, design: int, command: np.ndarray) -> np.ndarray:
+        """[m, m] predicted per-step reward, r_v plus the other terms, of each fine amplitude pair for one command."""
+        k = int(np.flatnonzero(self.designs == design)[0]) if design in self.designs else None
+        if k is None:
+            raise ValueError(f"gait prior: design {design} was not calibrated (calibrated: {self.designs.tolist()})")
+        vx, wz, pen = (self._fine[key][k] for key in ("vx", "wz", "penalty"))
+        return task.velocity_reward(vx, wz, command[0], command[1]) + pen
+
+    def side_amplitudes(self, design: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """[n, 2] the (left, right) amplitudes with the highest predicted reward for each robot's design and command."""
+        out = np.zeros((len(design), 2))
+        for i, (d, c) in enumerate(zip(np.asarray(design), np.asarray(command, float))):
+            r = self.expected_reward(int(d), c)
+            a, b = np.unravel_index(np.argmax(r), r.shape)
+            out[i] = FINE[a], FINE[b]
+        return out
+
+
+def start_cell_tasks(n: int, n_designs: int, rng: np.random.Generator) -> TensorDict:
+    """A reset tensordict of n tasks drawn as the curriculum draws them at its start (its four cells around the
+    origin), designs uniform."""
+    from .curriculum import ForceCurriculum
+
+    design = rng.integers(0, n_designs, n)
+    _, force, command = ForceCurriculum(n_designs).sample(design, rng)
+    return TensorDict({"design": torch.as_tensor(design), "force_application": torch.as_tensor(force).float(),
+                       "velocity_command": torch.as_tensor(command).float()}, batch_size=[n])
+
+
+def demonstrations(env, prior: GaitPrior, episodes: int, steps: int, noise_std: float = 0.2,
+                   seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Roll the prior out in `env` for `episodes` rounds of `steps` steps, every robot reset at each round's start
+    on a start-cell task (`start_cell_tasks`). The env acts on the prior's action plus N(0, noise_std^2) noise, so
+    the states are not only the prior's own. Returns (observations [episodes x steps x n, obs], the prior's
+    noise-free actions for them [.., 8])."""
+    _require_clock(env)
+    if not 1 <= steps <= env.cfg.episode_steps:
+        raise ValueError(f"demonstrations: steps = {steps} is outside the allowed range [1, {env.cfg.episode_steps}]")
+    rng = np.random.default_rng(seed)
+    obs_out, act_out = [], []
+    for _ in range(episodes):
+        td = env.reset(start_cell_tasks(env.n, len(env.designs), rng))
+        side = prior.side_amplitudes(td["design"].numpy(), td["velocity_command"].numpy())
+        for _ in range(steps):
+            obs = td["observation"].numpy()
+            expert = trot_action(obs, side)
+            obs_out.append(obs.copy())
+            act_out.append(expert)
+            noisy = np.clip(expert + noise_std * rng.standard_normal(expert.shape), -1.0, 1.0)
+            td["action"] = torch.as_tensor(noisy, dtype=torch.float32)
+            td = env.step(td)["next"]
+    return np.concatenate(obs_out), np.concatenate(act_out)
+
+
+def behaviour_clone(head, obs: np.ndarray, actions: np.ndarray, epochs: int = 30, batch: int = 1024,
+                    lr: float = 1e-3, seed: int = 0) -> list[float]:
+    """Fit head.mlp (the actor's mean) to the actions by mean squared error with Adam; returns the loss per epoch."""
+    gen = torch.Generator().manual_seed(seed)
+    x = torch.as_tensor(obs, dtype=torch.float32)
+    y = torch.as_tensor(actions, dtype=torch.float32)
+    opt = torch.optim.Adam(head.mlp.parameters(), lr=lr)
+    losses = []
+    for _ in range(epochs):
+        perm = torch.randperm(len(x), generator=gen)
+        total = 0.0
+        for k in range(0, len(x), batch):
+            idx = perm[k:k + batch]
+            loss = torch.nn.functional.mse_loss(head.mlp(x[idx]), y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        losses.append(total / len(x))
+    return losses
+
+
+@dataclass(frozen=True)
+class WarmStartConfig:
+    """Settings of `warm_start` (the `legrepurpose warmstart` command)."""
+
+    gait_clock_hz: float = 4.0
+    grid_points: int = len(GRID)
+    """Amplitudes per side in the calibration sweep, evenly over [-AMPLITUDE_MAX, AMPLITUDE_MAX]."""
+    calibration_repeats: int = 2
+    calibration_steps: int = 300
+    robots: int = 64
+    """Robots of the demonstration env."""
+    episodes: int = 6
+    steps: int = 250
+    """Steps per demonstration episode."""
+    noise_std: float = 0.2
+    epochs: int = 30
+    init_std: float = 0.3
+    """Std of the saved actor's white noise (PPO may start from it, or set its own)."""
+    seed: int = 0
+
+    def validate(self) -> WarmStartConfig:
+        checks = {"gait_clock_hz": (self.gait_clock_hz, 0.5, 10.0), "grid_points": (self.grid_points, 3, 33),
+                  "calibration_repeats": (self.calibration_repeats, 1, 100),
+                  "calibration_steps": (self.calibration_steps, SETTLE_STEPS + 1, 10_000),
+                  "robots": (self.robots, 1, 4096), "episodes": (self.episodes, 1, 10_000),
+                  "steps": (self.steps, 1, 500), "noise_std": (self.noise_std, 0.0, 1.0),
+                  "epochs": (self.epochs, 1, 10_000), "init_std": (self.init_std, 0.01, 2.7)}
+        for name, (value, low, high) in checks.items():
+            if not low <= value <= high:
+                raise ValueError(f"warmstart: field '{name}' = {value} is outside the allowed range [{low}, {high}]")
+        return self
+
+
+def warm_start(out_dir: str | Path, cfg: WarmStartConfig = WarmStartConfig(), calibration: str | Path | None = None,
+               log=print) -> Path:
+    """Calibrate the prior (or load `calibration`), record demonstrations, clone them into a fresh actor, and write
+    out_dir/{calibration.npz, actor.pt, warmstart.json}. Returns the actor file (`train --init-actor` reads it)."""
+    import json
+    import math
+    from dataclasses import asdict, replace
+
+    from .env import EnvConfig, make_env
+    from .policy import make_actor
+
+    cfg.validate()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    env_cfg = EnvConfig(gait_clock_hz=cfg.gait_clock_hz)
+    if calibration is not None:
+        prior = GaitPrior.load(calibration)
+    else:
+        grid = np.round(np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, cfg.grid_points), 3)
+        n_designs = len(make_env(1, config=replace(env_cfg, robots_per_client=1)).designs)
+        env = make_env(cfg.calibration_repeats * n_designs * len(grid) ** 2, seed=cfg.seed, config=env_cfg)
+        log(f"calibrating {n_designs} designs x {len(grid)}^2 trot amplitudes x {cfg.calibration_repeats} trials, "
+            f"{cfg.calibration_steps} steps")
+        prior = GaitPrior.from_calibration(calibrate(env, cfg.calibration_steps, grid,
+                                                     repeats=cfg.calibration_repeats))
+        env.close()
+    prior.save(out / "calibration.npz")
+    env = make_env(cfg.robots, seed=cfg.seed + 1, config=env_cfg)
+    log(f"recording {cfg.episodes} x {cfg.steps} steps of {cfg.robots} robots")
+    obs, actions = demonstrations(env, prior, cfg.episodes, cfg.steps, cfg.noise_std, cfg.seed)
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    action_spec = env.full_action_spec[env.action_key]
+    env.close()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        actor = make_actor(obs_dim, 8, action_spec, init_log_std=math.log(cfg.init_std))
+    losses = behaviour_clone(actor.module[0].module, obs, actions, cfg.epochs, seed=cfg.seed)
+    log(f"behaviour cloning: mse {losses[0]:.4f} -> {losses[-1]:.4f} over {len(obs)} samples")
+    path = out / "actor.pt"
+    tmp = path.with_suffix(".pt.tmp")
+    torch.save({"actor": actor.state_dict(), "obs_dim": obs_dim, "act_dim": 8,
+                "config": {"env": {"gait_clock_hz": cfg.gait_clock_hz}}, "warmstart": asdict(cfg)}, tmp)
+    tmp.replace(path)
+    summary = {**asdict(cfg), "samples": int(len(obs)), "mse_per_epoch": losses,
+               "action_variance": float(actions.var(0).mean()), "calibration": str(calibration or "computed")}
+    (out / "warmstart.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return path
