@@ -35,9 +35,9 @@ from . import task
 from .observation import OBS_SIZE
 from .policy import _trot_matrices
 
-AMPLITUDE_MAX = 0.6
-"""Largest trot amplitude swept (action units of the hip): beyond it body contacts and roll cost more than
-walking earns (a first sweep to 0.8)."""
+AMPLITUDE_MAX = 0.45
+"""Largest trot amplitude swept (action units of the hip). Beyond it, at 6 Hz, the yaw wobble within a stride
+(variance 0.14 (rad/s)^2 at 0.4) and body contacts cost more than the speed earns."""
 GRID = np.round(np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, 9), 3)
 """Signed trot amplitudes (knees KNEE_TO_HIP of the hip's) swept per side."""
 FINE = np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, 25)
@@ -76,8 +76,10 @@ def calibrate(env, steps: int = 300, grid: np.ndarray = GRID, designs: list[int]
     unloaded and with a zero command, in `env` (which must hold repeats x len(designs) x len(grid)^2 robots and a
     gait clock); the trials of a pair are averaged.
 
-    Returns {"grid": [g], "designs": [d], "vx", "wz", "penalty": [d, g, g]}: mean heading-frame speeds (m/s, rad/s)
-    and mean per-step sum of the weighted reward terms other than r_v, after SETTLE_STEPS.
+    Returns {"grid": [g], "designs": [d], and [d, g, g] arrays "vx", "wz" (mean heading-frame speeds, m/s and
+    rad/s), "vx_var", "wz_var" (their variance over the steps of a trial: the wobble within a stride, which the
+    per-step r_v pays for) and "penalty" (mean per-step sum of the weighted reward terms other than r_v)}, all
+    after SETTLE_STEPS.
     """
     _require_clock(env)
     designs = list(range(len(env.designs))) if designs is None else list(designs)
@@ -91,19 +93,38 @@ def calibrate(env, steps: int = 300, grid: np.ndarray = GRID, designs: list[int]
                          f"({repeats} repeats x {len(designs)} designs x {g}^2)")
     td = env.reset(TensorDict({"design": torch.as_tensor(design), "force_application": torch.zeros(n, 4),
                                "velocity_command": torch.zeros(n, 2)}, batch_size=[n]))
-    sums = {"vx": np.zeros(n), "wz": np.zeros(n), "penalty": np.zeros(n)}
+    sums = {key: np.zeros(n) for key in ("vx", "wz", "vx_sq", "wz_sq", "penalty")}
     for t in range(steps):
         td["action"] = torch.as_tensor(trot_action(td["observation"].numpy(), side), dtype=torch.float32)
         td = env.step(td)["next"]
         if t < SETTLE_STEPS:
             continue
         weighted = task.weighted_terms({k: td["reward_terms", k].numpy().ravel() for k in task.REWARD_WEIGHTS})
-        sums["vx"] += td["vx"].numpy().ravel()
-        sums["wz"] += td["wz"].numpy().ravel()
+        vx, wz = td["vx"].numpy().ravel().astype(float), td["wz"].numpy().ravel().astype(float)
+        sums["vx"] += vx
+        sums["wz"] += wz
+        sums["vx_sq"] += vx**2
+        sums["wz_sq"] += wz**2
         sums["penalty"] += sum(v for k, v in weighted.items() if k != "r_v")
-    shape = (repeats, len(designs), g, g)
-    out = {k: (v / (steps - SETTLE_STEPS)).reshape(shape).mean(0) for k, v in sums.items()}
+    shape, count = (repeats, len(designs), g, g), steps - SETTLE_STEPS
+    mean = {k: (v / count).reshape(shape) for k, v in sums.items()}
+    out = {k: mean[k].mean(0) for k in ("vx", "wz", "penalty")}
+    for k in ("vx", "wz"):
+        out[f"{k}_var"] = np.maximum(mean[f"{k}_sq"] - mean[k] ** 2, 0.0).mean(0)
     return {"grid": np.asarray(grid, float), "designs": np.asarray(designs), **out}
+
+
+def expected_velocity_reward(vx_mean, vx_var, wz_mean, wz_var, vx_cmd, wz_cmd):
+    """E[r_v] = E[2 exp(-25 ((vx - vx_cmd)^2 + (wz - wz_cmd)^2))] for independent Gaussian vx ~ N(vx_mean, vx_var)
+    and wz ~ N(wz_mean, wz_var). Per axis, with d = 1 + 2 a s^2:
+    E[exp(-a (x - c)^2)] = exp(-a (m - c)^2 / d) / sqrt(d)."""
+    a = 25.0
+
+    def axis(m, v, c):
+        d = 1.0 + 2.0 * a * np.asarray(v)
+        return np.exp(-a * (np.asarray(m) - c) ** 2 / d) / np.sqrt(d)
+
+    return 2.0 * axis(vx_mean, vx_var, vx_cmd) * axis(wz_mean, wz_var, wz_cmd)
 
 
 def _bilinear(table: np.ndarray, grid: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -120,18 +141,24 @@ class GaitPrior:
     designs: np.ndarray
     vx: np.ndarray
     wz: np.ndarray
+    vx_var: np.ndarray
+    wz_var: np.ndarray
     penalty: np.ndarray
 
+    TABLES = ("vx", "wz", "vx_var", "wz_var", "penalty")
+
     def __post_init__(self) -> None:
-        self._fine = {k: np.stack([_bilinear(t, self.grid, FINE) for t in getattr(self, k)])
-                      for k in ("vx", "wz", "penalty")}
+        self._fine = {k: np.stack([_bilinear(t, self.grid, FINE) for t in getattr(self, k)]) for k in self.TABLES}
 
     @classmethod
     def from_calibration(cls, c: dict) -> GaitPrior:
-        return cls(*(np.asarray(c[k]) for k in ("grid", "designs", "vx", "wz", "penalty")))
+        missing = [k for k in ("grid", "designs", *cls.TABLES) if k not in c]
+        if missing:
+            raise ValueError(f"gait prior: calibration lacks {missing} (recalibrate with `legrepurpose warmstart`)")
+        return cls(*(np.asarray(c[k]) for k in ("grid", "designs", *cls.TABLES)))
 
     def save(self, path: str | Path) -> None:
-        np.savez(path, grid=self.grid, designs=self.designs, vx=self.vx, wz=self.wz, penalty=self.penalty)
+        np.savez(path, grid=self.grid, designs=self.designs, **{k: getattr(self, k) for k in self.TABLES})
 
     @classmethod
     def load(cls, path: str | Path) -> GaitPrior:
@@ -139,12 +166,14 @@ class GaitPrior:
             return cls.from_calibration(dict(z))
 
     def expected_reward(self, design: int, command: np.ndarray) -> np.ndarray:
-        """[m, m] predicted per-step reward, r_v plus the other terms, of each fine amplitude pair for one command."""
+        """[m, m] predicted per-step reward of each fine amplitude pair for one command: the expected r_v of the
+        calibrated speeds, wobble included (`expected_velocity_reward`), plus the other terms."""
         k = int(np.flatnonzero(self.designs == design)[0]) if design in self.designs else None
         if k is None:
             raise ValueError(f"gait prior: design {design} was not calibrated (calibrated: {self.designs.tolist()})")
-        vx, wz, pen = (self._fine[key][k] for key in ("vx", "wz", "penalty"))
-        return task.velocity_reward(vx, wz, command[0], command[1]) + pen
+        f = {key: table[k] for key, table in self._fine.items()}
+        r_v = expected_velocity_reward(f["vx"], f["vx_var"], f["wz"], f["wz_var"], command[0], command[1])
+        return r_v + f["penalty"]
 
     def side_amplitudes(self, design: np.ndarray, command: np.ndarray) -> np.ndarray:
         """[n, 2] the (left, right) amplitudes with the highest predicted reward for each robot's design and command."""
@@ -218,7 +247,8 @@ def behaviour_clone(head, obs: np.ndarray, actions: np.ndarray, epochs: int = 30
 class WarmStartConfig:
     """Settings of `warm_start` (the `legrepurpose warmstart` command)."""
 
-    gait_clock_hz: float = 4.0
+    gait_clock_hz: float = 6.0
+    """At 6 Hz a trot of amplitude 0.3 walks about as fast as at 4 Hz with a quarter of the yaw wobble."""
     grid_points: int = len(GRID)
     """Amplitudes per side in the calibration sweep, evenly over [-AMPLITUDE_MAX, AMPLITUDE_MAX]."""
     calibration_repeats: int = 2

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from legrepurpose import cli, prior
+from legrepurpose import cli, prior, task
 from legrepurpose.observation import OBS_SIZE, observation_size
 from legrepurpose.policy import KNEE_TO_HIP, TROT_SIGN, GaussianHead, load_policy
 from legrepurpose.train import Trainer, smoke, train
@@ -41,12 +41,37 @@ def test_side_amplitudes_move_their_own_legs_only():
     assert np.all(act[[2, 3, 6, 7]] == 0) and np.all(np.abs(act[[0, 1, 4, 5]]) > 0.05)
 
 
-def synthetic_prior(k: float = 0.5, c: float = 1.0) -> prior.GaitPrior:
-    """A calibration where vx = k (left + right) / 2, wz = c (right - left) and the penalty is -0.1 (l^2 + r^2)."""
+def synthetic_prior(k: float = 0.5, c: float = 1.0, wobble: float = 0.0) -> prior.GaitPrior:
+    """A calibration where vx = k (left + right) / 2, wz = c (right - left), the penalty is -0.1 (l^2 + r^2) and
+    the yaw-rate variance within a stride is wobble (l^2 + r^2)."""
     g = prior.GRID
     left, right = np.meshgrid(g, g, indexing="ij")
     vx, wz, pen = k * (left + right) / 2, c * (right - left), -0.1 * (left**2 + right**2)
-    return prior.GaitPrior(g, np.arange(2), np.stack([vx, vx]), np.stack([wz, wz]), np.stack([pen, pen]))
+    two = lambda a: np.stack([a, a])  # noqa: E731
+    return prior.GaitPrior(g, np.arange(2), two(vx), two(wz), two(0 * vx), two(wobble * (left**2 + right**2)),
+                           two(pen))
+
+
+def test_expected_velocity_reward_matches_monte_carlo():
+    """The closed-form E[2 exp(-25 ((vx - c)^2 + (wz - c')^2))] for Gaussian speeds equals a 400k-sample Monte Carlo
+    mean within 0.5 %, and with zero variance it is the plain r_v."""
+    rng = np.random.default_rng(1)
+    m = (0.12, 0.04, -0.1, 0.09)  # vx mean, var, wz mean, var
+    vx = rng.normal(m[0], np.sqrt(m[1]), 400_000)
+    wz = rng.normal(m[2], np.sqrt(m[3]), 400_000)
+    mc = task.velocity_reward(vx, wz, 0.2, 0.1).mean()
+    assert prior.expected_velocity_reward(*m, 0.2, 0.1) == pytest.approx(mc, rel=5e-3)
+    assert prior.expected_velocity_reward(0.12, 0, -0.1, 0, 0.2, 0.1) == pytest.approx(
+        task.velocity_reward(0.12, -0.1, 0.2, 0.1), rel=1e-12)
+
+
+def test_the_prior_trades_speed_for_less_wobble():
+    """When the yaw wobble grows with amplitude, the prior picks a smaller amplitude for the same command than
+    without wobble (it walks slower than commanded rather than wobble)."""
+    cmd = np.array([[0.2, 0.0]])
+    calm = synthetic_prior().side_amplitudes(np.zeros(1, int), cmd)
+    wobbly = synthetic_prior(wobble=0.5).side_amplitudes(np.zeros(1, int), cmd)
+    assert np.abs(wobbly).sum() < np.abs(calm).sum()
 
 
 def test_the_prior_inverts_a_linear_calibration():
@@ -71,7 +96,7 @@ def test_a_saved_prior_loads_back_identical(tmp_path):
     p = synthetic_prior()
     p.save(tmp_path / "c.npz")
     q = prior.GaitPrior.load(tmp_path / "c.npz")
-    for key in ("grid", "designs", "vx", "wz", "penalty"):
+    for key in ("grid", "designs", *prior.GaitPrior.TABLES):
         np.testing.assert_array_equal(getattr(p, key), getattr(q, key))
 
 
@@ -115,7 +140,7 @@ def test_warmstart_writes_a_calibration_an_actor_and_a_summary(warm):
     import json
 
     cal = prior.GaitPrior.load(warm / "calibration.npz")
-    assert cal.vx.shape == (15, 3, 3) and np.isfinite(cal.vx).all()
+    assert cal.vx.shape == (15, 3, 3) and np.isfinite(cal.vx).all() and (cal.wz_var >= 0).all()
     pol = load_policy(warm / "actor.pt")
     assert pol.gait_clock_hz == TINY.gait_clock_hz and pol.obs_dim == CLOCK_OBS
     summary = json.loads((warm / "warmstart.json").read_text())
@@ -126,7 +151,7 @@ def test_a_warm_started_run_begins_with_the_cloned_mean_and_critic_warmup_holds_
     """`init_actor` copies the cloned mean network into a fresh run (and the file into the run folder); with
     every update a critic warm-up update, the actor's mean is unchanged after training while the critic moved."""
     cfg = dataclasses.replace(smoke(), init_actor=str(warm / "actor.pt"), critic_warmup_updates=10,
-                              total_updates=2, env=dataclasses.replace(smoke().env, gait_clock_hz=4.0))
+                              total_updates=2, env=dataclasses.replace(smoke().env, gait_clock_hz=TINY.gait_clock_hz))
     cloned = torch.load(warm / "actor.pt", weights_only=False)["actor"]
     torch.manual_seed(0)
     trainer = Trainer(cfg, tmp_path / "run")
