@@ -13,7 +13,8 @@ from .design import DESIGNS
 from .train import latest_checkpoint
 
 UNLOCK_THRESHOLD = 1.21
-RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv")
+RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "init_actor.pt")
+"""Files of a run folder that describe it (init_actor.pt: the warm start, when the run had one)."""
 
 
 def ship_checkpoint(run_dir, out_dir) -> Path:
