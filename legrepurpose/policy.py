@@ -171,13 +171,17 @@ class DeterministicPolicy:
         return loc.clamp(-1.0, 1.0).numpy().astype(np.float64)
 
 
+def head_state_dict(actor_state: dict) -> dict:
+    """The head's own entries (mlp.*, log_std, ...) of a saved `make_actor` state dict."""
+    prefix = "module.0.module."
+    return {k[len(prefix):]: v for k, v in actor_state.items() if k.startswith(prefix)}
+
+
 def load_policy(path: str | Path) -> DeterministicPolicy:
     """Load a training checkpoint (or a bare actor file) as a deterministic policy."""
     state = torch.load(Path(path), map_location="cpu", weights_only=False)
     obs_dim, act_dim = state["obs_dim"], state["act_dim"]
-    prefix = "module.0.module."
-    actor_state = state["actor"]
-    head_state = {k[len(prefix):]: v for k, v in actor_state.items() if k.startswith(prefix)}
+    head_state = head_state_dict(state["actor"])
     # The gait sigmas only shape exploration; the mean action does not use them.
     head = GaitBasisHead(obs_dim, act_dim) if "log_std_gait" in head_state else GaussianHead(obs_dim, act_dim)
     head.load_state_dict(head_state)

@@ -56,9 +56,13 @@ def side_coefficients(side: np.ndarray) -> np.ndarray:
     return out
 
 
+_TROT = tuple(m.numpy().astype(float) for m in _trot_matrices())
+"""(S, C) [8, 4] of policy.GaitBasisHead's patterns, built once (trot_action runs every step)."""
+
+
 def trot_action(obs: np.ndarray, side: np.ndarray) -> np.ndarray:
     """[n, 8] actions of the trot with signed side amplitudes [n, 2] at the phase in the observation's clock block."""
-    sin_part, cos_part = (m.numpy().astype(float) for m in _trot_matrices())
+    sin_part, cos_part = _TROT
     coeff = side_coefficients(side)
     clock = np.asarray(obs, float)[:, OBS_SIZE:OBS_SIZE + 2]
     action = clock[:, :1] * (coeff @ sin_part.T) + clock[:, 1:] * (coeff @ cos_part.T)
@@ -168,10 +172,10 @@ class GaitPrior:
     def expected_reward(self, design: int, command: np.ndarray) -> np.ndarray:
         """[m, m] predicted per-step reward of each fine amplitude pair for one command: the expected r_v of the
         calibrated speeds, wobble included (`expected_velocity_reward`), plus the other terms."""
-        k = int(np.flatnonzero(self.designs == design)[0]) if design in self.designs else None
-        if k is None:
+        rows = np.flatnonzero(self.designs == design)
+        if len(rows) == 0:
             raise ValueError(f"gait prior: design {design} was not calibrated (calibrated: {self.designs.tolist()})")
-        f = {key: table[k] for key, table in self._fine.items()}
+        f = {key: table[rows[0]] for key, table in self._fine.items()}
         r_v = expected_velocity_reward(f["vx"], f["vx_var"], f["wz"], f["wz_var"], command[0], command[1])
         return r_v + f["penalty"]
 
@@ -283,8 +287,9 @@ def warm_start(out_dir: str | Path, cfg: WarmStartConfig = WarmStartConfig(), ca
     out_dir/{calibration.npz, actor.pt, warmstart.json}. Returns the actor file (`train --init-actor` reads it)."""
     import json
     import math
-    from dataclasses import asdict, replace
+    from dataclasses import asdict
 
+    from .design import DESIGNS
     from .env import EnvConfig, make_env
     from .policy import make_actor
 
@@ -296,7 +301,7 @@ def warm_start(out_dir: str | Path, cfg: WarmStartConfig = WarmStartConfig(), ca
         prior = GaitPrior.load(calibration)
     else:
         grid = np.round(np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, cfg.grid_points), 3)
-        n_designs = len(make_env(1, config=replace(env_cfg, robots_per_client=1)).designs)
+        n_designs = len(DESIGNS)  # make_env's default design list
         env = make_env(cfg.calibration_repeats * n_designs * len(grid) ** 2, seed=cfg.seed, config=env_cfg)
         log(f"calibrating {n_designs} designs x {len(grid)}^2 trot amplitudes x {cfg.calibration_repeats} trials, "
             f"{cfg.calibration_steps} steps")

@@ -37,7 +37,7 @@ from .curriculum import CurriculumTransform, ForceCurriculum
 from .design import DESIGNS
 from .env import EnvConfig, make_env
 from .exploration import GaitNoise, collection_policy
-from .policy import make_actor_critic
+from .policy import head_state_dict, make_actor_critic
 from .runinfo import write_run_info
 from .train_config import (  # noqa: F401  (re-exported: the configs are part of this module's API)
     PRESETS,
@@ -396,8 +396,7 @@ def load_actor_mean(actor, path: str | Path) -> None:
     if not path.is_file():
         raise ValueError(f"train config: field 'init_actor' = '{path}' is not a file")
     state = torch.load(path, map_location="cpu", weights_only=False)
-    prefix = "module.0.module.mlp."
-    mean = {k[len("module.0.module."):]: v for k, v in state["actor"].items() if k.startswith(prefix)}
+    mean = {k: v for k, v in head_state_dict(state["actor"]).items() if k.startswith("mlp.")}
     head = actor.module[0].module
     want = head.mlp[0].in_features
     if state.get("obs_dim") != want:
