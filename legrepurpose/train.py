@@ -87,9 +87,11 @@ def make_collector(cfg: TrainConfig, curriculum: ForceCurriculum, actor):
     if cfg.num_workers == 0:
         return Collector(factory(0)(), actor, frames_per_batch=cfg.frames_per_update, total_frames=-1,
                          auto_register_policy_transforms=False)
+    # num_threads: left unset, MultiSyncCollector sets the trainer's torch threads to (cores - workers), which is
+    # 1 on a 2-core machine, and the PPO epochs then ran on one thread while the idle workers wait.
     return MultiSyncCollector([EnvCreator(factory(i)) for i in range(cfg.num_workers)], actor,
                               frames_per_batch=cfg.frames_per_update, total_frames=-1, cat_results=0,
-                              auto_register_policy_transforms=False)
+                              auto_register_policy_transforms=False, num_threads=cfg.trainer_threads)
 
 
 def make_loss(cfg: TrainConfig, actor, critic):

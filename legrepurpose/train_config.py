@@ -101,20 +101,20 @@ def smoke() -> TrainConfig:
 
 
 def laptop() -> TrainConfig:
-    """The default: one collector worker per core of a 2-core machine, 128 robots, 4096 samples per update.
+    """The default: one collector worker per core of a 2-core machine, 128 robots x 128 steps = 16,384 samples
+    per update.
 
     The study's PPO settings (entropy 0.01, initial action std 1, Adam eps
-    1e-5) at a batch 12 times smaller than its 51,200. Chosen after two
-    earlier laptop runs (results/training_runs/), both at 64 robots x 32 steps
-    = 2048 samples per update and an initial std of 0.3, neither of which
-    explored a gait (mean r_v stayed at the zero-action level, about 0.62):
-    with entropy 0.01 the std fell to 0.15, rose to 0.24 while bodies dragged
-    on the floor, and the run was stopped after 43 minutes; with entropy 0.001
-    the std collapsed steadily to 0.13 over 3292 updates (75 minutes) and the
-    KL-adapted learning rate fell to 4e-5. The doubled batch halves the
-    variance of the minibatch gradients that the per-minibatch KL rule reacts to.
+    1e-5) at a batch a third of its 51,200. History (results/training_runs/):
+    at 2,048 samples per update and an initial std of 0.3, neither of two runs
+    explored a gait; at 4,096 (64 robots x 32 steps per worker) a warm-started
+    gait random-walked away (run 12: deterministic start-cell r_v 1.074 at
+    update 200, 0.839 at update 550), since the KL rule takes a constant step
+    per update along a noisy gradient. At 16,384 the shipped run held and
+    improved its gait. The longer rollouts also spend a smaller share of each
+    update on starting the collector's iteration.
     """
-    return TrainConfig(preset="laptop", robots_per_worker=64, trainer_threads=2)
+    return TrainConfig(preset="laptop", robots_per_worker=64, steps_per_update=128, trainer_threads=2)
 
 
 def paper() -> TrainConfig:
