@@ -31,7 +31,8 @@ import numpy as np
 from .design import DESIGNS, GRAVITY_M_PER_S2, JOINT_NAMES
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
-                 "cot", "mean_vx", "mean_power_w", "terminated"] + [f"mean_abs_torque_{j}" for j in JOINT_NAMES]
+                 "cot", "mean_vx", "mean_wz", "mean_power_w", "terminated"] + [
+                     f"mean_abs_torque_{j}" for j in JOINT_NAMES]
 
 
 @dataclass(frozen=True)
@@ -74,12 +75,15 @@ def cost_of_transport(mean_power_w, mass_kg, mean_vx_m_per_s):
     return np.asarray(mean_power_w) / (np.asarray(mass_kg) * GRAVITY_M_PER_S2 * np.abs(mean_vx_m_per_s))
 
 
-def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot_gate="command", min_speed=0.1):
-    """Per-trial mean r_v and COT from step series [n, T] (r_v, heading-frame vx, positive power W, alive mask).
+def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot_gate="command", min_speed=0.1,
+                  wz=None):
+    """Per-trial mean r_v and COT from step series [n, T] (r_v, heading-frame vx, positive power W, alive mask;
+    optionally the yaw rate wz).
 
     Averages run over steps >= settle_steps. Dead steps count r_v = 0; a trial
     with any dead step has no COT. Returns dict of [n] arrays: r_v, mean_vx,
-    mean_power_w, cot (NaN where not counted), terminated.
+    mean_power_w, cot (NaN where not counted), terminated, and mean_wz (NaN
+    without wz).
     """
     r_v, vx, power, alive = (np.asarray(a, float) for a in (r_v, vx, power, alive))
     sl = slice(settle_steps, None)
@@ -90,7 +94,9 @@ def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot
     counted = (speed > min_speed) & ~terminated & (np.abs(mean_vx) > 1e-6)
     with np.errstate(divide="ignore", invalid="ignore"):
         cot = np.where(counted, cost_of_transport(mean_p, mass_kg, mean_vx), np.nan)
-    return {"r_v": rv, "mean_vx": mean_vx, "mean_power_w": mean_p, "cot": cot, "terminated": terminated}
+    mean_wz = np.asarray(wz, float)[:, sl].mean(1) if wz is not None else np.full(len(rv), np.nan)
+    return {"r_v": rv, "mean_vx": mean_vx, "mean_wz": mean_wz, "mean_power_w": mean_p, "cot": cot,
+            "terminated": terminated}
 
 
 # ----- cells and policy --------------------------------------------------------------------------
@@ -145,7 +151,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
         "velocity_command": torch.as_tensor(cmd, dtype=torch.float32),
     }, batch_size=[n_env]))
     steps = int(round(cfg.seconds / env.cfg.sim.control_dt_s))
-    series = {key: np.zeros((n_env, steps)) for key in ("r_v", "vx", "power", "alive")}
+    series = {key: np.zeros((n_env, steps)) for key in ("r_v", "vx", "wz", "power", "alive")}
     torque = np.zeros((n_env, 8))
     alive = np.ones(n_env, bool)
     settle = int(round(cfg.settle_seconds / env.cfg.sim.control_dt_s))
@@ -156,6 +162,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
         alive &= ~nxt["terminated"].numpy().reshape(-1)
         series["r_v"][:, t] = nxt["reward_terms", "r_v"].numpy().reshape(-1)
         series["vx"][:, t] = nxt["vx"].numpy().reshape(-1)
+        series["wz"][:, t] = nxt["wz"].numpy().reshape(-1)
         series["power"][:, t] = nxt["power"].numpy().reshape(-1)
         series["alive"][:, t] = alive
         if t >= settle:
@@ -163,7 +170,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
         td = env.step_mdp(out)
     mass = env.designs[design].total_mass_kg
     m = trial_metrics(series["r_v"][:k], series["vx"][:k], series["power"][:k], series["alive"][:k], settle,
-                      commands[:, 0], mass, cfg.cot_gate, cfg.cot_min_speed_m_per_s)
+                      commands[:, 0], mass, cfg.cot_gate, cfg.cot_min_speed_m_per_s, wz=series["wz"][:k])
     m["mean_abs_torque"] = torque[:k] / max(steps - settle, 1)
     return m
 
@@ -187,6 +194,7 @@ def design_trials(env, policy_fn, design: int, cells: np.ndarray, cfg: EvalConfi
                    "trial": trial_idx[i], "px": forces[i, 0], "pz": forces[i, 1], "fx": forces[i, 2],
                    "fz": forces[i, 3], "vx_cmd": commands[i, 0], "wz_cmd": commands[i, 1], "r_v": m["r_v"][j],
                    "cot": "" if np.isnan(m["cot"][j]) else m["cot"][j], "mean_vx": m["mean_vx"][j],
+                   "mean_wz": m["mean_wz"][j],
                    "mean_power_w": m["mean_power_w"][j], "terminated": int(m["terminated"][j])}
             row.update({f"mean_abs_torque_{name}": m["mean_abs_torque"][j, q] for q, name in enumerate(JOINT_NAMES)})
             rows.append(row)

@@ -65,22 +65,39 @@ def start_cell_comparison(policy_trials, zero_trials) -> list[dict]:
     return rows
 
 
+def _slope_and_correlation(cmd: np.ndarray, value: np.ndarray) -> tuple[float, float]:
+    slope = float(np.polyfit(cmd, value, 1)[0]) if np.ptp(cmd) > 0 else float("nan")
+    corr = float(np.corrcoef(cmd, value)[0, 1]) if np.std(value) > 0 and np.std(cmd) > 0 else float("nan")
+    return slope, corr
+
+
 def command_following(trials_csv) -> dict[str, float]:
     """Does the robot move as commanded? Least-squares slope of the trials' mean vx on their vx command
-    (1: tracks it, 0: ignores it), their correlation, and the mean |vx| (m/s)."""
+    (1: tracks it, 0: ignores it), their correlation, and the mean |vx| (m/s); the same for the yaw rate wz
+    (rad/s) where the table has it (`mean_wz`; older tables do not: NaN)."""
     with open(trials_csv, newline="") as f:
         rows = list(csv.DictReader(f))
     cmd = np.array([float(r["vx_cmd"]) for r in rows])
     vx = np.array([float(r["mean_vx"]) for r in rows])
-    slope = float(np.polyfit(cmd, vx, 1)[0]) if np.ptp(cmd) > 0 else float("nan")
-    corr = float(np.corrcoef(cmd, vx)[0, 1]) if np.std(vx) > 0 and np.std(cmd) > 0 else float("nan")
-    return {"slope": slope, "correlation": corr, "mean_abs_vx_m_per_s": float(np.abs(vx).mean())}
+    slope, corr = _slope_and_correlation(cmd, vx)
+    out = {"slope": slope, "correlation": corr, "mean_abs_vx_m_per_s": float(np.abs(vx).mean()),
+           "wz_slope": float("nan"), "wz_correlation": float("nan"), "mean_abs_wz_rad_per_s": float("nan")}
+    if rows and all(r.get("mean_wz", "") != "" for r in rows):
+        wz_cmd = np.array([float(r["wz_cmd"]) for r in rows])
+        wz = np.array([float(r["mean_wz"]) for r in rows])
+        out["wz_slope"], out["wz_correlation"] = _slope_and_correlation(wz_cmd, wz)
+        out["mean_abs_wz_rad_per_s"] = float(np.abs(wz).mean())
+    return out
 
 
 def format_following(name: str, f: dict[str, float]) -> str:
     """One line of `command_following`."""
-    return (f"{name}: mean vx = {f['slope']:.3f} x vx command (correlation {f['correlation']:.2f}), "
+    line = (f"{name}: mean vx = {f['slope']:.3f} x vx command (correlation {f['correlation']:.2f}), "
             f"mean |vx| {f['mean_abs_vx_m_per_s']:.3f} m/s")
+    if not np.isnan(f.get("wz_slope", float("nan"))):
+        line += (f"; mean wz = {f['wz_slope']:.3f} x wz command (correlation {f['wz_correlation']:.2f}), "
+                 f"mean |wz| {f['mean_abs_wz_rad_per_s']:.3f} rad/s")
+    return line
 
 
 def format_comparison(rows: list[dict]) -> str:

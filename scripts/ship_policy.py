@@ -44,8 +44,10 @@ if __name__ == "__main__":
         target = out / f"eval_start_{name}"
         # A new policy needs a new sweep; the zero-action sweep is deterministic, and `evaluate` resumes it
         # when its arguments match (and refuses it when they do not).
-        if target.exists() and name == "policy":
-            shutil.rmtree(target)
+        trials = target / "trials.csv"
+        outdated = trials.exists() and "mean_wz" not in trials.read_text().split("\n", 1)[0].split(",")
+        if target.exists() and (name == "policy" or outdated):
+            shutil.rmtree(target)  # (an outdated table has no yaw rates: measured before TRIAL_COLUMNS had them)
         run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,
             "--batch-robots", 4 * args.trials, "--quiet")
     rows = start_cell_comparison(out / "eval_start_policy" / "trials.csv", out / "eval_start_zero" / "trials.csv")

@@ -32,6 +32,10 @@ def test_trial_metrics_average_after_settling_and_gate_cot_on_command():
     assert m["cot"][0] == pytest.approx(1.0 / (0.5 * GRAVITY_M_PER_S2 * 0.2))
     assert np.isnan(m["cot"][1]) and np.isnan(m["cot"][2])
     assert list(m["terminated"]) == [False, False, True]
+    assert np.isnan(m["mean_wz"]).all()
+    wz = np.array([[9.0] * 5 + [0.3] * 5, [0.0] * 10, [-0.1] * 10])
+    m = trial_metrics(r_v, vx, power, alive, 5, np.array([0.2, 0.05, 0.2]), 0.5, wz=wz)
+    np.testing.assert_allclose(m["mean_wz"], [0.3, 0.0, -0.1])
 
 
 def test_trial_metrics_measured_gate():
@@ -144,6 +148,19 @@ def test_command_following_slope_is_one_when_tracking_and_zero_when_standing(tmp
     assert command_following(table(tmp_path / "h.csv", [(c, c / 2) for c in cmds]))["slope"] == pytest.approx(0.5)
     standing = command_following(table(tmp_path / "s.csv", [(c, 0.0) for c in cmds]))
     assert standing["slope"] == pytest.approx(0.0, abs=1e-12) and standing["mean_abs_vx_m_per_s"] == 0.0
+    assert np.isnan(standing["wz_slope"])  # a table without mean_wz (older evaluations)
+
+
+def test_command_following_measures_yaw_where_the_table_has_it(tmp_path):
+    """Shipping report: with a mean_wz column the yaw rate's slope on its command is reported too (0.5 for a
+    robot that turns at half the commanded rate), and the report line names it."""
+    from legrepurpose.report import command_following, format_following
+
+    rows = [(c, c, w, w / 2) for c, w in zip([-0.3, -0.1, 0.05, 0.2], [0.3, -0.2, 0.1, -0.05])]
+    f = command_following(_write_csv(tmp_path / "w.csv", ("vx_cmd", "mean_vx", "wz_cmd", "mean_wz"), rows))
+    assert f["slope"] == pytest.approx(1.0) and f["wz_slope"] == pytest.approx(0.5)
+    assert f["wz_correlation"] == pytest.approx(1.0)
+    assert "x wz command" in format_following("policy", f)
 
 
 def test_ship_checkpoint_makes_a_resumable_copy(tmp_path):
