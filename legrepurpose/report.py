@@ -22,20 +22,29 @@ def ship_checkpoint(run_dir, out_dir) -> Path:
 
     out_dir/run/ receives a resumable copy of the run folder (its files and the
     latest checkpoint), so that `legrepurpose train --resume out_dir/run` continues it.
+    A run that was resumed in place from out_dir/run is shipped from there:
+    its older checkpoints are removed and its files kept.
     """
     run_dir, out = Path(run_dir), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt = latest_checkpoint(run_dir)
     shutil.copy(ckpt, out / "policy.pt")
     resumable = out / "run"
-    if resumable.exists():
-        shutil.rmtree(resumable)
-    (resumable / "checkpoints").mkdir(parents=True)
-    shutil.copy(ckpt, resumable / "checkpoints" / ckpt.name)
+    in_place = resumable.exists() and resumable.resolve() == run_dir.resolve()
+    if in_place:
+        for old in (resumable / "checkpoints").glob("ckpt_*.pt"):
+            if old.name != ckpt.name:
+                old.unlink()
+    else:
+        if resumable.exists():
+            shutil.rmtree(resumable)
+        (resumable / "checkpoints").mkdir(parents=True)
+        shutil.copy(ckpt, resumable / "checkpoints" / ckpt.name)
     for name in RUN_FILES:
         if (run_dir / name).exists():
             shutil.copy(run_dir / name, out / name)
-            shutil.copy(run_dir / name, resumable / name)
+            if not in_place:
+                shutil.copy(run_dir / name, resumable / name)
     source = {"run_dir": run_dir.resolve().name, "checkpoint": ckpt.name}
     (out / "source.json").write_text(json.dumps(source, indent=2) + "\n")
     return out / "policy.pt"
@@ -98,6 +107,30 @@ def format_following(name: str, f: dict[str, float]) -> str:
         line += (f"; mean wz = {f['wz_slope']:.3f} x wz command (correlation {f['wz_correlation']:.2f}), "
                  f"mean |wz| {f['mean_abs_wz_rad_per_s']:.3f} rad/s")
     return line
+
+
+def tracking_budget(trials_csv) -> dict[str, float]:
+    """Where the velocity reward goes: mean r_v over the trials next to the r_v they would score if each trial's
+    speeds were steady at their means (r_v of (mean_vx, mean_wz)), and the same for the vx and the wz error alone.
+
+    r_v = 2 exp(-25 (dvx^2 + dwz^2)) is scored per step, so what separates the actual mean from the steady one is
+    variation within a trial (stride wobble, start-up); what separates the steady one from 2 is the error of the
+    mean speeds. Needs the mean_wz column."""
+    with open(trials_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or any(r.get("mean_wz", "") == "" for r in rows):
+        raise ValueError(f"tracking_budget: {trials_csv} has no mean_wz column (re-run `legrepurpose evaluate`)")
+    col = {k: np.array([float(r[k]) for r in rows]) for k in ("r_v", "vx_cmd", "wz_cmd", "mean_vx", "mean_wz")}
+    dvx2, dwz2 = (col["mean_vx"] - col["vx_cmd"]) ** 2, (col["mean_wz"] - col["wz_cmd"]) ** 2
+    return {"r_v": float(col["r_v"].mean()), "steady_r_v": float((2.0 * np.exp(-25.0 * (dvx2 + dwz2))).mean()),
+            "steady_r_v_vx_only": float((2.0 * np.exp(-25.0 * dvx2)).mean()),
+            "steady_r_v_wz_only": float((2.0 * np.exp(-25.0 * dwz2)).mean())}
+
+
+def format_budget(name: str, b: dict[str, float]) -> str:
+    """One line of `tracking_budget`."""
+    return (f"{name}: r_v {b['r_v']:.3f}; at steady mean speeds it would be {b['steady_r_v']:.3f} (vx error alone "
+            f"{b['steady_r_v_vx_only']:.3f}, wz error alone {b['steady_r_v_wz_only']:.3f}; perfect tracking 2)")
 
 
 def format_comparison(rows: list[dict]) -> str:

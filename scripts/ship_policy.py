@@ -20,10 +20,12 @@ def run(*cmd):
 if __name__ == "__main__":
     from legrepurpose.report import (
         command_following,
+        format_budget,
         format_comparison,
         format_following,
         ship_checkpoint,
         start_cell_comparison,
+        tracking_budget,
     )
 
     p = argparse.ArgumentParser(description=__doc__)
@@ -51,9 +53,12 @@ if __name__ == "__main__":
         run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,
             "--batch-robots", 4 * args.trials, "--quiet")
     rows = start_cell_comparison(out / "eval_start_policy" / "trials.csv", out / "eval_start_zero" / "trials.csv")
-    text = format_comparison(rows) + "\n\nCommand following on the same trials:\n\n" + "\n".join(
-        f"- {format_following(name, command_following(out / f'eval_start_{name}' / 'trials.csv'))}"
-        for name in ("policy", "zero"))
+    tables = {name: out / f"eval_start_{name}" / "trials.csv" for name in ("policy", "zero")}
+    text = (format_comparison(rows) + "\n\nCommand following on the same trials:\n\n"
+            + "\n".join(f"- {format_following(name, command_following(t))}" for name, t in tables.items())
+            + "\n\nWhere the velocity reward goes (r_v is scored per step; steady: as if each trial's speeds were "
+            "steady at their means):\n\n"
+            + "\n".join(f"- {format_budget(name, tracking_budget(t))}" for name, t in tables.items()))
     (out / "start_cells.md").write_text(text + "\n")
     print(text)
     if args.hardware:

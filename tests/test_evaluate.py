@@ -179,3 +179,36 @@ def test_ship_checkpoint_makes_a_resumable_copy(tmp_path):
     assert policy.read_bytes() == b"ckpt_0000004.pt"
     assert latest_checkpoint(tmp_path / "out" / "run").name == "ckpt_0000004.pt"
     assert (tmp_path / "out" / "run" / "config.json").exists()
+
+
+def test_ship_checkpoint_from_a_run_resumed_in_place(tmp_path):
+    """Shipping a run that was resumed in place (`train --resume out/run`) keeps that folder, its log and its
+    latest checkpoint (the old code deleted out/run before copying from it) and drops its older checkpoints."""
+    from legrepurpose.report import ship_checkpoint
+
+    run = tmp_path / "out" / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    for name in ("ckpt_0000002.pt", "ckpt_0000004.pt"):
+        (run / "checkpoints" / name).write_bytes(name.encode())
+    (run / "log.csv").write_text("update\n1\n2\n")
+    policy = ship_checkpoint(run, tmp_path / "out")
+    assert policy.read_bytes() == b"ckpt_0000004.pt"
+    assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["ckpt_0000004.pt"]
+    assert (run / "log.csv").read_text() == (tmp_path / "out" / "log.csv").read_text() == "update\n1\n2\n"
+
+
+def test_tracking_budget_separates_mean_error_from_variation_within_a_trial(tmp_path):
+    """Report: trials whose mean speeds equal their commands have a steady r_v of exactly 2, whatever their actual
+    r_v (the gap is variation within the trial); a mean yaw error of 0.2 rad/s gives 2 exp(-25 x 0.04) with the vx
+    part at 2; a table without mean_wz is refused by name."""
+    from legrepurpose.report import format_budget, tracking_budget
+
+    cols = ("r_v", "vx_cmd", "wz_cmd", "mean_vx", "mean_wz")
+    exact = tracking_budget(_write_csv(tmp_path / "a.csv", cols, [(1.2, 0.1, 0.2, 0.1, 0.2), (1.0, -0.2, 0, -0.2, 0)]))
+    assert exact["r_v"] == pytest.approx(1.1) and exact["steady_r_v"] == pytest.approx(2.0)
+    yaw = tracking_budget(_write_csv(tmp_path / "b.csv", cols, [(1.0, 0.1, 0.2, 0.1, 0.0)]))
+    assert yaw["steady_r_v"] == pytest.approx(2 * np.exp(-1.0)) == yaw["steady_r_v_wz_only"]
+    assert yaw["steady_r_v_vx_only"] == pytest.approx(2.0)
+    assert "wz error alone" in format_budget("policy", yaw)
+    with pytest.raises(ValueError, match="mean_wz"):
+        tracking_budget(_write_csv(tmp_path / "c.csv", ("r_v", "vx_cmd", "wz_cmd", "mean_vx"), [(1, 0, 0, 0)]))
