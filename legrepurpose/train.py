@@ -162,11 +162,9 @@ def gaussian_kl(loc0, scale0, loc1, scale1) -> torch.Tensor:
     return kl.sum(-1).mean()
 
 
-def policy_kl(head, mb: TensorDict, new: tuple[torch.Tensor, ...] | None = None) -> torch.Tensor:
-    """Mean KL(collection-time policy || head now) over a minibatch, for the diagonal or the gait-noise head.
-
-    `new`: the head's output on mb["observation"] where the caller has it already (saves a forward pass)."""
-    new = head(mb["observation"]) if new is None else new
+def policy_kl(head, mb: TensorDict) -> torch.Tensor:
+    """Mean KL(collection-time policy || head now) over a minibatch, for the diagonal or the gait-noise head."""
+    new = head(mb["observation"])
     if len(new) == 2:
         return gaussian_kl(mb["loc"], mb["scale"], *new)
     old = LowRankMultivariateNormal(mb["loc"], mb["cov_factor"], mb["cov_diag"])
@@ -190,9 +188,6 @@ class Trainer:
                                                         cfg.gait_noise_min)
         probe.close()
         self.loss, self.gae = make_loss(cfg, self.actor, self.critic)
-        # The KL rule needs the head's output on each minibatch; the loss computes it anyway, so keep it from there.
-        self._head_out: list | None = None  # a list only while the loss runs
-        self.actor.module[0].module.register_forward_hook(self._keep_head_output)
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         self.lr, self.update, self.frames = cfg.lr, 0, 0
         self.normalizer = ReturnNormalizer(cfg.gamma, cfg.n_envs)
@@ -240,10 +235,6 @@ class Trainer:
         self.curriculum.load_state_dict(s["curriculum"])
         self.gen.set_state(s["generator"])
 
-    def _keep_head_output(self, _module, _inputs, out) -> None:
-        if self._head_out is not None:
-            self._head_out.append(out)
-
     def _set_lr(self, lr: float) -> None:
         for group in self.optim.param_groups:
             group["lr"] = lr
@@ -270,14 +261,9 @@ class Trainer:
             perm = torch.randperm(n, generator=self.gen)
             for k in range(cfg.minibatches):
                 mb = flat[perm[k * size:(k + 1) * size]]
-                self._head_out = []
                 losses = self.loss(mb)
-                outputs, self._head_out = self._head_out, None
-                if len(outputs) != 1:
-                    raise RuntimeError(f"PPO update: the actor head ran {len(outputs)} times in the loss, "
-                                       "expected once (its output gives the KL)")
                 with torch.no_grad():
-                    kl = float(policy_kl(self.actor.module[0].module, mb, tuple(t.detach() for t in outputs[0])))
+                    kl = float(policy_kl(self.actor.module[0].module, mb))
                 if self.update < cfg.critic_warmup_updates:
                     # A warm-started actor waits for a critic that knows its returns; lr and actor are held.
                     total = losses["loss_critic"]

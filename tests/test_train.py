@@ -140,28 +140,6 @@ def test_resume_is_exact(tmp_path):
         assert [r[key] for r in la] == [r[key] for r in lb], key
 
 
-@pytest.mark.parametrize("gait_noise_std", [0.0, 0.4])
-def test_kl_rule_reuses_the_loss_forward_pass_exactly(tmp_path, monkeypatch, gait_noise_std):
-    """The KL that adapts the learning rate is taken from the actor head's output inside the loss's own forward
-    pass; on every minibatch it equals, bit for bit, the KL of a fresh forward pass (diagonal and gait-noise
-    heads), so saving that pass changes no update."""
-    seen = []
-    original = train_mod.policy_kl
-
-    def checked(head, mb, new=None):
-        assert new is not None, "the trainer made its own forward pass for the KL"
-        got = original(head, mb, new)
-        seen.append((float(got), float(original(head, mb))))
-        return got
-
-    monkeypatch.setattr(train_mod, "policy_kl", checked)
-    cfg = dataclasses.replace(smoke(), total_updates=1, gait_noise_std=gait_noise_std,
-                              env=dataclasses.replace(smoke().env, gait_clock_hz=4.0 if gait_noise_std else 0.0))
-    fresh_train(cfg, tmp_path / "run")
-    assert len(seen) == cfg.epochs * cfg.minibatches
-    assert all(a == b for a, b in seen), seen
-
-
 def test_two_trainers_with_the_same_seed_start_from_the_same_weights(tmp_path):
     """Two Trainers built one after the other in one process with the same config start from identical weights."""
     a, b = Trainer(smoke(), tmp_path / "a"), Trainer(smoke(), tmp_path / "b")
