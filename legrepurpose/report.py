@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .design import DESIGNS
+from .task import velocity_reward
 from .train import latest_checkpoint
 
 UNLOCK_THRESHOLD = 1.21
@@ -74,6 +75,11 @@ def start_cell_comparison(policy_trials, zero_trials) -> list[dict]:
     return rows
 
 
+def _has_mean_wz(rows: list[dict]) -> bool:
+    """Whether every trial row has a mean yaw rate (tables written before TRIAL_COLUMNS had mean_wz do not)."""
+    return bool(rows) and all(r.get("mean_wz", "") != "" for r in rows)
+
+
 def _slope_and_correlation(cmd: np.ndarray, value: np.ndarray) -> tuple[float, float]:
     slope = float(np.polyfit(cmd, value, 1)[0]) if np.ptp(cmd) > 0 else float("nan")
     corr = float(np.corrcoef(cmd, value)[0, 1]) if np.std(value) > 0 and np.std(cmd) > 0 else float("nan")
@@ -91,7 +97,7 @@ def command_following(trials_csv) -> dict[str, float]:
     slope, corr = _slope_and_correlation(cmd, vx)
     out = {"slope": slope, "correlation": corr, "mean_abs_vx_m_per_s": float(np.abs(vx).mean()),
            "wz_slope": float("nan"), "wz_correlation": float("nan"), "mean_abs_wz_rad_per_s": float("nan")}
-    if rows and all(r.get("mean_wz", "") != "" for r in rows):
+    if _has_mean_wz(rows):
         wz_cmd = np.array([float(r["wz_cmd"]) for r in rows])
         wz = np.array([float(r["mean_wz"]) for r in rows])
         out["wz_slope"], out["wz_correlation"] = _slope_and_correlation(wz_cmd, wz)
@@ -118,13 +124,13 @@ def tracking_budget(trials_csv) -> dict[str, float]:
     mean speeds. Needs the mean_wz column."""
     with open(trials_csv, newline="") as f:
         rows = list(csv.DictReader(f))
-    if not rows or any(r.get("mean_wz", "") == "" for r in rows):
+    if not _has_mean_wz(rows):
         raise ValueError(f"tracking_budget: {trials_csv} has no mean_wz column (re-run `legrepurpose evaluate`)")
     col = {k: np.array([float(r[k]) for r in rows]) for k in ("r_v", "vx_cmd", "wz_cmd", "mean_vx", "mean_wz")}
-    dvx2, dwz2 = (col["mean_vx"] - col["vx_cmd"]) ** 2, (col["mean_wz"] - col["wz_cmd"]) ** 2
-    return {"r_v": float(col["r_v"].mean()), "steady_r_v": float((2.0 * np.exp(-25.0 * (dvx2 + dwz2))).mean()),
-            "steady_r_v_vx_only": float((2.0 * np.exp(-25.0 * dvx2)).mean()),
-            "steady_r_v_wz_only": float((2.0 * np.exp(-25.0 * dwz2)).mean())}
+    vx, wz, vx_cmd, wz_cmd = col["mean_vx"], col["mean_wz"], col["vx_cmd"], col["wz_cmd"]
+    return {"r_v": float(col["r_v"].mean()), "steady_r_v": float(velocity_reward(vx, wz, vx_cmd, wz_cmd).mean()),
+            "steady_r_v_vx_only": float(velocity_reward(vx, wz_cmd, vx_cmd, wz_cmd).mean()),
+            "steady_r_v_wz_only": float(velocity_reward(vx_cmd, wz, vx_cmd, wz_cmd).mean())}
 
 
 def format_budget(name: str, b: dict[str, float]) -> str:
