@@ -419,6 +419,16 @@ def latest_checkpoint(run_dir: str | Path) -> Path:
 
 
 
+def _record_resume(run_dir: Path, changed: dict) -> None:
+    """Append one line to the run's `resumes.jsonl`: the update it resumes from, when, and each field the resume
+    changed as [before, after]. config.json holds only the latest values, so this is how a run that changed
+    `entropy_coef` or `steps_per_update` part way still describes itself."""
+    update = int(torch.load(latest_checkpoint(run_dir), map_location="cpu", weights_only=False)["update"])
+    line = {"from_update": update, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "changed": changed}
+    with open(run_dir / "resumes.jsonl", "a") as f:
+        f.write(json.dumps(line) + "\n")
+
+
 def train(cfg: TrainConfig, run_dir, resume: bool = False, overrides: dict | None = None,
           progress: bool = True) -> Path:
     """Train (or resume) a run; returns its last checkpoint.
@@ -429,6 +439,9 @@ def train(cfg: TrainConfig, run_dir, resume: bool = False, overrides: dict | Non
     if resume:
         saved = json.loads((Path(run_dir) / "config.json").read_text())
         allowed = {k: v for k, v in (overrides or {}).items() if k in RESUME_OVERRIDABLE}
-        cfg = replace(config_from_dict(saved), **allowed)
+        before = config_from_dict(saved)
+        cfg = replace(before, **allowed)
+        changed = {k: [getattr(before, k), v] for k, v in allowed.items() if getattr(before, k) != v}
+        _record_resume(Path(run_dir), changed)
         (Path(run_dir) / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
     return Trainer(cfg, run_dir, resume=resume).run(progress=progress)

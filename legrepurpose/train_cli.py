@@ -15,7 +15,8 @@ def cmd_train(args) -> int:
     overrides = {k: getattr(args, k) for k in ("num_workers", "robots_per_worker", "steps_per_update",
                                                "total_updates", "max_minutes", "seed", "backend",
                                                "checkpoint_every", "init_std", "gait_noise_std", "gait_noise_steps",
-                                               "gait_noise_min", "init_actor", "critic_warmup_updates", "lr")
+                                               "gait_noise_min", "init_actor", "critic_warmup_updates", "lr",
+                                               "entropy_coef")
                  if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     if args.gait_clock_hz is not None:
@@ -67,6 +68,8 @@ def register(sub, add) -> None:
                    help="start the actor's mean from this file (`legrepurpose warmstart`'s actor.pt, or a checkpoint)")
     p.add_argument("--critic-warmup-updates", type=int, help="first updates train the critic alone")
     p.add_argument("--lr", type=float, help="initial learning rate (then adapted on the KL; study: 1e-3)")
+    p.add_argument("--entropy-coef", type=float,
+                   help="PPO entropy bonus (study: 0.01); with --resume it changes from there on (see resumes.jsonl)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     w = add(sub, "warmstart", cmd_warmstart,

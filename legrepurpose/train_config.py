@@ -82,6 +82,7 @@ class TrainConfig:
             "gait_noise_std": (self.gait_noise_std, 0.0, 2.7), "gait_noise_steps": (self.gait_noise_steps, 1, 10**6),
             "gait_noise_min": (self.gait_noise_min, 0.0, 2.7),
             "critic_warmup_updates": (self.critic_warmup_updates, 0, 10**6),
+            "entropy_coef": (self.entropy_coef, 0.0, 1.0),
         }
         for name, (value, low, high) in checks.items():
             if not low <= value <= high:
@@ -151,4 +152,7 @@ def config_from_dict(d: dict) -> TrainConfig:
     return TrainConfig(**top, env=env_cfg)
 
 
-RESUME_OVERRIDABLE = ("max_minutes", "total_updates", "checkpoint_every")
+RESUME_OVERRIDABLE = ("max_minutes", "total_updates", "checkpoint_every", "entropy_coef", "steps_per_update")
+"""Fields a resume may change. The first three only say how long to run; `entropy_coef` and
+`steps_per_update` change the training itself from the resume on, and each such change is recorded in the
+run's `resumes.jsonl` (train.train)."""

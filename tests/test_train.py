@@ -140,6 +140,29 @@ def test_resume_is_exact(tmp_path):
         assert [r[key] for r in la] == [r[key] for r in lb], key
 
 
+def test_resume_that_changes_the_entropy_coefficient_records_it_and_trains_with_it(tmp_path):
+    """A resume with a new entropy_coef writes it to config.json, trains with it (the loss's coefficient), and
+    appends {from_update, changed: {field: [before, after]}} to resumes.jsonl; a plain resume records no change."""
+    cfg = dataclasses.replace(smoke(), total_updates=1, checkpoint_every=1)
+    fresh_train(cfg, tmp_path / "r")
+    train(cfg, tmp_path / "r", resume=True, overrides={"total_updates": 2, "entropy_coef": 0.0}, progress=False)
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["entropy_coef"] == 0.0
+    trainer = Trainer(config_from_dict(json.loads((tmp_path / "r" / "config.json").read_text())), tmp_path / "r",
+                      resume=True)
+    assert float(trainer.loss.entropy_coeff) == 0.0
+    train(cfg, tmp_path / "r", resume=True, overrides={"total_updates": 3}, progress=False)
+    lines = [json.loads(x) for x in (tmp_path / "r" / "resumes.jsonl").read_text().splitlines()]
+    assert [x["from_update"] for x in lines] == [1, 2]
+    assert lines[0]["changed"] == {"total_updates": [1, 2], "entropy_coef": [smoke().entropy_coef, 0.0]}
+    assert lines[1]["changed"] == {"total_updates": [2, 3]}
+
+
+def test_entropy_coefficient_out_of_range_is_refused():
+    """A negative entropy_coef is refused with a message naming the field and its range."""
+    with pytest.raises(ValueError, match=r"'entropy_coef' = -0.1 is outside the allowed range \[0.0, 1.0\]"):
+        dataclasses.replace(smoke(), entropy_coef=-0.1).validate()
+
+
 def test_two_trainers_with_the_same_seed_start_from_the_same_weights(tmp_path):
     """Two Trainers built one after the other in one process with the same config start from identical weights."""
     a, b = Trainer(smoke(), tmp_path / "a"), Trainer(smoke(), tmp_path / "b")
