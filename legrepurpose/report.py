@@ -80,6 +80,13 @@ def _has_mean_wz(rows: list[dict]) -> bool:
     return bool(rows) and all(r.get("mean_wz", "") != "" for r in rows)
 
 
+def has_yaw_rates(trials_csv) -> bool:
+    """Whether a trials table records each trial's mean yaw rate (tables from before TRIAL_COLUMNS had mean_wz
+    do not, and `command_following` / `tracking_budget` then give NaN for yaw)."""
+    with open(trials_csv, newline="") as f:
+        return _has_mean_wz(list(csv.DictReader(f)))
+
+
 def _slope_and_correlation(cmd: np.ndarray, value: np.ndarray) -> tuple[float, float]:
     slope = float(np.polyfit(cmd, value, 1)[0]) if np.ptp(cmd) > 0 else float("nan")
     corr = float(np.corrcoef(cmd, value)[0, 1]) if np.std(value) > 0 and np.std(cmd) > 0 else float("nan")

@@ -23,6 +23,7 @@ if __name__ == "__main__":
         format_budget,
         format_comparison,
         format_following,
+        has_yaw_rates,
         ship_checkpoint,
         start_cell_comparison,
         tracking_budget,
@@ -47,7 +48,7 @@ if __name__ == "__main__":
         # A new policy needs a new sweep; the zero-action sweep is deterministic, and `evaluate` resumes it
         # when its arguments match (and refuses it when they do not).
         trials = target / "trials.csv"
-        outdated = trials.exists() and "mean_wz" not in trials.read_text().split("\n", 1)[0].split(",")
+        outdated = trials.exists() and not has_yaw_rates(trials)
         if target.exists() and (name == "policy" or outdated):
             shutil.rmtree(target)  # (an outdated table has no yaw rates: measured before TRIAL_COLUMNS had them)
         run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,

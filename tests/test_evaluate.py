@@ -136,7 +136,7 @@ def test_start_cell_comparison_counts_designs_over_the_threshold(tmp_path):
 def test_command_following_slope_is_one_when_tracking_and_zero_when_standing(tmp_path):
     """Shipping report: the slope of mean vx on the vx command is 1 for trials that move exactly as commanded,
     0 for trials that stand still, and 0.5 for half speed (hand-built tables)."""
-    from legrepurpose.report import command_following
+    from legrepurpose.report import command_following, has_yaw_rates
 
     def table(path, pairs):
         return _write_csv(path, ("vx_cmd", "mean_vx"), pairs)
@@ -149,18 +149,21 @@ def test_command_following_slope_is_one_when_tracking_and_zero_when_standing(tmp
     standing = command_following(table(tmp_path / "s.csv", [(c, 0.0) for c in cmds]))
     assert standing["slope"] == pytest.approx(0.0, abs=1e-12) and standing["mean_abs_vx_m_per_s"] == 0.0
     assert np.isnan(standing["wz_slope"])  # a table without mean_wz (older evaluations)
+    assert not has_yaw_rates(tmp_path / "s.csv")
 
 
 def test_command_following_measures_yaw_where_the_table_has_it(tmp_path):
     """Shipping report: with a mean_wz column the yaw rate's slope on its command is reported too (0.5 for a
-    robot that turns at half the commanded rate), and the report line names it."""
-    from legrepurpose.report import command_following, format_following
+    robot that turns at half the commanded rate), and the report line names it; has_yaw_rates tells such a table
+    from an older one."""
+    from legrepurpose.report import command_following, format_following, has_yaw_rates
 
     rows = [(c, c, w, w / 2) for c, w in zip([-0.3, -0.1, 0.05, 0.2], [0.3, -0.2, 0.1, -0.05])]
     f = command_following(_write_csv(tmp_path / "w.csv", ("vx_cmd", "mean_vx", "wz_cmd", "mean_wz"), rows))
     assert f["slope"] == pytest.approx(1.0) and f["wz_slope"] == pytest.approx(0.5)
     assert f["wz_correlation"] == pytest.approx(1.0)
     assert "x wz command" in format_following("policy", f)
+    assert has_yaw_rates(tmp_path / "w.csv")
 
 
 def test_ship_checkpoint_makes_a_resumable_copy(tmp_path):
