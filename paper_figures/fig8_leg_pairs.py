@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -31,9 +30,4 @@ def main(results_dir: str | Path | None, out_path: str | Path, source: str = "ou
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--results", type=Path, default=None, help="folder with maps.csv or trials.csv (source ours)")
-    p.add_argument("--out", type=Path, default=None, help="output PNG")
-    p.add_argument("--source", choices=style.SOURCES, default="ours")
-    a = p.parse_args()
-    print(main(a.results, a.out or style.default_out_path(NAME, a.source), a.source))
+    style.map_figure_cli(__doc__, NAME, main)

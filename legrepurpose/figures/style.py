@@ -8,6 +8,8 @@ dark blue), so both metrics use viridis unreversed.
 
 from __future__ import annotations
 
+import argparse
+from collections.abc import Callable
 from pathlib import Path
 
 import matplotlib
@@ -103,3 +105,14 @@ def save(fig: matplotlib.figure.Figure, out_path: str | Path) -> Path:
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+def map_figure_cli(doc: str, name: str, main: Callable[[Path | None, Path, str], Path]) -> None:
+    """The command line every map figure script shares: `--results DIR --out FILE --source ours|paper`; prints the
+    file written (results/figures/NAME[_paper].png unless --out is given)."""
+    p = argparse.ArgumentParser(description=doc)
+    p.add_argument("--results", type=Path, default=None, help="folder with maps.csv or trials.csv (source ours)")
+    p.add_argument("--out", type=Path, default=None, help="output PNG")
+    p.add_argument("--source", choices=SOURCES, default="ours")
+    a = p.parse_args()
+    print(main(a.results, a.out or default_out_path(name, a.source), a.source))
