@@ -96,7 +96,7 @@ def make_collector(cfg: TrainConfig, curriculum: ForceCurriculum, actor):
 
 def make_loss(cfg: TrainConfig, actor, critic):
     """ClipPPOLoss with value clipping, and GAE over the critic."""
-    loss = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip_epsilon, entropy_coeff=cfg.entropy_coef,
+    loss = KLClipPPOLoss(actor, critic, clip_epsilon=cfg.clip_epsilon, entropy_coeff=cfg.entropy_coef,
                        critic_coeff=cfg.value_coef, loss_critic_type="l2", normalize_advantage=True,
                        clip_value=cfg.value_clip)
     gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
@@ -164,11 +164,37 @@ def gaussian_kl(loc0, scale0, loc1, scale1) -> torch.Tensor:
 
 def policy_kl(head, mb: TensorDict) -> torch.Tensor:
     """Mean KL(collection-time policy || head now) over a minibatch, for the diagonal or the gait-noise head."""
-    new = head(mb["observation"])
+    return _kl_to(mb, head(mb["observation"]))
+
+
+def _kl_to(mb: TensorDict, new: tuple) -> torch.Tensor:
+    """Mean KL(collection-time policy in mb || the policy with parameters `new`): (loc, scale) for the diagonal
+    head, (loc, cov_factor, cov_diag) for the gait-noise head."""
     if len(new) == 2:
         return gaussian_kl(mb["loc"], mb["scale"], *new)
     old = LowRankMultivariateNormal(mb["loc"], mb["cov_factor"], mb["cov_diag"])
     return kl_divergence(old, LowRankMultivariateNormal(*new)).mean()
+
+
+class KLClipPPOLoss(ClipPPOLoss):
+    """ClipPPOLoss that also gives the exact KL(collection-time policy || current policy) of the minibatch it just
+    scored, from the distribution its own forward pass built: the KL rule of the learning rate then needs no
+    second actor pass (about a tenth of an update). The state lives on the loss, which stays in the trainer; a
+    hook on the actor would travel to the collector workers with it."""
+
+    def _log_weight(self, tensordict, adv_shape):
+        out = super()._log_weight(tensordict, adv_shape)
+        self._last_dist = out[1]
+        return out
+
+    def last_kl(self, mb: TensorDict) -> torch.Tensor:
+        """The KL for `mb`, the minibatch of the last forward pass (no gradient). It must be the trainer's own
+        minibatch: the forward pass wrote the current "loc" and "scale" into its own shallow copy of it."""
+        dist, self._last_dist = self._last_dist, None
+        with torch.no_grad():
+            if isinstance(dist, LowRankMultivariateNormal):
+                return _kl_to(mb, (dist.loc, dist.cov_factor, dist.cov_diag))
+            return _kl_to(mb, (dist.base_dist.loc, dist.base_dist.scale))
 
 
 # ----- the trainer -------------------------------------------------------------------------------
@@ -262,8 +288,7 @@ class Trainer:
             for k in range(cfg.minibatches):
                 mb = flat[perm[k * size:(k + 1) * size]]
                 losses = self.loss(mb)
-                with torch.no_grad():
-                    kl = float(policy_kl(self.actor.module[0].module, mb))
+                kl = float(self.loss.last_kl(mb))
                 if self.update < cfg.critic_warmup_updates:
                     # A warm-started actor waits for a critic that knows its returns; lr and actor are held.
                     total = losses["loss_critic"]

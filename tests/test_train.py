@@ -163,6 +163,38 @@ def test_entropy_coefficient_out_of_range_is_refused():
         dataclasses.replace(smoke(), entropy_coef=-0.1).validate()
 
 
+@pytest.mark.parametrize("gait_noise_std", [0.0, 0.2])
+def test_kl_from_the_loss_pass_equals_a_fresh_actor_pass_and_the_closed_form(gait_noise_std):
+    """The learning-rate rule's KL, read from the distribution of ClipPPOLoss's own forward pass
+    (KLClipPPOLoss.last_kl), is 0 before the actor changes, equals a separate actor pass (policy_kl) after it
+    changes, and for the diagonal head with only the mean shifted by d equals the closed form sum d^2 / (2 s^2)."""
+    from tensordict import TensorDict
+
+    from legrepurpose.policy import make_actor, make_critic
+
+    torch.manual_seed(0)
+    obs_dim, n = 48, 256
+    actor, critic = make_actor(obs_dim, 8, gait_noise_std=gait_noise_std), make_critic(obs_dim)
+    loss, _ = train_mod.make_loss(smoke(), actor, critic)
+    with torch.no_grad():
+        mb = actor(TensorDict({"observation": torch.randn(n, obs_dim)}, batch_size=[n]))
+        mb["advantage"], mb["value_target"] = torch.randn(n, 1), torch.randn(n, 1)
+        mb["state_value"] = critic(mb.clone())["state_value"]
+    loss(mb)
+    assert float(loss.last_kl(mb)) == pytest.approx(0.0, abs=1e-7)
+    head = actor.module[0].module
+    shift = 0.05
+    with torch.no_grad():
+        head.mlp[-1].bias += shift
+    loss(mb)
+    kl = loss.last_kl(mb)
+    assert torch.equal(kl, train_mod.policy_kl(head, mb))
+    if gait_noise_std == 0.0:
+        assert float(kl) == pytest.approx(float((shift**2 / (2 * mb["scale"] ** 2)).sum(-1).mean()), rel=1e-4)
+    else:
+        assert float(kl) > 0.0
+
+
 def test_two_trainers_with_the_same_seed_start_from_the_same_weights(tmp_path):
     """Two Trainers built one after the other in one process with the same config start from identical weights."""
     a, b = Trainer(smoke(), tmp_path / "a"), Trainer(smoke(), tmp_path / "b")
