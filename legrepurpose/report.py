@@ -14,7 +14,7 @@ from .task import velocity_reward
 from .train import latest_checkpoint
 
 UNLOCK_THRESHOLD = 1.21
-RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "init_actor.pt")
+RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "init_actor.pt", "resumes.jsonl")
 """Files of a run folder that describe it (init_actor.pt: the warm start, when the run had one)."""
 
 

@@ -38,7 +38,7 @@ from .design import DESIGNS
 from .env import EnvConfig, make_env
 from .exploration import GaitNoise, collection_policy
 from .policy import head_state_dict, make_actor_critic
-from .runinfo import write_run_info
+from .runinfo import git_state, write_run_info
 from .train_config import (  # noqa: F401  (re-exported: the configs are part of this module's API)
     PRESETS,
     RESUME_OVERRIDABLE,
@@ -445,11 +445,14 @@ def latest_checkpoint(run_dir: str | Path) -> Path:
 
 
 def _record_resume(run_dir: Path, changed: dict) -> None:
-    """Append one line to the run's `resumes.jsonl`: the update it resumes from, when, and each field the resume
-    changed as [before, after]. config.json holds only the latest values, so this is how a run that changed
-    `entropy_coef` or `steps_per_update` part way still describes itself."""
+    """Append one line to the run's `resumes.jsonl`: the update it resumes from, when, each field the resume
+    changed as [before, after], and the code's git commit (git.json is the run's start). config.json holds only
+    the latest values, so this is how a run that changed `entropy_coef` or `steps_per_update` part way still
+    describes itself."""
     update = int(torch.load(latest_checkpoint(run_dir), map_location="cpu", weights_only=False)["update"])
-    line = {"from_update": update, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "changed": changed}
+    git = git_state()
+    line = {"from_update": update, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "changed": changed,
+            "git_commit": git["commit"], "git_dirty": git["dirty"]}
     with open(run_dir / "resumes.jsonl", "a") as f:
         f.write(json.dumps(line) + "\n")
 
