@@ -142,8 +142,8 @@ def test_resume_is_exact(tmp_path):
 
 def test_resume_that_changes_the_entropy_coefficient_records_it_and_trains_with_it(tmp_path):
     """A resume with a new entropy_coef writes it to config.json, trains with it (the loss's coefficient), and
-    appends {from_update, changed: {field: [before, after]}, git_commit} to resumes.jsonl; a plain resume records
-    no change."""
+    appends {from_update, changed: {field: [before, after]}, git_commit} to resumes.jsonl; a later resume that only
+    runs longer records just total_updates."""
     cfg = dataclasses.replace(smoke(), total_updates=1, checkpoint_every=1)
     fresh_train(cfg, tmp_path / "r")
     train(cfg, tmp_path / "r", resume=True, overrides={"total_updates": 2, "entropy_coef": 0.0}, progress=False)
