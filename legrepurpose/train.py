@@ -162,11 +162,6 @@ def gaussian_kl(loc0, scale0, loc1, scale1) -> torch.Tensor:
     return kl.sum(-1).mean()
 
 
-def policy_kl(head, mb: TensorDict) -> torch.Tensor:
-    """Mean KL(collection-time policy || head now) over a minibatch, for the diagonal or the gait-noise head."""
-    return _kl_to(mb, head(mb["observation"]))
-
-
 def _kl_to(mb: TensorDict, new: tuple) -> torch.Tensor:
     """Mean KL(collection-time policy in mb || the policy with parameters `new`): (loc, scale) for the diagonal
     head, (loc, cov_factor, cov_diag) for the gait-noise head."""
@@ -444,12 +439,11 @@ def latest_checkpoint(run_dir: str | Path) -> Path:
 
 
 
-def _record_resume(run_dir: Path, changed: dict) -> None:
+def _record_resume(run_dir: Path, update: int, changed: dict) -> None:
     """Append one line to the run's `resumes.jsonl`: the update it resumes from, when, each field the resume
     changed as [before, after], and the code's git commit (git.json is the run's start). config.json holds only
     the latest values, so this is how a run that changed `entropy_coef` or `steps_per_update` part way still
     describes itself."""
-    update = int(torch.load(latest_checkpoint(run_dir), map_location="cpu", weights_only=False)["update"])
     git = git_state()
     line = {"from_update": update, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "changed": changed,
             "git_commit": git["commit"], "git_dirty": git["dirty"]}
@@ -470,6 +464,8 @@ def train(cfg: TrainConfig, run_dir, resume: bool = False, overrides: dict | Non
         before = config_from_dict(saved)
         cfg = replace(before, **allowed)
         changed = {k: [getattr(before, k), v] for k, v in allowed.items() if getattr(before, k) != v}
-        _record_resume(Path(run_dir), changed)
         (Path(run_dir) / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
-    return Trainer(cfg, run_dir, resume=resume).run(progress=progress)
+    trainer = Trainer(cfg, run_dir, resume=resume)
+    if resume:  # recorded once the checkpoint has loaded, from the update it holds
+        _record_resume(Path(run_dir), trainer.update, changed)
+    return trainer.run(progress=progress)

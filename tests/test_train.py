@@ -168,7 +168,7 @@ def test_entropy_coefficient_out_of_range_is_refused():
 @pytest.mark.parametrize("gait_noise_std", [0.0, 0.2])
 def test_kl_from_the_loss_pass_equals_a_fresh_actor_pass_and_the_closed_form(gait_noise_std):
     """The learning-rate rule's KL, read from the distribution of ClipPPOLoss's own forward pass
-    (KLClipPPOLoss.last_kl), is 0 before the actor changes, equals a separate actor pass (policy_kl) after it
+    (KLClipPPOLoss.last_kl), is 0 before the actor changes, equals the KL from a separate actor pass after it
     changes, and for the diagonal head with only the mean shifted by d equals the closed form sum d^2 / (2 s^2)."""
     from tensordict import TensorDict
 
@@ -190,7 +190,7 @@ def test_kl_from_the_loss_pass_equals_a_fresh_actor_pass_and_the_closed_form(gai
         head.mlp[-1].bias += shift
     loss(mb)
     kl = loss.last_kl(mb)
-    assert torch.equal(kl, train_mod.policy_kl(head, mb))
+    assert torch.equal(kl, train_mod._kl_to(mb, head(mb["observation"])))
     if gait_noise_std == 0.0:
         assert float(kl) == pytest.approx(float((shift**2 / (2 * mb["scale"] ** 2)).sum(-1).mean()), rel=1e-4)
     else:
