@@ -18,8 +18,9 @@ def servo_torque(q_des, q, dq, gain, limit, damping, friction, friction_speed):
     Coulomb friction is regularised below `friction_speed` (rad/s) to keep an
     explicit step stable.
     """
-    drive = np.clip(gain * (q_des - q), -limit, limit)
-    return drive - damping * dq - friction * np.clip(dq / friction_speed, -1.0, 1.0)
+    # np.minimum(np.maximum(x, lo), hi) is np.clip's result at half its call cost (this runs every substep).
+    drive = np.minimum(np.maximum(gain * (q_des - q), -limit), limit)
+    return drive - damping * dq - friction * np.minimum(np.maximum(dq / friction_speed, -1.0), 1.0)
 
 
 def series_spring_force(foot_retraction_m, carriage_retraction_m, foot_speed, carriage_speed, k_n_per_m, c_ns_per_m):
@@ -44,8 +45,9 @@ def step_knee_rotor(theta, omega, tau_net, inertia, dt, upper):
     omega = omega + dt * tau_net / inertia
     theta = theta + dt * omega
     low, high = theta < 0.0, theta > upper
-    theta = np.where(low, 0.0, np.where(high, upper, theta))
-    omega = np.where((low & (omega < 0)) | (high & (omega > 0)), 0.0, omega)
+    if (low | high).any():  # rare: the stops are only checked in full when one is reached
+        theta = np.where(low, 0.0, np.where(high, upper, theta))
+        omega = np.where((low & (omega < 0)) | (high & (omega > 0)), 0.0, omega)
     return theta, omega
 
 

@@ -275,17 +275,31 @@ class RobotGroup:
     # ----- state --------------------------------------------------------------------------------
     def _read_state(self) -> None:
         """Read base pose/velocity and joint states of all robots into [n, ...] arrays."""
-        n, cid = self.n, self.cid
-        joints, states, poses = _JOINT_LIST, [], []
+        self._read_joints_and_poses()
+        self._pose_arrays()
+
+    def _read_joints_and_poses(self) -> None:
+        """Joint states into `joint_pos`/`joint_vel` [n, 8]; base poses kept as PyBullet's tuples (`_poses`).
+
+        The per-substep read: the poses are only needed as numpy at the end of a
+        control step (`_pose_arrays`), while `step` passes the positions back to
+        PyBullet as they are.
+        """
+        cid, joints, get_states = self.cid, _JOINT_LIST, pb.getJointStates
+        states = []
+        extend = states.extend
         for b in self.bodies:
-            # One list of plain tuples, converted once: per-robot numpy assignment costs more than the call.
-            states.extend(s[:2] for s in pb.getJointStates(b, joints, physicsClientId=cid))
-            poses.append(pb.getBasePositionAndOrientation(b, physicsClientId=cid))
-        js = np.array(states).reshape(n, N_JOINTS, 2)
-        pos = np.array([p for p, _ in poses])
-        quat = np.array([q for _, q in poses])
+            # Plain floats into one flat list, converted once: per-robot numpy work costs more than the call.
+            for s in get_states(b, joints, physicsClientId=cid):
+                extend(s[:2])
+        js = np.array(states).reshape(self.n, N_JOINTS, 2)
         self.joint_pos, self.joint_vel = js[..., 0], js[..., 1]
-        self.base_pos, self.base_quat = pos, quat
+        get_pose = pb.getBasePositionAndOrientation
+        self._poses = [get_pose(b, physicsClientId=cid) for b in self.bodies]
+
+    def _pose_arrays(self) -> None:
+        self.base_pos = np.array([p for p, _ in self._poses])
+        self.base_quat = np.array([q for _, q in self._poses])
 
     def _read_velocities(self) -> None:
         vel, ang = np.empty((self.n, 3)), np.empty((self.n, 3))
@@ -297,14 +311,14 @@ class RobotGroup:
     def servo_angles(self) -> np.ndarray:
         """[n, 8] servo joint angles in protocol order: hips from PyBullet, knees from the rotor."""
         q = np.empty((self.n, N_JOINTS))
-        q[:, HIP], q[:, FOOT] = self.joint_pos[:, HIP], self.knee
+        q[:, 0::2], q[:, 1::2] = self.joint_pos[:, 0::2], self.knee  # slices of HIP and FOOT: views, no copy
         return q
 
     @property
     def servo_speeds(self) -> np.ndarray:
         """[n, 8] servo joint speeds in protocol order."""
         dq = np.empty((self.n, N_JOINTS))
-        dq[:, HIP], dq[:, FOOT] = self.joint_vel[:, HIP], self.knee_speed
+        dq[:, 0::2], dq[:, 1::2] = self.joint_vel[:, 0::2], self.knee_speed
         return dq
 
     def kinematics(self) -> dict[str, np.ndarray]:
@@ -344,36 +358,41 @@ class RobotGroup:
         q, dq = self.servo_angles, self.servo_speeds
         tau = laws.servo_torque(self.q_des, q, dq, s.gain, s.limit, s.damping, s.friction,
                                 self.cfg.friction_speed_rad_per_s)
-        s_f, v_f = self.joint_pos[:, FOOT], self.joint_vel[:, FOOT]
+        # [:, 1::2] is FOOT (and [:, 0::2] HIP) as a view: this runs every substep.
+        s_f, v_f = self.joint_pos[:, 1::2], self.joint_vel[:, 1::2]
         r = self.moment_arm
         f_series = laws.series_spring_force(s_f, r * self.knee, v_f, r * self.knee_speed,
                                             self.k_series, self.c_series)
-        tau_knee = tau[:, FOOT] + laws.parallel_spring_torque(self.knee, self.k_parallel_rot) - r * f_series
+        tau_knee = tau[:, 1::2] + laws.parallel_spring_torque(self.knee, self.k_parallel_rot) - r * f_series
         self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
-                                                          s.rotor_inertia[:, FOOT], dt, self.input_range)
-        efforts = np.empty((self.n, N_JOINTS))
-        efforts[:, HIP], efforts[:, FOOT] = tau[:, HIP], f_series
+                                                          s.rotor_inertia[:, 1::2], dt, self.input_range)
+        efforts = tau.copy()
+        efforts[:, 1::2] = f_series
         self.torque = tau
         self.power_sum += laws.positive_power(tau, dq)
         return efforts
 
     def step(self) -> None:
         """Advance one control step (substeps x physics_dt_s); accumulates positive power."""
-        cid = self.cid
+        cid, bodies = self.cid, self.bodies
         self.power_sum[:] = 0.0
         joints, torque_mode, world = _JOINT_LIST, pb.TORQUE_CONTROL, pb.WORLD_FRAME
+        set_efforts, push, twist, step = (pb.setJointMotorControlArray, pb.applyExternalForce,
+                                          pb.applyExternalTorque, pb.stepSimulation)
         force, moment = self.wrench_force.tolist(), self.wrench_moment.tolist()
+        clock = time.perf_counter
         for _ in range(self.cfg.substeps):
             efforts = self._substep_forces().tolist()
-            pos = self.base_pos.tolist()
-            for i, b in enumerate(self.bodies):
-                pb.setJointMotorControlArray(b, joints, torque_mode, forces=efforts[i], physicsClientId=cid)
-                pb.applyExternalForce(b, -1, force[i], pos[i], world, physicsClientId=cid)
-                pb.applyExternalTorque(b, -1, moment[i], world, physicsClientId=cid)
-            t0 = time.perf_counter()
-            pb.stepSimulation(physicsClientId=cid)
-            self.physics_time_s += time.perf_counter() - t0
-            self._read_state()
+            # The force acts at the centre of mass: the base position PyBullet returned after the last substep.
+            for b, e, f, m, (pos, _) in zip(bodies, efforts, force, moment, self._poses):
+                set_efforts(b, joints, torque_mode, forces=e, physicsClientId=cid)
+                push(b, -1, f, pos, world, physicsClientId=cid)
+                twist(b, -1, m, world, physicsClientId=cid)
+            t0 = clock()
+            step(physicsClientId=cid)
+            self.physics_time_s += clock() - t0
+            self._read_joints_and_poses()
+        self._pose_arrays()
         self.power_sum /= self.cfg.substeps
         self._read_velocities()
 
