@@ -57,6 +57,8 @@ class SimConfig:
     """Damping ratio given to unresolved series-spring foot modes."""
     friction_speed_rad_per_s: float = 0.5
     """Coulomb friction is linear below this speed (explicit-step stability)."""
+    stop_snap_m: float = 5e-5
+    """A foot slider this close inside one of its stops is put on it (see `RobotGroup._hold_foot_stops`)."""
 
     @property
     def control_dt_s(self) -> float:
@@ -188,6 +190,10 @@ class RobotGroup:
         self.lower = np.array([[lim[0] for lim in d.joint_limits_rad()] for d in self.designs])
         self.upper = np.array([[lim[1] for lim in d.joint_limits_rad()] for d in self.designs])
         self.nominal = np.array([d.nominal_joint_angles_rad() for d in self.designs])
+        # The foot slider's stops exactly as Bullet holds them (parsed from the URDF text).
+        info = [[self.c.getJointInfo(b, int(j))[8:10] for j in FOOT] for b in self.bodies]
+        self.foot_stops = np.array(info)
+        """[n, 4, 2] (extended, retracted) stop of each foot slider (m)."""
 
     def _floor_heights(self, i: int, rng: np.random.Generator | None) -> np.ndarray:
         """Height samples [rows, rows] (row = y, column = x) of robot i's floor: its tilt plus random bumps.
@@ -392,9 +398,34 @@ class RobotGroup:
             step(physicsClientId=cid)
             self.physics_time_s += clock() - t0
             self._read_joints_and_poses()
+            self._hold_foot_stops()
         self._pose_arrays()
         self.power_sum /= self.cfg.substeps
         self._read_velocities()
+
+    def _hold_foot_stops(self) -> None:
+        """Put foot sliders that sit a hair inside a stop exactly on it, so that Bullet keeps holding them there.
+
+        Bullet's multibody joint limit makes a constraint row only while the joint
+        is at or past its limit (btMultiBodyJointLimitConstraint::createConstraintRows,
+        `if (penetration > 0) continue;`). A foot pressed onto its stop is pushed
+        back by the limit's error correction, which converges onto the stop from
+        outside; once rounding puts it a hair inside, the next step has no row and
+        the whole excess load throws the foot past the stop by excess x dt^2 / m
+        (2 mm at 5 N on 10 g). Moving such a foot by at most `stop_snap_m` onto
+        the stop (its velocity kept) keeps the row, hence the stop, in place.
+        """
+        s_f, stops, eps = self.joint_pos[:, 1::2], self.foot_stops, self.cfg.stop_snap_m
+        low, high = stops[..., 0], stops[..., 1]
+        near_low, near_high = (s_f > low) & (s_f < low + eps), (s_f < high) & (s_f > high - eps)
+        near = near_low | near_high
+        if not near.any():
+            return
+        for i, leg in zip(*np.nonzero(near)):
+            j = int(FOOT[leg])
+            target = float(high[i, leg] if near_high[i, leg] else low[i, leg])
+            pb.resetJointState(self.bodies[i], j, target, float(self.joint_vel[i, j]), physicsClientId=self.cid)
+            self.joint_pos[i, j] = target
 
     @property
     def mean_positive_power(self) -> np.ndarray:

@@ -6,6 +6,8 @@ the body, or 2 ms samples, use the SUBSTEP config (one physics step per control 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pybullet
 import pytest
@@ -239,52 +241,61 @@ def test_knee_servo_holds_below_its_torque_limit_and_gives_way_above(client):
     np.testing.assert_allclose(group.joint_pos[:, FOOT][:, 2:], leg_values(group, "travel_m")[:, 2:], atol=5e-4)
 
 
-@pytest.fixture(scope="module")
-def feet_on_stop():
-    """Symmetric designs welded in the air, gravity off, each foot loaded 1, 2, 3 and 5 N beyond what its series
+STOP_EXCESS_N = np.array([1.0, 2.0, 3.0, 5.0])
+"""Load bearing on each foot's retracted stop, beyond what its series spring carries there."""
+
+
+def _feet_on_stop(cfg):
+    """Symmetric designs welded in the air, gravity off, each foot loaded STOP_EXCESS_N beyond what its series
     spring can carry once the foot sits on its retracted stop (i.e. that much bears on the stop).
 
-    Returns (group, the expected knee angle [6, 4], records [1000, 2, 6, 4] of (slider - travel, knee)).
+    Returns (the expected knee angle [6, 4], records [1000, 2, 6, 4] of (slider - travel, knee)).
     """
     c = new_client()
-    group = make_group(c, [SYMMETRIC[n] for n in LEG_NAMES], SUBSTEP)
+    group = make_group(c, [SYMMETRIC[n] for n in LEG_NAMES], cfg)
     hold_in_air(group)
     gain, r = group.servo.gain[:, FOOT], leg_values(group, "moment_arm_m")
     k = leg_values(group, "series_stiffness_n_per_m")
     travel, k_p = leg_values(group, "travel_m"), leg_values(group, "parallel_stiffness_nm_per_rad")
     knee = (gain * knee_targets(group) + r * k * travel) / (gain + k_p + r**2 * k)
     spring = k * (travel - r * knee)  # what the spring carries once the foot is on its stop
-    loads = spring + np.array([1.0, 2.0, 3.0, 5.0])
-    rec = run(group, 1000, lambda g: np.stack([g.joint_pos[:, FOOT] - travel, g.knee]), before=foot_load(loads))
-    yield group, knee, rec
+    rec = run(group, 1000, lambda g: np.stack([g.joint_pos[:, FOOT] - travel, g.knee]),
+              before=foot_load(spring + STOP_EXCESS_N))
     c.disconnect()
+    return knee, rec
+
+
+@pytest.fixture(scope="module")
+def feet_on_stop():
+    return _feet_on_stop(SUBSTEP)
 
 
 def test_foot_stop_carries_a_load_beyond_the_travel(feet_on_stop):
     """Foot stop statics: a load that would compress the series spring past the travel puts the foot on its
-    retracted stop (median within 0.1 mm); the spring then carries only k (travel - s_c), and the knee
-    settles where gain (q - q_des) + k_parallel q = r k (travel - r q), i.e.
-    q = (gain q_des + r k travel) / (gain + k_p + r^2 k) (median within 2 %), for every leg.
-
-    Medians over the last second, because the stop lets go now and then (test_foot_stop_is_not_overrun) and
-    each release leaves the knee ringing (up to 0.6 % off at 2 ms steps; exact at 1 ms).
-    """
-    _, knee, rec = feet_on_stop
-    np.testing.assert_allclose(np.median(rec[500:, 0], axis=0), 0.0, atol=1e-4)
-    np.testing.assert_allclose(np.median(rec[500:, 1], axis=0), knee, rtol=0.02)
+    retracted stop (within 0.01 mm at every step of the last second); the spring then carries only
+    k (travel - s_c), and the knee settles where gain (q - q_des) + k_parallel q = r k (travel - r q), i.e.
+    q = (gain q_des + r k travel) / (gain + k_p + r^2 k) (within 0.1 %), for every leg."""
+    knee, rec = feet_on_stop
+    np.testing.assert_allclose(rec[500:, 0], 0.0, atol=1e-5)
+    np.testing.assert_allclose(rec[500:, 1], np.broadcast_to(knee, rec[500:, 1].shape), rtol=1e-3)
 
 
-@pytest.mark.xfail(strict=True, reason="known defect: Bullet's multibody joint limit lets go for a step when the "
-                   "foot sits a hair inside its stop (btMultiBodyJointLimitConstraint::createConstraintRows "
-                   "creates no row while the joint is strictly inside its limit, 'todo: consider adding some "
-                   "safety threshold here'); with 1-5 N on the stop the foot overshoots by 0.4 mm/N "
-                   "(a 1 ms step removes it). Open, see README Status.")
 def test_foot_stop_is_not_overrun(feet_on_stop):
     """Foot stop as a hard limit: with 1 to 5 N bearing on the retracted stop, the foot never passes it by more
-    than 0.5 mm (it would by excess x dt^2 / m_foot = 2 mm at 5 N on 10 g if the limit let go for one step)."""
-    _, _, rec = feet_on_stop
+    than 0.02 mm (it would by excess x dt^2 / m_foot = 2 mm at 5 N on 10 g if the limit let go for one step)."""
+    _, rec = feet_on_stop
     overrun = rec[200:, 0].max(0)
-    assert np.all(overrun < 5e-4), np.round(overrun * 1e3, 3)
+    assert np.all(overrun < 2e-5), np.round(overrun * 1e3, 4)
+
+
+def test_bullet_alone_lets_the_loaded_foot_stop_go():
+    """Why RobotGroup._hold_foot_stops exists: without it (stop_snap_m = 0), Bullet's joint limit lets a loaded
+    foot go once its error correction has brought it back a hair inside the stop, and the foot then passes the
+    stop by about excess x dt^2 / m_foot: at every load, on at least one of the six legs within 800 steps, by
+    more than 0.15 mm per newton of excess (measured 0.2-0.4 mm/N)."""
+    _, rec = _feet_on_stop(replace(SUBSTEP, stop_snap_m=0.0))
+    overrun = rec[200:, 0].max(axis=(0, 1))
+    assert np.all(overrun > 1.5e-4 * STOP_EXCESS_N), np.round(overrun * 1e3, 3)
 
 
 def test_hip_no_load_speed_is_torque_limit_over_damping(client):
