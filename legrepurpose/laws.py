@@ -45,7 +45,7 @@ def step_knee_rotor(theta, omega, tau_net, inertia, dt, upper):
     omega = omega + dt * tau_net / inertia
     theta = theta + dt * omega
     low, high = theta < 0.0, theta > upper
-    if (low | high).any():  # rare: the stops are only checked in full when one is reached
+    if np.count_nonzero(low | high):  # rare: the stops are only checked in full when one is reached
         theta = np.where(low, 0.0, np.where(high, upper, theta))
         omega = np.where((low & (omega < 0)) | (high & (omega > 0)), 0.0, omega)
     return theta, omega

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 import pybullet as pb
@@ -32,6 +33,7 @@ N_JOINTS = 8
 HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)
 _JOINT_LIST = list(range(N_JOINTS))
 _FOOT_SET = frozenset(FOOT.tolist())
+_FIRST, _SECOND = itemgetter(0), itemgetter(1)
 """PyBullet joint indices of the hips and foot sliders (URDF order FL, FR, RL, RR)."""
 
 
@@ -194,6 +196,9 @@ class RobotGroup:
         info = [[self.c.getJointInfo(b, int(j))[8:10] for j in FOOT] for b in self.bodies]
         self.foot_stops = np.array(info)
         """[n, 4, 2] (extended, retracted) stop of each foot slider (m)."""
+        self._stop_low = np.full((len(self.bodies), N_JOINTS), -np.inf)
+        self._stop_high = np.full((len(self.bodies), N_JOINTS), np.inf)
+        self._stop_low[:, 1::2], self._stop_high[:, 1::2] = self.foot_stops[..., 0], self.foot_stops[..., 1]
 
     def _floor_heights(self, i: int, rng: np.random.Generator | None) -> np.ndarray:
         """Height samples [rows, rows] (row = y, column = x) of robot i's floor: its tilt plus random bumps.
@@ -292,14 +297,16 @@ class RobotGroup:
         PyBullet as they are.
         """
         cid, joints, get_states = self.cid, _JOINT_LIST, pb.getJointStates
-        states = []
-        extend = states.extend
+        pos, vel = [], []
+        add_pos, add_vel = pos.extend, vel.extend
         for b in self.bodies:
-            # Plain floats into one flat list, converted once: per-robot numpy work costs more than the call.
-            for s in get_states(b, joints, physicsClientId=cid):
-                extend(s[:2])
-        js = np.array(states).reshape(self.n, N_JOINTS, 2)
-        self.joint_pos, self.joint_vel = js[..., 0], js[..., 1]
+            # Plain floats into two flat lists (C-level maps), each converted once: per-robot numpy work, or a
+            # Python loop over the joints, costs more than the call. Two contiguous arrays, not views of one.
+            states = get_states(b, joints, physicsClientId=cid)
+            add_pos(map(_FIRST, states))
+            add_vel(map(_SECOND, states))
+        self.joint_pos = np.array(pos).reshape(self.n, N_JOINTS)
+        self.joint_vel = np.array(vel).reshape(self.n, N_JOINTS)
         get_pose = pb.getBasePositionAndOrientation
         self._poses = [get_pose(b, physicsClientId=cid) for b in self.bodies]
 
@@ -415,17 +422,19 @@ class RobotGroup:
         (2 mm at 5 N on 10 g). Moving such a foot by at most `stop_snap_m` onto
         the stop (its velocity kept) keeps the row, hence the stop, in place.
         """
-        s_f, stops, eps = self.joint_pos[:, 1::2], self.foot_stops, self.cfg.stop_snap_m
-        low, high = stops[..., 0], stops[..., 1]
-        near_low, near_high = (s_f > low) & (s_f < low + eps), (s_f < high) & (s_f > high - eps)
-        near = near_low | near_high
-        if not near.any():
+        # Every substep, so in few numpy calls on all 8 joints: the hips' bands are (-inf, inf), never near.
+        # gap = distance inside the nearer stop; near <=> 0 < gap < eps <=> |gap - eps/2| < eps/2.
+        jp, half = self.joint_pos, 0.5 * self.cfg.stop_snap_m
+        gap = np.minimum(jp - self._stop_low, self._stop_high - jp)
+        gap -= half
+        near = np.abs(gap, out=gap) < half
+        if not np.count_nonzero(near):  # a third of .any()'s cost on small arrays
             return
-        for i, leg in zip(*np.nonzero(near)):
-            j = int(FOOT[leg])
-            target = float(high[i, leg] if near_high[i, leg] else low[i, leg])
-            pb.resetJointState(self.bodies[i], j, target, float(self.joint_vel[i, j]), physicsClientId=self.cid)
-            self.joint_pos[i, j] = target
+        for i, j in zip(*np.nonzero(near)):
+            high = self._stop_high[i, j]
+            target = float(high if high - jp[i, j] < 2 * half else self._stop_low[i, j])
+            pb.resetJointState(self.bodies[i], int(j), target, float(self.joint_vel[i, j]), physicsClientId=self.cid)
+            jp[i, j] = target
 
     @property
     def mean_positive_power(self) -> np.ndarray:
