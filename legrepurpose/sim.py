@@ -33,8 +33,8 @@ N_JOINTS = 8
 HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)
 _JOINT_LIST = list(range(N_JOINTS))
 _FOOT_SET = frozenset(FOOT.tolist())
-_FIRST, _SECOND = itemgetter(0), itemgetter(1)
 """PyBullet joint indices of the hips and foot sliders (URDF order FL, FR, RL, RR)."""
+_FIRST, _SECOND = itemgetter(0), itemgetter(1)
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,22 @@ class SimConfig:
     """Coulomb friction is linear below this speed (explicit-step stability)."""
     stop_snap_m: float = 5e-5
     """A foot slider this close inside one of its stops is put on it (see `RobotGroup._hold_foot_stops`)."""
+
+    def __post_init__(self):
+        """Refuse values outside what the model is built and tested for, naming the field and the range."""
+        ranges = {
+            "physics_dt_s": (1e-4, 0.01), "substeps": (1, 100), "solver_iterations": (1, 1000),
+            "floor_size_m": (0.5, 100.0), "robot_spacing_m": (self.floor_size_m, 1000.0),
+            "floor_cell_m": (0.005, self.floor_size_m / 2), "resolved_omega_dt": (0.0, 2.0),
+            "unresolved_damping_ratio": (0.0, 2.0), "friction_speed_rad_per_s": (1e-3, 100.0),
+            "stop_snap_m": (0.0, 1e-3),
+        }
+        for name, (low, high) in ranges.items():
+            value = getattr(self, name)
+            if not low <= value <= high:
+                raise ValueError(f"sim config: field '{name}' = {value!r} is outside the allowed range [{low}, {high}]")
+        if int(self.substeps) != self.substeps or int(self.solver_iterations) != self.solver_iterations:
+            raise ValueError("sim config: fields 'substeps' and 'solver_iterations' must be whole numbers")
 
     @property
     def control_dt_s(self) -> float:

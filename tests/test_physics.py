@@ -298,6 +298,33 @@ def test_bullet_alone_lets_the_loaded_foot_stop_go():
     assert np.all(overrun > 1.5e-4 * STOP_EXCESS_N), np.round(overrun * 1e3, 3)
 
 
+def test_a_foot_a_hair_inside_its_stop_is_put_on_it_and_no_other(client):
+    """The foot-stop remedy moves a slider within stop_snap_m inside a stop exactly onto it (Bullet's own limit
+    value), keeping its velocity; sliders further inside, and the hips, are left where they are."""
+    group = make_group(client, [0])
+    b, eps = group.bodies[0], group.cfg.stop_snap_m
+    stops = group.foot_stops[0]
+    start = {FOOT[0]: (stops[0, 1] - 0.5 * eps, -0.3), FOOT[1]: (stops[1, 0] + 0.5 * eps, 0.2),
+             FOOT[2]: (stops[2, 1] - 3 * eps, -0.3), FOOT[3]: (0.5 * (stops[3, 0] + stops[3, 1]), 0.1)}
+    for j, (pos, vel) in start.items():
+        client.resetJointState(b, int(j), pos, vel)
+    group._read_state()
+    group._hold_foot_stops()
+    after = [client.getJointState(b, int(j))[:2] for j in FOOT]
+    assert after[0] == (stops[0, 1], -0.3) and group.joint_pos[0, FOOT[0]] == stops[0, 1]
+    assert after[1] == (stops[1, 0], 0.2)
+    assert after[2] == pytest.approx(start[FOOT[2]], abs=1e-12) and after[3] == pytest.approx(start[FOOT[3]], abs=1e-12)
+
+
+def test_sim_config_refuses_values_outside_their_range():
+    """Bad input: SimConfig refuses a zero physics step, a negative stop band and floor cells over half the
+    patch, with a message naming the field and its allowed range."""
+    for bad, field_name in [({"physics_dt_s": 0.0}, "physics_dt_s"), ({"stop_snap_m": -1e-5}, "stop_snap_m"),
+                            ({"floor_cell_m": 3.0}, "floor_cell_m"), ({"substeps": 0}, "substeps")]:
+        with pytest.raises(ValueError, match=rf"field '{field_name}' = .* outside the allowed range \["):
+            replace(SUBSTEP, **bad)
+
+
 def test_hip_no_load_speed_is_torque_limit_over_damping(client):
     """Servo speed: a hip with a large target error swings at the steady speed where damping balances the
     saturated torque: within 10 % of limit / damping, and within 1 % of (limit - friction) / damping."""
