@@ -489,8 +489,10 @@ springs) sinks speed x dt before Bullet makes the contact. Measured 2.0-4.5 mm; 
 Why: Bullet makes no speculative (positive-distance) contact for a foot above the height field. Its triangles
 are only gathered within the field's collision margin (0 by default), and the contact breaking threshold is
 `contactBreakingThreshold` (0.02) times the shape's size, about 0.2 mm for a 6 mm foot. A 5 mm floor margin
-with a factor of 0.3 brings the 10 s maximum down to 1.7-2.3 mm (two seeds), but a factor of 0.4 already
-flings a robot on one seed. Contact ERP, solver iterations, split impulse and contact stiffness do not help."""
+with a factor of 0.3 brings the 10 s maximum down to 1.7-2.3 mm (two seeds), but erratically: 0.2-0.4 give
+2.1-7.6 mm, a 2 mm margin let a foot through the floor, and at 0.6 a robot set down on the floor sinks 3.2 mm
+while its contacts report 0.01 mm. Contact ERP, solver iterations, split impulse, contact stiffness, the
+height field's internal-edge flag, CCD and a damper on every series spring (2.4-2.8 mm) do not get under 2 mm."""
 
 
 def test_random_targets_two_seconds_no_nan_no_deep_penetration():
