@@ -13,7 +13,8 @@ The knee servo's rotor is integrated here in numpy; it drives a massless
 carriage (retraction = knee angle x moment arm) against the parallel spring,
 and the carriage pulls the foot (a PyBullet prismatic joint) through the
 series spring. Series springs whose foot mode the step cannot resolve get a
-damper (see `series_damping_ns_per_m`).
+damper (see `series_damping_ns_per_m`). The foot slider's travel ends on
+Bullet joint limits, which we keep engaged under load (`_hold_foot_stops`).
 """
 
 from __future__ import annotations
