@@ -309,8 +309,10 @@ def test_a_foot_a_hair_inside_its_stop_is_put_on_it_and_no_other(client):
     for j, (pos, vel) in start.items():
         client.resetJointState(b, int(j), pos, vel)
     group._read_state()
+    hips = [client.getJointState(b, int(j))[:2] for j in HIP]
     group._hold_foot_stops()
     after = [client.getJointState(b, int(j))[:2] for j in FOOT]
+    assert [client.getJointState(b, int(j))[:2] for j in HIP] == hips
     assert after[0] == (stops[0, 1], -0.3) and group.joint_pos[0, FOOT[0]] == stops[0, 1]
     assert after[1] == (stops[1, 0], 0.2)
     assert after[2] == pytest.approx(start[FOOT[2]], abs=1e-12) and after[3] == pytest.approx(start[FOOT[3]], abs=1e-12)
