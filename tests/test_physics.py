@@ -308,6 +308,7 @@ def test_a_foot_a_hair_inside_its_stop_is_put_on_it_and_no_other(client):
              FOOT[2]: (stops[2, 1] - 3 * eps, -0.3), FOOT[3]: (0.5 * (stops[3, 0] + stops[3, 1]), 0.1)}
     for j, (pos, vel) in start.items():
         client.resetJointState(b, int(j), pos, vel)
+    client.resetJointState(b, int(HIP[0]), client.getJointInfo(b, int(HIP[0]))[9] - 0.5 * eps, 0.5)  # a hair inside
     group._read_state()
     hips = [client.getJointState(b, int(j))[:2] for j in HIP]
     group._hold_foot_stops()
