@@ -35,6 +35,8 @@ HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)
 _JOINT_LIST = list(range(N_JOINTS))
 _FOOT_SET = frozenset(FOOT.tolist())
 """PyBullet joint indices of the hips and foot sliders (URDF order FL, FR, RL, RR)."""
+HIP_COLS, FOOT_COLS = slice(0, None, 2), slice(1, None, 2)
+"""The HIP and FOOT columns of an [n, 8] array as slices: a view, not a fancy-index copy (for the hot loop)."""
 _FIRST, _SECOND = itemgetter(0), itemgetter(1)
 
 
@@ -215,7 +217,7 @@ class RobotGroup:
         """[n, 4, 2] (extended, retracted) stop of each foot slider (m)."""
         self._stop_low = np.full((len(self.bodies), N_JOINTS), -np.inf)
         self._stop_high = np.full((len(self.bodies), N_JOINTS), np.inf)
-        self._stop_low[:, 1::2], self._stop_high[:, 1::2] = self.foot_stops[..., 0], self.foot_stops[..., 1]
+        self._stop_low[:, FOOT_COLS], self._stop_high[:, FOOT_COLS] = self.foot_stops[..., 0], self.foot_stops[..., 1]
 
     def _floor_heights(self, i: int, rng: np.random.Generator | None) -> np.ndarray:
         """Height samples [rows, rows] (row = y, column = x) of robot i's floor: its tilt plus random bumps.
@@ -341,14 +343,14 @@ class RobotGroup:
     def servo_angles(self) -> np.ndarray:
         """[n, 8] servo joint angles in protocol order: hips from PyBullet, knees from the rotor."""
         q = np.empty((self.n, N_JOINTS))
-        q[:, 0::2], q[:, 1::2] = self.joint_pos[:, 0::2], self.knee  # slices of HIP and FOOT: views, no copy
+        q[:, HIP_COLS], q[:, FOOT_COLS] = self.joint_pos[:, HIP_COLS], self.knee
         return q
 
     @property
     def servo_speeds(self) -> np.ndarray:
         """[n, 8] servo joint speeds in protocol order."""
         dq = np.empty((self.n, N_JOINTS))
-        dq[:, 0::2], dq[:, 1::2] = self.joint_vel[:, 0::2], self.knee_speed
+        dq[:, HIP_COLS], dq[:, FOOT_COLS] = self.joint_vel[:, HIP_COLS], self.knee_speed
         return dq
 
     def kinematics(self) -> dict[str, np.ndarray]:
@@ -388,16 +390,15 @@ class RobotGroup:
         q, dq = self.servo_angles, self.servo_speeds
         tau = laws.servo_torque(self.q_des, q, dq, s.gain, s.limit, s.damping, s.friction,
                                 self.cfg.friction_speed_rad_per_s)
-        # [:, 1::2] is FOOT (and [:, 0::2] HIP) as a view: this runs every substep.
-        s_f, v_f = self.joint_pos[:, 1::2], self.joint_vel[:, 1::2]
+        s_f, v_f = self.joint_pos[:, FOOT_COLS], self.joint_vel[:, FOOT_COLS]
         r = self.moment_arm
         f_series = laws.series_spring_force(s_f, r * self.knee, v_f, r * self.knee_speed,
                                             self.k_series, self.c_series)
-        tau_knee = tau[:, 1::2] + laws.parallel_spring_torque(self.knee, self.k_parallel_rot) - r * f_series
+        tau_knee = tau[:, FOOT_COLS] + laws.parallel_spring_torque(self.knee, self.k_parallel_rot) - r * f_series
         self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
-                                                          s.rotor_inertia[:, 1::2], dt, self.input_range)
+                                                          s.rotor_inertia[:, FOOT_COLS], dt, self.input_range)
         efforts = tau.copy()
-        efforts[:, 1::2] = f_series
+        efforts[:, FOOT_COLS] = f_series
         self.torque = tau
         self.power_sum += laws.positive_power(tau, dq)
         return efforts
