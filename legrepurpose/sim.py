@@ -211,13 +211,17 @@ class RobotGroup:
         self.lower = np.array([[lim[0] for lim in d.joint_limits_rad()] for d in self.designs])
         self.upper = np.array([[lim[1] for lim in d.joint_limits_rad()] for d in self.designs])
         self.nominal = np.array([d.nominal_joint_angles_rad() for d in self.designs])
-        # The foot slider's stops exactly as Bullet holds them (parsed from the URDF text).
-        info = [[self.c.getJointInfo(b, int(j))[8:10] for j in FOOT] for b in self.bodies]
-        self.foot_stops = np.array(info)
-        """[n, 4, 2] (extended, retracted) stop of each foot slider (m)."""
+        # The foot sliders' stops exactly as Bullet holds them (parsed from the URDF text), as [n, 8] bands for
+        # `_hold_foot_stops`; the hips' bands are (-inf, inf), so that it never moves a hip.
+        stops = np.array([[self.c.getJointInfo(b, int(j))[8:10] for j in FOOT] for b in self.bodies])
         self._stop_low = np.full((len(self.bodies), N_JOINTS), -np.inf)
         self._stop_high = np.full((len(self.bodies), N_JOINTS), np.inf)
-        self._stop_low[:, FOOT_COLS], self._stop_high[:, FOOT_COLS] = self.foot_stops[..., 0], self.foot_stops[..., 1]
+        self._stop_low[:, FOOT_COLS], self._stop_high[:, FOOT_COLS] = stops[..., 0], stops[..., 1]
+
+    @property
+    def foot_stops(self) -> np.ndarray:
+        """[n, 4, 2] (extended, retracted) stop of each foot slider (m), as Bullet holds them."""
+        return np.stack([self._stop_low[:, FOOT_COLS], self._stop_high[:, FOOT_COLS]], -1)
 
     def _floor_heights(self, i: int, rng: np.random.Generator | None) -> np.ndarray:
         """Height samples [rows, rows] (row = y, column = x) of robot i's floor: its tilt plus random bumps.
@@ -440,7 +444,7 @@ class RobotGroup:
         (2 mm at 5 N on 10 g). Moving such a foot by at most `stop_snap_m` onto
         the stop (its velocity kept) keeps the row, hence the stop, in place.
         """
-        # Every substep, so in few numpy calls on all 8 joints: the hips' bands are (-inf, inf), never near.
+        # Every substep, so in few numpy calls on all 8 joints (the hips' bands are never near).
         # gap = distance inside the nearer stop; near <=> 0 < gap < eps <=> |gap - eps/2| < eps/2.
         jp, half = self.joint_pos, 0.5 * self.cfg.stop_snap_m
         gap = np.minimum(jp - self._stop_low, self._stop_high - jp)
