@@ -27,7 +27,7 @@ import numpy as np
 import pybullet as pb
 
 from . import laws
-from .design import GRAVITY_M_PER_S2, Design
+from .design import GRAVITY_M_PER_S2, Design, check_range
 from .urdf import design_to_urdf
 
 N_JOINTS = 8
@@ -75,9 +75,7 @@ class SimConfig:
             "stop_snap_m": (0.0, 1e-3),
         }
         for name, (low, high) in ranges.items():
-            value = getattr(self, name)
-            if not low <= value <= high:
-                raise ValueError(f"sim config: field '{name}' = {value!r} is outside the allowed range [{low}, {high}]")
+            check_range("sim config", name, getattr(self, name), low, high, error=ValueError)
         if int(self.substeps) != self.substeps or int(self.solver_iterations) != self.solver_iterations:
             raise ValueError("sim config: fields 'substeps' and 'solver_iterations' must be whole numbers")
 
