@@ -6,6 +6,7 @@ import json
 from dataclasses import asdict, dataclass, field
 
 from . import task
+from .design import check_range
 from .env import EnvConfig
 
 
@@ -85,8 +86,7 @@ class TrainConfig:
             "entropy_coef": (self.entropy_coef, 0.0, 1.0),
         }
         for name, (value, low, high) in checks.items():
-            if not low <= value <= high:
-                raise ValueError(f"train config: field '{name}' = {value} is outside the allowed range [{low}, {high}]")
+            check_range("train config", name, value, low, high, error=ValueError)
         if self.gait_noise_std > 0 and self.env.gait_clock_hz <= 0:
             raise ValueError("train config: field 'gait_noise_std' > 0 needs the gait clock: env.gait_clock_hz must be "
                              "in (0, 10] Hz")
