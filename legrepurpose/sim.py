@@ -38,6 +38,7 @@ _FOOT_SET = frozenset(FOOT.tolist())
 HIP_COLS, FOOT_COLS = slice(0, None, 2), slice(1, None, 2)
 """The HIP and FOOT columns of an [n, 8] array as slices: a view, not a fancy-index copy (for the hot loop)."""
 _FIRST, _SECOND = itemgetter(0), itemgetter(1)
+BOX_FLOOR_HALF_THICKNESS_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,35 @@ class SimConfig:
     """Coulomb friction is linear below this speed (explicit-step stability)."""
     stop_snap_m: float = 5e-5
     """A foot slider this close inside one of its stops is put on it (see `RobotGroup._hold_foot_stops`)."""
+    floor: str = "height_field"
+    """Floor shape: "height_field" (tilt and roughness) or "box" (a tilted box: planar floors only; see `planar`)."""
+    contact_breaking_threshold: float = 0.02
+    """Bullet's `contactBreakingThreshold` factor (x a shape's size: about 0.2 mm for the 6 mm foot at 0.02).
+    It is one global of the Bullet library, shared by every client in the process, read when a contact pair
+    first meets: keep one floor kind per process."""
+    contact_erp: float = 0.08
+    """Fraction of a contact's penetration the solver removes per step (`contactERP`; PyBullet's default 0.08)."""
+
+    FLOORS = ("height_field", "box")
+
+    @classmethod
+    def planar(cls, **overrides) -> SimConfig:
+        """Planar box floors with speculative contacts: no foot sinks 2 mm under 100 Hz random targets.
+
+        On a height field a foot more than about 0.2 mm above the floor has no
+        contact, so a foot arriving at 1-3 m/s sinks up to speed x dt (4.5 mm)
+        in one 2 ms step. A larger breaking threshold cannot fix it there: Bullet's
+        sphere-triangle test also reports the neighbouring triangle's edge (a
+        tilted normal), and the contact cache merges points that lie within the
+        threshold of each other, so from about 0.5 on the real contact is replaced
+        and feet sink or fall through (a triangle mesh with internal-edge info
+        does the same). A sphere on a box gives one exact point: with the
+        threshold at 0.6 (6 mm ahead of the foot) and a contact ERP of 0.8 (at
+        PyBullet's 0.08 a loaded foot keeps sinking for several steps) the deepest foot is
+        0.3-1.2 mm over 10 s. Roughness needs the height field, so this is not
+        the training default (`tests/test_physics.py`, `PENETRATION_AT_2MS_M`).
+        """
+        return cls(**{"floor": "box", "contact_breaking_threshold": 0.6, "contact_erp": 0.8, **overrides})
 
     def __post_init__(self):
         """Refuse values outside what the model is built and tested for, naming the field and the range."""
@@ -72,10 +102,12 @@ class SimConfig:
             "floor_size_m": (0.5, 100.0), "robot_spacing_m": (self.floor_size_m, 1000.0),
             "floor_cell_m": (0.005, self.floor_size_m / 2), "resolved_omega_dt": (0.0, 2.0),
             "unresolved_damping_ratio": (0.0, 2.0), "friction_speed_rad_per_s": (1e-3, 100.0),
-            "stop_snap_m": (0.0, 1e-3),
+            "stop_snap_m": (0.0, 1e-3), "contact_breaking_threshold": (1e-3, 0.6), "contact_erp": (0.0, 1.0),
         }
         for name, (low, high) in ranges.items():
             check_range("sim config", name, getattr(self, name), low, high, error=ValueError)
+        if self.floor not in self.FLOORS:
+            raise ValueError(f"sim config: field 'floor' is {self.floor!r}; allowed: {', '.join(self.FLOORS)}")
         if int(self.substeps) != self.substeps or int(self.solver_iterations) != self.solver_iterations:
             raise ValueError("sim config: fields 'substeps' and 'solver_iterations' must be whole numbers")
 
@@ -152,7 +184,8 @@ class RobotGroup:
         self.c.setGravity(0, 0, -GRAVITY_M_PER_S2)
         self.c.setPhysicsEngineParameter(
             fixedTimeStep=cfg.physics_dt_s, numSubSteps=0, numSolverIterations=cfg.solver_iterations,
-            deterministicOverlappingPairs=1,
+            deterministicOverlappingPairs=1, contactBreakingThreshold=cfg.contact_breaking_threshold,
+            contactERP=cfg.contact_erp,
         )
         side = int(np.ceil(np.sqrt(n)))
         self.origins = np.array([[(i % side) * cfg.robot_spacing_m, (i // side) * cfg.robot_spacing_m, 0.0]
@@ -248,12 +281,27 @@ class RobotGroup:
         return list(self.origins[i] + [0.0, 0.0, 0.5 * (h.max() + h.min())])
 
     def _make_floor(self, i: int):
-        """Create robot i's floor body (its own height-field shape); returns (body id, shape id, heights)."""
+        """Create robot i's floor body (its own height-field or box shape); returns (body id, shape id, heights)."""
         h = self._floor_heights(i, None)
-        shape = self._heightfield(h)
-        floor = self.c.createMultiBody(0, shape, basePosition=self._floor_position(i, h))
+        if self.cfg.floor == "box":
+            half = 0.5 * self.cfg.floor_size_m
+            shape = self.c.createCollisionShape(pb.GEOM_BOX, halfExtents=[half, half, BOX_FLOOR_HALF_THICKNESS_M])
+            centre, quat = self._box_pose(i)
+            floor = self.c.createMultiBody(0, shape, basePosition=centre, baseOrientation=quat)
+        else:
+            shape = self._heightfield(h)
+            floor = self.c.createMultiBody(0, shape, basePosition=self._floor_position(i, h))
         self.c.changeDynamics(floor, -1, lateralFriction=float(self.terrain.friction[i]))
         return floor, shape, h
+
+    def _box_pose(self, i: int) -> tuple[list[float], list[float]]:
+        """(centre, orientation) of robot i's box floor: top face through its origin, normal to its tilt."""
+        normal = self.terrain.normals()[i]
+        axis = np.cross([0.0, 0.0, 1.0], normal)
+        sin, cos = np.linalg.norm(axis), normal[2]
+        quat = [0.0, 0.0, 0.0, 1.0] if sin < 1e-12 else [*(axis / sin * np.sin(0.5 * np.arctan2(sin, cos))),
+                                                          np.cos(0.5 * np.arctan2(sin, cos))]
+        return list(self.origins[i] - BOX_FLOOR_HALF_THICKNESS_M * normal), [float(v) for v in quat]
 
     def floor_height(self, i: int, xy_world: np.ndarray) -> np.ndarray:
         """Floor height (m) under world points [k, 2] of robot i's patch (bilinear in the height samples)."""
@@ -270,11 +318,18 @@ class RobotGroup:
 
     def set_terrain(self, ids, terrain_rows: Terrain, rng: np.random.Generator) -> None:
         """Give robots `ids` new floors (friction, tilt, roughness), updating their height fields in place."""
+        if self.cfg.floor == "box" and np.any(np.asarray(terrain_rows.roughness_m) != 0):
+            raise ValueError("terrain: field 'roughness_m' must be 0 on box floors (SimConfig.floor 'box' is planar); "
+                             "use floor 'height_field' for rough floors")
         for k, i in enumerate(ids):
             self.terrain.friction[i] = terrain_rows.friction[k]
             self.terrain.slope[i] = terrain_rows.slope[k]
             self.terrain.roughness_m[i] = terrain_rows.roughness_m[k]
             h = self.heights[i] = self._floor_heights(i, rng)
+            if self.cfg.floor == "box":
+                self.c.resetBasePositionAndOrientation(self.floors[i], *self._box_pose(i))
+                self.c.changeDynamics(self.floors[i], -1, lateralFriction=float(terrain_rows.friction[k]))
+                continue
             self._heightfield(h, replace=self.floor_shapes[i])
             self.c.resetBasePositionAndOrientation(self.floors[i], self._floor_position(i, h), [0, 0, 0, 1])
             self._align_floor(i)
@@ -491,8 +546,10 @@ class RobotGroup:
             quat = pb.getQuaternionFromEuler([0.0, pitch, float(yaw[k])])
             rot = laws.quat_to_matrix(np.array([quat]))[0]
             feet_w = feet @ rot.T + self.origins[i]
-            lift = np.max(self.floor_height(i, feet_w[:, :2]) - (feet_w[:, 2] + height)) + clearance_m
-            pos = self.origins[i] + [0.0, 0.0, height + max(lift, clearance_m)]
+            # Foot bottoms with the body centre `height` above the origin; lift the lowest one clear of the floor.
+            bottoms = feet_w[:, 2] + height - self.designs[i].body.foot_radius_m
+            lift = max(float(np.max(self.floor_height(i, feet_w[:, :2]) - bottoms)), 0.0)
+            pos = self.origins[i] + [0.0, 0.0, height + lift + clearance_m]
             self.c.resetBasePositionAndOrientation(b, pos.tolist(), quat)
             self.c.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0])
             self.knee[i], self.knee_speed[i] = self.nominal[i, FOOT], 0.0

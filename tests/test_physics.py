@@ -25,7 +25,7 @@ from conftest import (
 
 from legrepurpose import laws
 from legrepurpose.design import DESIGNS, GRAVITY_M_PER_S2
-from legrepurpose.sim import FOOT, HIP
+from legrepurpose.sim import FOOT, HIP, SimConfig, Terrain
 
 LEG_NAMES = ("d_vx", "d_wz", "d_COT", "d_h", "d_l", "d_k")
 DT = SUBSTEP.physics_dt_s
@@ -323,9 +323,13 @@ def test_sim_config_refuses_values_outside_their_range():
     """Bad input: SimConfig refuses a zero physics step, a negative stop band and floor cells over half the
     patch, with a message naming the field and its allowed range."""
     for bad, field_name in [({"physics_dt_s": 0.0}, "physics_dt_s"), ({"stop_snap_m": -1e-5}, "stop_snap_m"),
-                            ({"floor_cell_m": 3.0}, "floor_cell_m"), ({"substeps": 0}, "substeps")]:
+                            ({"floor_cell_m": 3.0}, "floor_cell_m"), ({"substeps": 0}, "substeps"),
+                            ({"contact_erp": 1.5}, "contact_erp"),
+                            ({"contact_breaking_threshold": 2.0}, "contact_breaking_threshold")]:
         with pytest.raises(ValueError, match=rf"field '{field_name}' = .* outside the allowed range \["):
             replace(SUBSTEP, **bad)
+    with pytest.raises(ValueError, match=r"field 'floor' is 'ice'; allowed: height_field, box"):
+        replace(SUBSTEP, floor="ice")
 
 
 def test_hip_no_load_speed_is_torque_limit_over_damping(client):
@@ -351,11 +355,16 @@ def test_hip_no_load_speed_is_torque_limit_over_damping(client):
 
 # ---------------------------------------------------------------- (6) standing
 
-def test_every_design_stands_still_under_gravity(client):
-    """Gravity settles a standing robot of every design: after 1 s, the body height spreads under 1 mm and the
-    body drifts under 1 mm horizontally over 2 s, only the four feet touch the floor, and no joint (hip,
-    knee, foot slider) leaves its range at any time."""
-    group = make_group(client, range(len(DESIGNS)))
+FLOORS = pytest.mark.parametrize("sim_cfg", [SimConfig(), SimConfig.planar()], ids=["height_field", "box"])
+"""The physics checks that hold on both floor models (SimConfig.floor)."""
+
+
+@FLOORS
+def test_every_design_stands_still_under_gravity(client, sim_cfg):
+    """Gravity settles a standing robot of every design, on either floor model: after 1 s, the body height
+    spreads under 1 mm and the body drifts under 1 mm horizontally over 2 s, only the four feet touch the
+    floor, and no joint (hip, knee, foot slider) leaves its range at any time."""
+    group = make_group(client, range(len(DESIGNS)), sim_cfg)
 
     def state(g):
         return np.concatenate([g.base_pos, g.servo_angles, g.joint_pos[:, FOOT]], 1)
@@ -375,12 +384,13 @@ def test_every_design_stands_still_under_gravity(client):
 
 # ---------------------------------------------------------------- (7) friction
 
-def test_push_below_friction_holds_above_slides(client):
-    """Coulomb friction: on a floor of mu = 0.2 (x the foot's 1.0), a horizontal push of 0.5 mu W through the
-    body centre (set_wrench, zero moment) leaves every design standing: the body leans elastically on its legs
-    (< 8 mm, the most for the tallest, d_COT), then stops (< 1 mm in the last 0.5 s); no foot slips 1 mm; the
-    tilt stays < 3 deg. A push of 1.5 mu W slides every design by 0.5 (F/m - mu g) t^2 within 10 % / 20 %
-    (rocking tall robots stick-slip a little, which lowers the mean friction).
+@FLOORS
+def test_push_below_friction_holds_above_slides(client, sim_cfg):
+    """Coulomb friction, on either floor model: on a floor of mu = 0.2 (x the foot's 1.0), a horizontal push of
+    0.5 mu W through the body centre (set_wrench, zero moment) leaves every design standing: the body leans
+    elastically on its legs (< 8 mm, the most for the tallest, d_COT), then stops (< 1 mm in the last 0.5 s);
+    no foot slips 1 mm; the tilt stays < 3 deg. A push of 1.5 mu W slides every design by 0.5 (F/m - mu g) t^2
+    within 10 % / 20 % (rocking tall robots stick-slip a little, which lowers the mean friction).
 
     The push acts at the body centre, 10-20 mm above the robot's centre of mass (legs hang below); mu = 0.2
     keeps the tipping threshold (about hip_x / height >= 0.5 W) well above the sliding one, so sliding is
@@ -388,7 +398,7 @@ def test_push_below_friction_holds_above_slides(client):
     """
     mu, push_s = 0.2, 1.0
     n = len(DESIGNS)
-    group = make_group(client, list(range(n)) * 2)
+    group = make_group(client, list(range(n)) * 2, sim_cfg)
     for floor in group.floors:
         client.changeDynamics(floor, -1, lateralFriction=mu)
     run(group, 100)
@@ -453,13 +463,13 @@ def test_trajectory_does_not_depend_on_the_other_robots():
 
 # ---------------------------------------------------------------- (9) robustness
 
-def _random_targets(steps: int, seed: int = 0) -> tuple[np.ndarray, bool]:
+def _random_targets(steps: int, seed: int = 0, cfg: SimConfig = SimConfig()) -> tuple[np.ndarray, bool]:
     """Every design under new uniform random targets (nominal +- 0.5 rad) each 10 ms step.
 
     Returns (deepest foot penetration per design over the run [15] m, whether every state stayed finite).
     """
     c = new_client()
-    group = make_group(c, range(len(DESIGNS)))
+    group = make_group(c, range(len(DESIGNS)), cfg)
     rng = np.random.default_rng(seed)
     depth, finite = np.zeros(group.n), True
     for _ in range(steps):
@@ -486,16 +496,20 @@ def test_foot_penetration_counts_feet_only(client):
 
 
 PENETRATION_AT_2MS_M = 5e-3
-"""What a 2 ms step allows: a foot arriving at 1-2.8 m/s (per-step random targets ring the undamped series
-springs) sinks speed x dt before Bullet makes the contact. Measured 2.0-4.5 mm; walking-like motion 0.4-1 mm.
+"""What a 2 ms step allows on the height field (the default floor, needed for roughness): a foot arriving at
+1-2.8 m/s (per-step random targets ring the series springs) sinks speed x dt before Bullet makes the contact.
+Measured 3.7-5.0 mm over 10 s (seeds 1-4); walking-like motion 0.4-1 mm.
 
-Why: Bullet makes no speculative (positive-distance) contact for a foot above the height field. Its triangles
-are only gathered within the field's collision margin (0 by default), and the contact breaking threshold is
-`contactBreakingThreshold` (0.02) times the shape's size, about 0.2 mm for a 6 mm foot. A 5 mm floor margin
-with a factor of 0.3 brings the 10 s maximum down to 1.7-2.3 mm (two seeds), but erratically: 0.2-0.4 give
-2.1-7.6 mm, a 2 mm margin let a foot through the floor, and at 0.6 a robot set down on the floor sinks 3.2 mm
-while its contacts report 0.01 mm. Contact ERP, solver iterations, split impulse, contact stiffness, the
-height field's internal-edge flag, CCD and a damper on every series spring (2.4-2.8 mm) do not get under 2 mm."""
+Why: Bullet makes no speculative (positive-distance) contact for a foot above the height field: a triangle is
+only tested when the foot's bounding box touches it (plus the field's collision margin, 0 by default), and
+the contact breaking threshold is `contactBreakingThreshold` (0.02) times the foot shape's size, about 0.2 mm.
+Widening both does not work on triangles: the sphere-triangle test also reports the coplanar neighbouring
+triangle's edge (normal tilted 40-55 degrees), and the contact cache merges points within the threshold of
+each other, so from a factor of about 0.4 the real contact is replaced and loaded feet sink at 0.3-0.5 m/s
+(at 0.6-1.0 they fall through; a triangle mesh with internal-edge info behaves the same). A 6 mm margin with
+0.3 gives 1.8-2.9 mm. Contact ERP, solver iterations, split impulse, CCD and series-spring dampers do not get
+under 2 mm either. On a box floor (`SimConfig.planar`: one exact sphere-box point, threshold 0.6, contact ERP
+0.8) the same runs give 0.3-1.2 mm: `test_planar_floor_random_targets_ten_seconds_within_two_mm`."""
 
 
 def test_random_targets_two_seconds_no_nan_no_deep_penetration():
@@ -507,14 +521,60 @@ def test_random_targets_two_seconds_no_nan_no_deep_penetration():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the issue's 2 mm bound under 100 Hz random targets is not met at the "
-                   "mandated 2 ms step (measured up to 4.5 mm; a 1 ms step gives 1.6-2.0 mm at 1.8x cost)")
+@pytest.mark.xfail(strict=True, reason="on the height field the issue's 2 mm bound under 100 Hz random targets is "
+                   "not met at the mandated 2 ms step (measured up to 5 mm); the box floor meets it")
 def test_random_targets_ten_seconds_within_two_mm():
-    """Robustness target of the foundation issue: 10 s of random targets at 100 Hz on every design, no NaN and
-    no foot deeper than 2 mm in the floor."""
+    """Robustness target of the foundation issue on the height field (the default floor): 10 s of random
+    targets at 100 Hz on every design, no NaN and no foot deeper than 2 mm in the floor."""
     depth, finite = _random_targets(1000, seed=1)
     assert finite
     assert np.all(depth <= 2e-3), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
+
+
+def test_planar_floor_random_targets_two_seconds_within_two_mm():
+    """Robustness on the box floor (SimConfig.planar): 2 s of random targets at 100 Hz on every design keep
+    every state finite and no foot deeper than 2 mm in the floor (speculative contacts catch the fast feet)."""
+    depth, finite = _random_targets(200, cfg=SimConfig.planar())
+    assert finite
+    assert np.all(depth <= 2e-3), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
+
+
+@pytest.mark.slow
+def test_planar_floor_random_targets_ten_seconds_within_two_mm():
+    """Robustness target of the foundation issue, on the box floor (SimConfig.planar): 10 s of random targets
+    at 100 Hz on every design, three seeds, no NaN and no foot deeper than 2 mm in the floor."""
+    for seed in (1, 2, 3):
+        depth, finite = _random_targets(1000, seed=seed, cfg=SimConfig.planar())
+        assert finite
+        assert np.all(depth <= 2e-3), (seed, dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2))))
+
+
+def test_box_floor_top_face_is_the_tilted_plane(client):
+    """Box floor geometry: a floor tilted by slope (dz/dx, dz/dy) = (0.08, -0.05) is hit by vertical rays at
+    floor_height (the plane z = 0.08 x - 0.05 y through the robot's origin) to 1e-6 m, with the unit normal
+    (-0.08, 0.05, 1) / |.|, and standing robots are placed on it with their lowest foot 2 mm above it."""
+    group = make_group(client, [0, 5], SimConfig.planar(), reset=False)
+    slope = np.array([[0.08, -0.05], [0.08, -0.05]])
+    group.set_terrain([0, 1], Terrain(np.full(2, 0.8), slope, np.zeros(2)), np.random.default_rng(0))
+    xy = group.origins[1, :2] + np.array([[0.3, 0.2], [-1.2, 0.7], [0.6, -0.4], [1.5, -1.5]])
+    hits = client.rayTestBatch([[x, y, 2.0] for x, y in xy], [[x, y, -2.0] for x, y in xy])
+    rel = xy - group.origins[1, :2]
+    np.testing.assert_allclose([h[3][2] for h in hits], 0.08 * rel[:, 0] - 0.05 * rel[:, 1], atol=1e-6)
+    np.testing.assert_allclose(group.floor_height(1, xy), 0.08 * rel[:, 0] - 0.05 * rel[:, 1], atol=1e-9)
+    np.testing.assert_allclose([h[4] for h in hits], np.tile([-0.08, 0.05, 1.0] / np.sqrt(1.0089), (4, 1)),
+                               atol=1e-6)
+    group.reset([0, 1])
+    client.performCollisionDetection()
+    feet = np.array([[client.getLinkState(group.bodies[1], int(j))[0] for j in FOOT]])[0]
+    gap = feet[:, 2] - group.designs[1].body.foot_radius_m - group.floor_height(1, feet[:, :2])
+    assert abs(gap.min() - 2e-3) < 2e-4
+
+
+def test_box_floor_refuses_roughness(client):
+    """Bad input: a box floor is planar, so asking it for roughness names the field and the floor to use."""
+    group = make_group(client, [0], SimConfig.planar(), reset=False)
+    with pytest.raises(ValueError, match=r"field 'roughness_m' must be 0 on box floors"):
+        group.set_terrain([0], Terrain(np.full(1, 0.8), np.zeros((1, 2)), np.full(1, 0.005)), np.random.default_rng(0))
 
 
 @pytest.mark.slow
