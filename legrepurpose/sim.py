@@ -1,8 +1,9 @@
 """PyBullet model of a batch of robots in one BulletClient: servos, springs, external wrench.
 
 Each `RobotGroup` owns several robots (each on its own floor patch, far
-apart: a height field, or a tilted box with `SimConfig.planar`) in a client it is given; an env spreads its robots over several
-groups (SIM_NOTES.md: 8 to 32 robots per client is fastest). One control
+apart: a height field, or a tilted box with `SimConfig.planar`) in a client
+it is given; an env spreads its robots over several groups (SIM_NOTES.md:
+8 to 32 robots per client is fastest). One control
 step is `SimConfig.substeps` separate `stepSimulation` calls of
 `physics_dt_s`; before each, servo and spring forces are computed in numpy
 over all robots and applied with TORQUE_CONTROL (the default motors are off),
