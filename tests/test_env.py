@@ -485,3 +485,19 @@ def test_an_open_loop_trot_walks_both_ways():
     vx = torch.stack([o["vx"].ravel() for o in run(env, td, trot_actions(300, direction))])[100:].mean(0).numpy()
     env.close()
     assert np.all(vx * direction > 0.1), dict(zip(np.repeat(designs, 2).tolist(), np.round(vx, 3)))
+
+
+def test_env_config_refuses_a_box_floor_with_rough_terrain():
+    """Bad input: box floors are planar, so an env config asking for them with roughness randomisation is
+    refused, naming both fields; without roughness it builds and steps on box floors."""
+    from legrepurpose.sim import SimConfig
+
+    with pytest.raises(ValueError, match=r"field 'randomization.max_roughness_m' = 0.01 must be 0 with field "
+                                         r"'sim.floor' = 'box'"):
+        EnvConfig(sim=SimConfig.planar())
+    cfg = EnvConfig(sim=SimConfig.planar(), randomization=dataclasses.replace(Randomization(), max_roughness_m=0.0))
+    env = make_env(4, seed=0, config=cfg)
+    td = env.rollout(5, break_when_any_done=False)
+    assert torch.isfinite(td["next", "reward"]).all()
+    assert all(g.cfg.floor == "box" for g in env.groups)
+    env.close()
