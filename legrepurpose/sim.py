@@ -298,11 +298,11 @@ class RobotGroup:
     def _box_pose(self, i: int) -> tuple[list[float], list[float]]:
         """(centre, orientation) of robot i's box floor: top face through its origin, normal to its tilt."""
         normal = self.terrain.normals()[i]
-        axis = np.cross([0.0, 0.0, 1.0], normal)
-        sin, cos = np.linalg.norm(axis), normal[2]
-        quat = [0.0, 0.0, 0.0, 1.0] if sin < 1e-12 else [*(axis / sin * np.sin(0.5 * np.arctan2(sin, cos))),
-                                                          np.cos(0.5 * np.arctan2(sin, cos))]
-        return list(self.origins[i] - BOX_FLOOR_HALF_THICKNESS_M * normal), [float(v) for v in quat]
+        axis = np.cross([0.0, 0.0, 1.0], normal)  # the rotation taking z onto the normal
+        sin = np.linalg.norm(axis)
+        quat = (0.0, 0.0, 0.0, 1.0) if sin < 1e-12 else pb.getQuaternionFromAxisAngle(
+            (axis / sin).tolist(), float(np.arctan2(sin, normal[2])))
+        return list(self.origins[i] - BOX_FLOOR_HALF_THICKNESS_M * normal), list(quat)
 
     def floor_height(self, i: int, xy_world: np.ndarray) -> np.ndarray:
         """Floor height (m) under world points [k, 2] of robot i's patch (bilinear in the height samples)."""
@@ -329,11 +329,10 @@ class RobotGroup:
             h = self.heights[i] = self._floor_heights(i, rng)
             if self.cfg.floor == "box":
                 self.c.resetBasePositionAndOrientation(self.floors[i], *self._box_pose(i))
-                self.c.changeDynamics(self.floors[i], -1, lateralFriction=float(terrain_rows.friction[k]))
-                continue
-            self._heightfield(h, replace=self.floor_shapes[i])
-            self.c.resetBasePositionAndOrientation(self.floors[i], self._floor_position(i, h), [0, 0, 0, 1])
-            self._align_floor(i)
+            else:
+                self._heightfield(h, replace=self.floor_shapes[i])
+                self.c.resetBasePositionAndOrientation(self.floors[i], self._floor_position(i, h), [0, 0, 0, 1])
+                self._align_floor(i)
             self.c.changeDynamics(self.floors[i], -1, lateralFriction=float(terrain_rows.friction[k]))
 
     def _align_floor(self, i: int) -> None:

@@ -16,6 +16,7 @@ from torchrl.envs.utils import check_env_specs
 from legrepurpose import observation, task
 from legrepurpose.design import DESIGNS
 from legrepurpose.env import EnvConfig, make_env
+from legrepurpose.sim import SimConfig
 from legrepurpose.task import Randomization
 
 QUIET = EnvConfig(randomization=Randomization.none())
@@ -490,8 +491,6 @@ def test_an_open_loop_trot_walks_both_ways():
 def test_env_config_refuses_a_box_floor_with_rough_terrain():
     """Bad input: box floors are planar, so an env config asking for them with roughness randomisation is
     refused, naming both fields; without roughness it builds and steps on box floors."""
-    from legrepurpose.sim import SimConfig
-
     with pytest.raises(ValueError, match=r"field 'randomization.max_roughness_m' = 0.01 must be 0 with field "
                                          r"'sim.floor' = 'box'"):
         EnvConfig(sim=SimConfig.planar())
