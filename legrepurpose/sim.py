@@ -305,17 +305,22 @@ class RobotGroup:
         return list(self.origins[i] - BOX_FLOOR_HALF_THICKNESS_M * normal), list(quat)
 
     def floor_height(self, i: int, xy_world: np.ndarray) -> np.ndarray:
-        """Floor height (m) under world points [k, 2] of robot i's patch (bilinear in the height samples)."""
+        """Floor height (m) under world points [k, 2] of robot i's patch, exactly as Bullet triangulates it.
+
+        Each cell of the height samples is split along its (x+1, y)-(x, y+1)
+        diagonal, which is how btHeightfieldTerrainShape cuts it (checked with
+        rays to 1e-8 m); a box floor is its plane, which this also gives.
+        """
         rows, cell = self._floor_rows, self.cfg.floor_cell_m
         uv = (np.asarray(xy_world, float) - self.origins[i, :2]) / cell + (rows - 1) / 2
         uv = np.clip(uv, 0, rows - 1.001)
         j0 = np.floor(uv).astype(int)
         t = uv - j0
         h = self.heights[i]
-        # Height samples are indexed [row = y, column = x].
+        # Height samples are indexed [row = y, column = x]; corners a (x, y), b (x+1, y), c (x, y+1), d (x+1, y+1).
         r, c, u, v = j0[:, 1], j0[:, 0], t[:, 0], t[:, 1]
-        return (h[r, c] * (1 - u) * (1 - v) + h[r, c + 1] * u * (1 - v)
-                + h[r + 1, c] * (1 - u) * v + h[r + 1, c + 1] * u * v)
+        a, b, cc, d = h[r, c], h[r, c + 1], h[r + 1, c], h[r + 1, c + 1]
+        return np.where(u + v <= 1, a + u * (b - a) + v * (cc - a), d + (1 - u) * (cc - d) + (1 - v) * (b - d))
 
     def set_terrain(self, ids, terrain_rows: Terrain, rng: np.random.Generator) -> None:
         """Give robots `ids` new floors (friction, tilt, roughness), updating their height fields in place."""

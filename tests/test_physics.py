@@ -570,6 +570,25 @@ def test_box_floor_top_face_is_the_tilted_plane(client):
     assert abs(gap.min() - 2e-3) < 2e-4
 
 
+def test_rough_height_field_floor_height_is_bullets_surface(client):
+    """Floor geometry on the height field: on a tilted floor with 1 cm roughness, floor_height equals where
+    vertical rays hit Bullet's triangles to 1e-6 m at 500 random points (bilinear interpolation is up to 3 mm
+    off there), and robots are placed with their lowest foot 2 mm above that surface."""
+    group = make_group(client, [0, 5], reset=False)
+    group.set_terrain([0, 1], Terrain(np.full(2, 0.8), np.array([[0.05, -0.03], [0.0, 0.0]]), np.full(2, 0.01)),
+                      np.random.default_rng(0))
+    for i in range(2):
+        xy = group.origins[i, :2] + np.random.default_rng(i).uniform(-1.9, 1.9, (500, 2))
+        hits = client.rayTestBatch([[x, y, 2.0] for x, y in xy], [[x, y, -2.0] for x, y in xy])
+        assert all(h[0] == group.floors[i] for h in hits)
+        np.testing.assert_allclose(group.floor_height(i, xy), [h[3][2] for h in hits], rtol=0, atol=1e-6)
+    group.reset([0, 1])
+    for i in range(2):
+        feet = np.array([client.getLinkState(group.bodies[i], int(j))[0] for j in FOOT])
+        gap = feet[:, 2] - group.designs[i].body.foot_radius_m - group.floor_height(i, feet[:, :2])
+        assert abs(gap.min() - 2e-3) < 2e-4
+
+
 def test_box_floor_refuses_roughness(client):
     """Bad input: a box floor is planar, so asking it for roughness names the field and the floor to use."""
     group = make_group(client, [0], SimConfig.planar(), reset=False)
