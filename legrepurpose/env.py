@@ -54,13 +54,6 @@ class EnvConfig:
     gait_clock_hz: float = 0.0
     """Frequency of the gait clock appended to the observation (observation module); 0 = none, the study's."""
 
-    def __post_init__(self):
-        """Refuse a planar (box) floor with rough terrain randomisation, naming both fields."""
-        r = self.randomization
-        if self.sim.floor == "box" and r.terrain and r.max_roughness_m > 0:
-            raise ValueError(f"env config: field 'randomization.max_roughness_m' = {r.max_roughness_m} must be 0 "
-                             "with field 'sim.floor' = 'box' (box floors are planar); use floor 'height_field'")
-
 
 class LegEnv(EnvBase):
     """Batched force-based locomotion env over PyBullet robot groups (see module docstring)."""

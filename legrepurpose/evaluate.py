@@ -228,6 +228,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     from .env import EnvConfig, make_env
     from .policy import gait_clock_hz
     from .runinfo import package_versions
+    from .sim import SimConfig
 
     cfg = cfg.validate()
     torch.set_num_threads(1)
@@ -242,19 +243,22 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     if cfg.cells == "unlocked" and policy == "zero":
         raise ValueError("evaluate: --cells unlocked needs a checkpoint's curriculum; use --cells start|all")
     cells = checkpoint_cells(state, cfg.cells, len(DESIGNS))
+    env_config = env_config or EnvConfig()
     meta = {"policy": str(policy), "policy_sha256": None if policy == "zero" else file_sha256(policy),
-            "config": asdict(cfg), "designs": designs, "versions": package_versions(),
+            "config": asdict(cfg), "designs": designs, "sim": asdict(env_config.sim), "versions": package_versions(),
             "trained_updates": state.get("update"), "trained_frames": state.get("frames")}
     meta_path = out / "meta.json"
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
-        if (old.get("config"), old.get("policy_sha256"), old.get("designs")) != (
-                meta["config"], meta["policy_sha256"], meta["designs"]):
+        # Sweeps written before the floor was recorded ran on the height field, the only floor then.
+        old_sim = old.get("sim") or asdict(SimConfig.for_floor("height_field"))
+        if (old.get("config"), old.get("policy_sha256"), old.get("designs"), old_sim) != (
+                meta["config"], meta["policy_sha256"], meta["designs"], meta["sim"]):
             raise ValueError(f"evaluate: {out} holds a sweep with other arguments; use another --out")
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     policy_fn = load_policy_fn(policy)
     # The policy's own observation contract (gait clock or not) decides the env's observation.
-    env_config = replace(env_config or EnvConfig(), gait_clock_hz=gait_clock_hz(policy_fn))
+    env_config = replace(env_config, gait_clock_hz=gait_clock_hz(policy_fn))
     env = make_env(cfg.batch_robots, seed=cfg.seed, config=env_config)
     total = sum(len(cells[d]) for d in designs)
     bar = tqdm(total=total, unit="cell", disable=not progress, dynamic_ncols=True)

@@ -4,16 +4,22 @@ from __future__ import annotations
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluate import EvalConfig, evaluate
+    from dataclasses import replace
 
+    from .env import EnvConfig
+    from .evaluate import EvalConfig, evaluate
+    from .sim import SimConfig
+
+    env_config = None if args.floor is None else replace(EnvConfig(), sim=SimConfig.for_floor(args.floor))
     cfg = EvalConfig(trials=args.trials, cells=args.cells, cot_gate=args.cot_gate, batch_robots=args.batch_robots,
                      seed=args.seed, seconds=args.seconds, settle_seconds=min(1.0, args.seconds / 2))
     if args.backend == "ray":
         from .evaluate_ray import evaluate_ray
 
-        path = evaluate_ray(args.policy, args.out, cfg, designs=args.designs)
+        path = evaluate_ray(args.policy, args.out, cfg, designs=args.designs, env_config=env_config)
     else:
-        path = evaluate(args.policy, args.out, cfg, designs=args.designs, progress=not args.quiet)
+        path = evaluate(args.policy, args.out, cfg, designs=args.designs, progress=not args.quiet,
+                        env_config=env_config)
     print(f"wrote {path} and {path.parent / 'maps.csv'}")
     return 0
 
@@ -32,4 +38,6 @@ def register(sub, add) -> None:
     p.add_argument("--batch-robots", type=int, default=64)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", choices=["local", "ray"], default="local")
+    p.add_argument("--floor", choices=["box", "height_field"],
+                   help="floor model (SimConfig.floor; default: SimConfig's), e.g. the one a policy trained on")
     p.add_argument("--quiet", action="store_true")

@@ -11,17 +11,18 @@ from pathlib import Path
 from .evaluate import EvalConfig, evaluate
 
 
-def _design_part(policy: str, out_dir: str, cfg: EvalConfig, design: int) -> str:
+def _design_part(policy: str, out_dir: str, cfg: EvalConfig, design: int, env_config=None) -> str:
     """Evaluate one design into out_dir/parts (a Ray task body)."""
     import torch
 
     torch.set_num_threads(1)
-    evaluate(policy, Path(out_dir) / f"ray_design_{design:02d}", cfg, designs=[design], progress=False)
+    evaluate(policy, Path(out_dir) / f"ray_design_{design:02d}", cfg, designs=[design], progress=False,
+             env_config=env_config)
     return str(Path(out_dir) / f"ray_design_{design:02d}" / "parts" / f"design_{design:02d}.csv")
 
 
 def evaluate_ray(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list[int] | None = None,
-                 address: str | None = None) -> Path:
+                 address: str | None = None, env_config=None) -> Path:
     """Run each design as a Ray task, gather the parts, then assemble the table with `evaluate`."""
     import shutil
 
@@ -36,7 +37,7 @@ def evaluate_ray(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: 
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     task = ray.remote(num_cpus=1)(_design_part)
     todo = [d for d in designs if not (out / "parts" / f"design_{d:02d}.csv").exists()]
-    for d, part in zip(todo, ray.get([task.remote(policy, str(out), cfg, d) for d in todo])):
+    for d, part in zip(todo, ray.get([task.remote(policy, str(out), cfg, d, env_config) for d in todo])):
         shutil.copy(part, out / "parts" / f"design_{d:02d}.csv")
         shutil.rmtree(Path(part).parents[1])
-    return evaluate(policy, out, cfg, designs=designs, progress=False)
+    return evaluate(policy, out, cfg, designs=designs, progress=False, env_config=env_config)

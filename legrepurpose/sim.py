@@ -1,9 +1,10 @@
 """PyBullet model of a batch of robots in one BulletClient: servos, springs, external wrench.
 
 Each `RobotGroup` owns several robots (each on its own floor patch, far
-apart: a height field, or a tilted box with `SimConfig.planar`) in a client
-it is given; an env spreads its robots over several groups (SIM_NOTES.md:
-8 to 32 robots per client is fastest). One control
+apart: a height field, or a tilted box and, for each foot, a plate tangent
+to the rough floor under it; `SimConfig.floor`) in a client it is given; an
+env spreads its robots over several groups (SIM_NOTES.md: 8 to 32 robots per
+client is fastest). One control
 step is `SimConfig.substeps` separate `stepSimulation` calls of
 `physics_dt_s`; before each, servo and spring forces are computed in numpy
 over all robots and applied with TORQUE_CONTROL (the default motors are off),
@@ -40,6 +41,8 @@ HIP_COLS, FOOT_COLS = slice(0, None, 2), slice(1, None, 2)
 """The HIP and FOOT columns of an [n, 8] array as slices: a view, not a fancy-index copy (for the hot loop)."""
 _FIRST, _SECOND = itemgetter(0), itemgetter(1)
 BOX_FLOOR_HALF_THICKNESS_M = 0.05
+PLATE_HALF_EXTENTS_M = (0.015, 0.015, 0.005)
+"""A foot plate (box floors): 3 cm square, so that its foot, re-centred every `plate_recentre_m`, nears no edge."""
 
 
 @dataclass(frozen=True)
@@ -67,19 +70,31 @@ class SimConfig:
     stop_snap_m: float = 5e-5
     """A foot slider this close inside one of its stops is put on it (see `RobotGroup._hold_foot_stops`)."""
     floor: str = "height_field"
-    """Floor shape: "height_field" (tilt and roughness) or "box" (a tilted box: planar floors only; see `planar`)."""
+    """Floor shape: "height_field" (tilt and roughness in Bullet's triangles) or "box" (a tilted box for the
+    body and legs, and one plate per foot tangent to the rough floor under it; see `for_floor`)."""
     contact_breaking_threshold: float = 0.02
     """Bullet's `contactBreakingThreshold` factor (x a shape's size: about 0.2 mm for the 6 mm foot at 0.02).
     It is one global of the Bullet library, shared by every client in the process, read when a contact pair
     first meets: keep one floor kind per process."""
     contact_erp: float = 0.08
     """Fraction of a contact's penetration the solver removes per step (`contactERP`; PyBullet's default 0.08)."""
+    plate_recentre_m: float = 0.002
+    """Box floors: a foot plate is moved under its foot once the foot is this far (sideways) from where the
+    plate was put; the plate is the plane of the floor's triangle there, so this bounds the error at creases."""
+    plate_reach_m: float = 0.02
+    """Box floors: plates follow only feet whose centre is within this (plus the foot radius) of the floor."""
 
-    FLOORS = ("height_field", "box")
+    FLOOR_CONTACTS = {"box": {"contact_breaking_threshold": 0.6, "contact_erp": 0.8},
+                      "height_field": {"contact_breaking_threshold": 0.02, "contact_erp": 0.08}}
+    """The contact settings each floor model is built and tested with (`for_floor`)."""
 
     @classmethod
-    def planar(cls, **overrides) -> SimConfig:
-        """Planar box floors with speculative contacts: no foot sinks 2 mm under 100 Hz random targets.
+    def for_floor(cls, floor: str, **overrides) -> SimConfig:
+        """The config of a floor model with its contact settings (`FLOOR_CONTACTS`), plus `overrides`.
+
+        "box": convex floors with speculative contacts, where no foot sinks 2 mm
+        under 100 Hz random targets, rough or not. "height_field": Bullet's
+        triangles with PyBullet's contact defaults, where feet sink up to 5 mm.
 
         On a height field a foot more than about 0.2 mm above the floor has no
         contact, so a foot arriving at 1-3 m/s sinks up to speed x dt (4.5 mm)
@@ -88,13 +103,22 @@ class SimConfig:
         tilted normal), and the contact cache merges points that lie within the
         threshold of each other, so from about 0.5 on the real contact is replaced
         and feet sink or fall through (a triangle mesh with internal-edge info
-        does the same). A sphere on a box gives one exact point: with the
+        does the same). A compound of convex cells does not help either: Bullet
+        tests a compound's child only once the foot's bounding box touches the
+        child's, so there is no contact ahead of the foot (measured: 1.3-3.8 mm).
+        A sphere on a box gives one exact point, found up to the breaking
+        threshold ahead of the foot. So each robot gets a tilted box (what the
+        body and legs meet; at the rough floor's mean height) and each foot a
+        plate, a small box whose top is the plane of the floor's triangle under
+        the foot, moved with the foot (`RobotGroup._place_plates`). With the
         threshold at 0.6 (6 mm ahead of the foot) and a contact ERP of 0.8 (at
-        PyBullet's 0.08 a loaded foot keeps sinking for several steps) the deepest foot is
-        0.3-1.2 mm over 10 s. Roughness needs the height field, so this is not
-        the training default (`tests/test_physics.py`, `PENETRATION_AT_2MS_M`).
+        PyBullet's 0.08 a loaded foot keeps sinking for several steps) the deepest
+        foot is under 1.2 mm over 10 s, on 1 cm roughness too
+        (`tests/test_physics.py`, `PENETRATION_AT_2MS_M`).
         """
-        return cls(**{"floor": "box", "contact_breaking_threshold": 0.6, "contact_erp": 0.8, **overrides})
+        if floor not in cls.FLOOR_CONTACTS:
+            raise ValueError(f"sim config: field 'floor' is {floor!r}; allowed: {', '.join(cls.FLOOR_CONTACTS)}")
+        return cls(**{"floor": floor, **cls.FLOOR_CONTACTS[floor], **overrides})
 
     def __post_init__(self):
         """Refuse values outside what the model is built and tested for, naming the field and the range."""
@@ -104,11 +128,12 @@ class SimConfig:
             "floor_cell_m": (0.005, self.floor_size_m / 2), "resolved_omega_dt": (0.0, 2.0),
             "unresolved_damping_ratio": (0.0, 2.0), "friction_speed_rad_per_s": (1e-3, 100.0),
             "stop_snap_m": (0.0, 1e-3), "contact_breaking_threshold": (1e-3, 0.6), "contact_erp": (0.0, 1.0),
+            "plate_recentre_m": (1e-4, 0.01), "plate_reach_m": (0.0, 0.1),
         }
         for name, (low, high) in ranges.items():
             check_range("sim config", name, getattr(self, name), low, high, error=ValueError)
-        if self.floor not in self.FLOORS:
-            raise ValueError(f"sim config: field 'floor' is {self.floor!r}; allowed: {', '.join(self.FLOORS)}")
+        if self.floor not in self.FLOOR_CONTACTS:
+            raise ValueError(f"sim config: field 'floor' is {self.floor!r}; allowed: {', '.join(self.FLOOR_CONTACTS)}")
         if int(self.substeps) != self.substeps or int(self.solver_iterations) != self.solver_iterations:
             raise ValueError("sim config: fields 'substeps' and 'solver_iterations' must be whole numbers")
 
@@ -197,7 +222,14 @@ class RobotGroup:
         self.servo = ServoParams(n, self.designs[0].body.servo)
         self.terrain = Terrain.flat(n)
         self._floor_rows = int(round(cfg.floor_size_m / cfg.floor_cell_m)) + 1
-        self.floors, self.floor_shapes, self.heights = map(list, zip(*[self._make_floor(i) for i in range(n)]))
+        self.heights = np.stack([self._floor_heights(i, None) for i in range(n)])
+        """[n, rows, rows] floor height samples (row = y, column = x), tilt and roughness: what `floor_height` reads."""
+        self._triangle_planes = np.empty((n, self._floor_rows - 1, self._floor_rows - 1, 2, 3))
+        for i in range(n):
+            self._update_triangle_planes(i)
+        self.floors, self.floor_shapes = map(list, zip(*[self._make_floor(i) for i in range(n)]))
+        self.plates = self._make_plates() if cfg.floor == "box" else None
+        """[n, 4] foot plate bodies (box floors), or None."""
         self.q_des = np.zeros((n, N_JOINTS))
         self.wrench_force = np.zeros((n, 3))
         self.wrench_moment = np.zeros((n, 3))
@@ -240,6 +272,12 @@ class RobotGroup:
         self.c_series = np.array([[series_damping_ns_per_m(lg.series_stiffness_n_per_m, lg.foot_mass_kg, self.cfg)
                                    for lg in ls] for ls in legs])
         self.mass = np.array([d.total_mass_kg for d in self.designs])
+        # Foot kinematics (`feet_world`): hip joint origins in the body frame (the body's COM is its origin) and the
+        # slider's zero, the full leg length below the hip.
+        self._hip_origin = np.array([[[sx * d.body.hip_x_m, sy * d.body.hip_y_m, d.body.hip_z_m]
+                                      for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1))] for d in self.designs])
+        self._leg_length = np.array([[lg.total_length_m for lg in ls] for ls in legs])
+        self._foot_radius = np.array([d.body.foot_radius_m for d in self.designs])
         self.lower = np.array([[lim[0] for lim in d.joint_limits_rad()] for d in self.designs])
         self.upper = np.array([[lim[1] for lim in d.joint_limits_rad()] for d in self.designs])
         self.nominal = np.array([d.nominal_joint_angles_rad() for d in self.designs])
@@ -282,58 +320,104 @@ class RobotGroup:
         return list(self.origins[i] + [0.0, 0.0, 0.5 * (h.max() + h.min())])
 
     def _make_floor(self, i: int):
-        """Create robot i's floor body (its own height-field or box shape); returns (body id, shape id, heights)."""
-        h = self._floor_heights(i, None)
+        """Create robot i's floor body (its own height-field or box shape); returns (body id, shape id)."""
         if self.cfg.floor == "box":
             half = 0.5 * self.cfg.floor_size_m
             shape = self.c.createCollisionShape(pb.GEOM_BOX, halfExtents=[half, half, BOX_FLOOR_HALF_THICKNESS_M])
             centre, quat = self._box_pose(i)
             floor = self.c.createMultiBody(0, shape, basePosition=centre, baseOrientation=quat)
         else:
-            shape = self._heightfield(h)
-            floor = self.c.createMultiBody(0, shape, basePosition=self._floor_position(i, h))
+            shape = self._heightfield(self.heights[i])
+            floor = self.c.createMultiBody(0, shape, basePosition=self._floor_position(i, self.heights[i]))
         self.c.changeDynamics(floor, -1, lateralFriction=float(self.terrain.friction[i]))
-        return floor, shape, h
+        return floor, shape
 
     def _box_pose(self, i: int) -> tuple[list[float], list[float]]:
-        """(centre, orientation) of robot i's box floor: top face through its origin, normal to its tilt."""
+        """(centre, orientation) of robot i's box floor: normal to its tilt, top face through its origin raised by
+        half the roughness (the mean height of the bumps, which the feet meet on their plates)."""
         normal = self.terrain.normals()[i]
         axis = np.cross([0.0, 0.0, 1.0], normal)  # the rotation taking z onto the normal
         sin = np.linalg.norm(axis)
         quat = (0.0, 0.0, 0.0, 1.0) if sin < 1e-12 else pb.getQuaternionFromAxisAngle(
             (axis / sin).tolist(), float(np.arctan2(sin, normal[2])))
-        return list(self.origins[i] - BOX_FLOOR_HALF_THICKNESS_M * normal), list(quat)
+        top = self.origins[i] + [0.0, 0.0, 0.5 * self.terrain.roughness_m[i]]
+        return list(top - BOX_FLOOR_HALF_THICKNESS_M * normal), list(quat)
 
-    def floor_height(self, i: int, xy_world: np.ndarray) -> np.ndarray:
-        """Floor height (m) under world points [k, 2] of robot i's patch, exactly as Bullet triangulates it.
+    def _make_plates(self) -> np.ndarray:
+        """One plate body per foot (box floors), parked under the floor until `_place_plates` moves it."""
+        shape = self.c.createCollisionShape(pb.GEOM_BOX, halfExtents=list(PLATE_HALF_EXTENTS_M))
+        # Rigid bodies, not multibodies: static ones then cost Bullet's dynamics pipeline nothing (15 % faster).
+        park = [(o + [0.0, 0.0, -1.0]).tolist() for o in self.origins]
+        plates = np.array([[self.c.createMultiBody(0, shape, basePosition=p, useMaximalCoordinates=True)
+                            for _ in range(4)] for p in park])
+        self._plate_anchor = np.full((self.n, 4, 2), np.inf)
+        self.plates = plates
+        for i in range(self.n):
+            self._filter_plates(i)
+        return plates
+
+    def _filter_plates(self, i: int) -> None:
+        """Robot i's feet meet only their own plates, and its other links only the box floor.
+
+        Collision filter groups and masks, a bit test in Bullet's broadphase (pair
+        filters, a hash lookup for every overlap, made stepSimulation 25 % slower):
+        body and legs are group 1, the floor group 2; foot k is group 4 << k and
+        its plate 64 << k, each the other's mask.
+        """
+        b, c = self.bodies[i], self.c
+        c.setCollisionFilterGroupMask(self.floors[i], -1, 2, 1)
+        for link in range(-1, N_JOINTS):
+            c.setCollisionFilterGroupMask(b, link, 1, 2)
+        for k, foot in enumerate(FOOT.tolist()):
+            c.setCollisionFilterGroupMask(b, foot, 4 << k, 64 << k)
+            c.setCollisionFilterGroupMask(int(self.plates[i, k]), -1, 64 << k, 4 << k)
+            c.changeDynamics(int(self.plates[i, k]), -1, lateralFriction=float(self.terrain.friction[i]))
+
+    def floor_planes(self, ids, xy_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Height (m) [k] and gradient dz/dx, dz/dy [k, 2] of the floor under world points [k, 2] of robots ids [k].
 
         Each cell of the height samples is split along its (x+1, y)-(x, y+1)
         diagonal, which is how btHeightfieldTerrainShape cuts it (checked with
-        rays to 1e-8 m); a box floor is its plane, which this also gives.
+        rays to 1e-8 m); box floors' feet meet the same triangles on their plates.
         """
+        ids = np.asarray(ids)
         rows, cell = self._floor_rows, self.cfg.floor_cell_m
-        uv = (np.asarray(xy_world, float) - self.origins[i, :2]) / cell + (rows - 1) / 2
+        uv = (np.asarray(xy_world, float) - self.origins[ids, :2]) / cell + (rows - 1) / 2
         uv = np.clip(uv, 0, rows - 1.001)
-        j0 = np.floor(uv).astype(int)
+        j0 = uv.astype(int)  # uv >= 0: truncation is the floor
         t = uv - j0
+        # Row = y, column = x; triangle 1 is the upper one (u + v > 1).
+        coef = self._triangle_planes[ids, j0[:, 1], j0[:, 0], (t[:, 0] + t[:, 1] > 1).astype(int)]
+        z = coef[:, 0] + coef[:, 1] * t[:, 0] + coef[:, 2] * t[:, 1]
+        return z, coef[:, 1:] / cell
+
+    def _update_triangle_planes(self, i: int) -> None:
+        """Robot i's plane of each floor triangle, z = c0 + cu u + cv v in cell units (u, v in [0, 1] from the
+        cell's (x, y) corner), as [rows - 1, rows - 1, 2 (lower, upper), 3 (c0, cu, cv)]."""
         h = self.heights[i]
-        # Height samples are indexed [row = y, column = x]; corners a (x, y), b (x+1, y), c (x, y+1), d (x+1, y+1).
-        r, c, u, v = j0[:, 1], j0[:, 0], t[:, 0], t[:, 1]
-        a, b, cc, d = h[r, c], h[r, c + 1], h[r + 1, c], h[r + 1, c + 1]
-        return np.where(u + v <= 1, a + u * (b - a) + v * (cc - a), d + (1 - u) * (cc - d) + (1 - v) * (b - d))
+        a, b, c, d = h[:-1, :-1], h[:-1, 1:], h[1:, :-1], h[1:, 1:]  # corners (x, y), (x+1, y), (x, y+1), (x+1, y+1)
+        lower = np.stack([a, b - a, c - a], -1)  # u + v <= 1: a + u (b - a) + v (c - a)
+        upper = np.stack([b + c - d, d - c, d - b], -1)  # d + (1 - u)(c - d) + (1 - v)(b - d)
+        self._triangle_planes[i] = np.stack([lower, upper], -2)
+
+    def floor_height(self, i: int, xy_world: np.ndarray) -> np.ndarray:
+        """Floor height (m) under world points [k, 2] of robot i's patch (see `floor_planes`)."""
+        xy = np.asarray(xy_world, float)
+        return self.floor_planes(np.full(len(xy), i), xy)[0]
 
     def set_terrain(self, ids, terrain_rows: Terrain, rng: np.random.Generator) -> None:
-        """Give robots `ids` new floors (friction, tilt, roughness), updating their height fields in place."""
-        if self.cfg.floor == "box" and np.any(np.asarray(terrain_rows.roughness_m) != 0):
-            raise ValueError("terrain: field 'roughness_m' must be 0 on box floors (SimConfig.floor 'box' is planar); "
-                             "use floor 'height_field' for rough floors")
+        """Give robots `ids` new floors (friction, tilt, roughness): height fields replaced in place, or boxes moved."""
         for k, i in enumerate(ids):
             self.terrain.friction[i] = terrain_rows.friction[k]
             self.terrain.slope[i] = terrain_rows.slope[k]
             self.terrain.roughness_m[i] = terrain_rows.roughness_m[k]
             h = self.heights[i] = self._floor_heights(i, rng)
+            self._update_triangle_planes(i)
             if self.cfg.floor == "box":
                 self.c.resetBasePositionAndOrientation(self.floors[i], *self._box_pose(i))
+                self._plate_anchor[i] = np.inf
+                for plate in self.plates[i].tolist():
+                    self.c.changeDynamics(plate, -1, lateralFriction=float(terrain_rows.friction[k]))
             else:
                 self._heightfield(h, replace=self.floor_shapes[i])
                 self.c.resetBasePositionAndOrientation(self.floors[i], self._floor_position(i, h), [0, 0, 0, 1])
@@ -363,6 +447,9 @@ class RobotGroup:
         self.designs[i] = design
         self.bodies[i] = self._load(design, self.origins[i])
         self._init_leg_arrays()
+        if self.plates is not None:
+            self._filter_plates(i)
+            self._plate_anchor[i] = np.inf
 
     # ----- state --------------------------------------------------------------------------------
     def _read_state(self) -> None:
@@ -435,6 +522,26 @@ class RobotGroup:
             "gravity": -rot[:, 2, :],
         }
 
+    def feet_world(self) -> np.ndarray:
+        """[n, 4, 3] foot centres (world) from the state last read (after each substep): forward kinematics in
+        numpy, at a fraction of `getLinkStates`' cost; equal to PyBullet's link frames (which it hands over as
+        float32) to their precision (test)."""
+        pose = np.array([(*p, *q) for p, q in self._poses])
+        hip, slide = self.joint_pos[:, HIP_COLS], self.joint_pos[:, FOOT_COLS]
+        # The hip turns about -y; the slider runs along the thigh's z from the full leg length below the hip.
+        z = slide - self._leg_length
+        vx = self._hip_origin[..., 0] - np.sin(hip) * z
+        vy = self._hip_origin[..., 1]
+        vz = self._hip_origin[..., 2] + np.cos(hip) * z
+        # Rotate by the base quaternion (x, y, z, w): v + w t + q x t with t = 2 q x v (few numpy calls: every substep).
+        qx, qy, qz, qw = (pose[:, j:j + 1] for j in range(3, 7))
+        tx, ty, tz = 2 * (qy * vz - qz * vy), 2 * (qz * vx - qx * vz), 2 * (qx * vy - qy * vx)
+        out = np.empty((self.n, 4, 3))
+        out[..., 0] = pose[:, 0:1] + vx + qw * tx + qy * tz - qz * ty
+        out[..., 1] = pose[:, 1:2] + vy + qw * ty + qz * tx - qx * tz
+        out[..., 2] = pose[:, 2:3] + vz + qw * tz + qx * ty - qy * tx
+        return out
+
     # ----- commands -----------------------------------------------------------------------------
     def set_targets(self, q_des: np.ndarray) -> None:
         """Desired servo angles [n, 8] (rad, protocol order); clipped to the joint limits like the firmware."""
@@ -481,6 +588,8 @@ class RobotGroup:
                 set_efforts(b, joints, torque_mode, forces=e, physicsClientId=cid)
                 push(b, -1, f, pos, world, physicsClientId=cid)
                 twist(b, -1, m, world, physicsClientId=cid)
+            if self.plates is not None:
+                self._place_plates()
             t0 = clock()
             step(physicsClientId=cid)
             self.physics_time_s += clock() - t0
@@ -515,6 +624,41 @@ class RobotGroup:
             target = float(high if high - jp[i, j] < 2 * half else self._stop_low[i, j])
             pb.resetJointState(self.bodies[i], int(j), target, float(self.joint_vel[i, j]), physicsClientId=self.cid)
             jp[i, j] = target
+
+    def _place_plates(self) -> None:
+        """Move each foot's plate under it: its top the plane of the floor's triangle below the foot's centre.
+
+        Only feet within `plate_reach_m` of the floor and more than
+        `plate_recentre_m` (sideways) from where their plate was put are moved, so
+        a standing foot keeps its plate and the plate never nears its edges. The
+        plate is static (zero velocity), so friction acts as on a fixed floor; at
+        a crease the plane continues the triangle under the foot, which is
+        within recentre x the change of slope of the surface (0.6 mm on 1 cm
+        roughness at the worst).
+        """
+        feet = self.feet_world()
+        xy = feet[..., :2]
+        moved = np.abs(xy - self._plate_anchor).max(-1) > self.cfg.plate_recentre_m
+        if not np.count_nonzero(moved):
+            return
+        i, k = np.nonzero(moved)
+        foot = feet[i, k]
+        z, grad = self.floor_planes(i, foot[:, :2])
+        near = foot[:, 2] - z < self.cfg.plate_reach_m + self._foot_radius[i]
+        if not np.count_nonzero(near):
+            return
+        i, k, foot, z, (gx, gy) = i[near], k[near], foot[near], z[near], grad[near].T
+        # Unit normal (-gx, -gy, 1) / s; the rotation taking z onto it, (z x n, 1 + z . n) normalised, is
+        # proportional to (gy, -gx, 0, 1 + s).
+        s = np.sqrt(1.0 + gx * gx + gy * gy)
+        quat = np.stack([gy, -gx, np.zeros_like(s), 1.0 + s], 1)
+        quat /= np.sqrt(gx * gx + gy * gy + (1.0 + s) ** 2)[:, None]
+        half = PLATE_HALF_EXTENTS_M[2] / s
+        centre = np.stack([foot[:, 0] + half * gx, foot[:, 1] + half * gy, z - half], 1)
+        self._plate_anchor[i, k] = foot[:, :2]
+        reset, cid, plates = pb.resetBasePositionAndOrientation, self.cid, self.plates[i, k].tolist()
+        for plate, c, q in zip(plates, centre.tolist(), quat.tolist()):
+            reset(plate, c, q, physicsClientId=cid)
 
     @property
     def mean_positive_power(self) -> np.ndarray:
@@ -564,16 +708,27 @@ class RobotGroup:
         self.q_des[ids] = self.nominal[ids]
         self._read_state()
         self._read_velocities()
+        if self.plates is not None:
+            self._plate_anchor[ids] = np.inf
+            self._place_plates()
 
     def body_contacts(self) -> np.ndarray:
         """[n] number of contact points that are not foot-floor (the body touching anything)."""
         return np.array([len(self.c.getContactPoints(bodyA=b, linkIndexA=-1)) for b in self.bodies], float)
 
     def foot_penetration_m(self) -> np.ndarray:
-        """[n] deepest foot-floor penetration (m, >= 0)."""
+        """[n] deepest foot-floor penetration (m, >= 0), from Bullet's contacts (plates included on box floors)."""
         out = np.zeros(self.n)
-        for i, b in enumerate(self.bodies):
-            depths = [-p[8] for p in self.c.getContactPoints(bodyA=b, bodyB=self.floors[i]) if p[3] in _FOOT_SET]
+        for i in range(self.n):
+            depths = [-p[8] for p in self.foot_contacts(i)]
             if depths:
                 out[i] = max(0.0, max(depths))
         return out
+
+    def foot_contacts(self, i: int) -> list[tuple]:
+        """Bullet's contact points between robot i's feet and its floor (its foot plates on box floors)."""
+        b, get = self.bodies[i], self.c.getContactPoints
+        if self.plates is None:
+            return [p for p in get(bodyA=b, bodyB=self.floors[i]) if p[3] in _FOOT_SET]
+        return [p for k, plate in enumerate(self.plates[i].tolist())
+                for p in get(bodyA=b, bodyB=plate, linkIndexA=int(FOOT[k]))]

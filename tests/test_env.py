@@ -488,15 +488,19 @@ def test_an_open_loop_trot_walks_both_ways():
     assert np.all(vx * direction > 0.1), dict(zip(np.repeat(designs, 2).tolist(), np.round(vx, 3)))
 
 
-def test_env_config_refuses_a_box_floor_with_rough_terrain():
-    """Bad input: box floors are planar, so an env config asking for them with roughness randomisation is
-    refused, naming both fields; without roughness it builds and steps on box floors."""
-    with pytest.raises(ValueError, match=r"field 'randomization.max_roughness_m' = 0.01 must be 0 with field "
-                                         r"'sim.floor' = 'box'"):
-        EnvConfig(sim=SimConfig.planar())
-    cfg = EnvConfig(sim=SimConfig.planar(), randomization=dataclasses.replace(Randomization(), max_roughness_m=0.0))
-    env = make_env(4, seed=0, config=cfg)
-    td = env.rollout(5, break_when_any_done=False)
+def test_env_on_box_floors_draws_rough_floors_under_the_feet():
+    """Box floors with the study's randomisation: the env builds and steps, each robot's floor is re-drawn at
+    reset with roughness (up to 1 cm) and tilt, and the feet stand on plates lying on that rough floor (each foot
+    within 0.5 mm of the plane under it after 0.5 s of zero action and no force)."""
+    env = make_env(4, seed=0, config=EnvConfig(sim=SimConfig.for_floor("box")))
+    td = env.rollout(10, break_when_any_done=False)
     assert torch.isfinite(td["next", "reward"]).all()
-    assert all(g.cfg.floor == "box" for g in env.groups)
+    zero_steps(env, env.reset(task_td(design=[0, 2, 8, 11], force=np.zeros((4, 4)), command=np.zeros((4, 2)))), 50)
+    for g in env.groups:
+        assert g.cfg.floor == "box" and np.all(g.terrain.roughness_m > 0) and np.all(g.terrain.slope != 0)
+        assert np.ptp(g.heights[0] - g.heights[0].mean()) > 0.5 * g.terrain.roughness_m[0]
+        feet = g.feet_world()
+        z, grad = g.floor_planes(np.repeat(np.arange(g.n), 4), feet[..., :2].reshape(-1, 2))
+        gap = (feet[..., 2].ravel() - z) / np.sqrt(1 + (grad**2).sum(1)) - g.designs[0].body.foot_radius_m
+        assert np.all(np.abs(gap) < 5e-4), np.round(gap * 1e3, 2)
     env.close()

@@ -25,7 +25,7 @@ from conftest import (
 
 from legrepurpose import laws
 from legrepurpose.design import DESIGNS, GRAVITY_M_PER_S2
-from legrepurpose.sim import FOOT, HIP, SimConfig, Terrain
+from legrepurpose.sim import FOOT, HIP, PLATE_HALF_EXTENTS_M, SimConfig, Terrain
 
 LEG_NAMES = ("d_vx", "d_wz", "d_COT", "d_h", "d_l", "d_k")
 DT = SUBSTEP.physics_dt_s
@@ -328,7 +328,7 @@ def test_sim_config_refuses_values_outside_their_range():
                             ({"contact_breaking_threshold": 2.0}, "contact_breaking_threshold")]:
         with pytest.raises(ValueError, match=rf"field '{field_name}' = .* outside the allowed range \["):
             replace(SUBSTEP, **bad)
-    with pytest.raises(ValueError, match=r"field 'floor' is 'ice'; allowed: height_field, box"):
+    with pytest.raises(ValueError, match=r"field 'floor' is 'ice'; allowed: box, height_field"):
         replace(SUBSTEP, floor="ice")
 
 
@@ -355,7 +355,7 @@ def test_hip_no_load_speed_is_torque_limit_over_damping(client):
 
 # ---------------------------------------------------------------- (6) standing
 
-FLOORS = pytest.mark.parametrize("sim_cfg", [SimConfig(), SimConfig.planar()], ids=["height_field", "box"])
+FLOORS = pytest.mark.parametrize("sim_cfg", [SimConfig(), SimConfig.for_floor("box")], ids=["height_field", "box"])
 """The physics checks that hold on both floor models (SimConfig.floor)."""
 
 
@@ -377,8 +377,8 @@ def test_every_design_stands_still_under_gravity(client, sim_cfg):
     assert np.all(q >= limits[..., 0] - 1e-6) and np.all(q <= limits[..., 1] + 1e-6)
     assert np.all(slider >= -5e-4) and np.all(slider <= leg_values(group, "travel_m") + 5e-4)
     assert np.all(group.body_contacts() == 0)
-    for i, b in enumerate(group.bodies):
-        feet = {p[3] for p in client.getContactPoints(bodyA=b, bodyB=group.floors[i])}
+    for i in range(group.n):
+        feet = {p[3] for p in group.foot_contacts(i)}
         assert feet == set(FOOT.tolist()), DESIGNS[i].name
 
 
@@ -398,9 +398,9 @@ def test_push_below_friction_holds_above_slides(client, sim_cfg):
     """
     mu, push_s = 0.2, 1.0
     n = len(DESIGNS)
-    group = make_group(client, list(range(n)) * 2, sim_cfg)
-    for floor in group.floors:
-        client.changeDynamics(floor, -1, lateralFriction=mu)
+    group = make_group(client, list(range(n)) * 2, sim_cfg, reset=False)
+    group.set_terrain(np.arange(2 * n), Terrain.flat(2 * n, friction=mu), np.random.default_rng(0))
+    group.reset(np.arange(2 * n))
     run(group, 100)
     mass = np.array([d.total_mass_kg for d in group.designs])
     weight = mass * GRAVITY_M_PER_S2
@@ -463,15 +463,43 @@ def test_trajectory_does_not_depend_on_the_other_robots():
 
 # ---------------------------------------------------------------- (9) robustness
 
-def _random_targets(steps: int, seed: int = 0, cfg: SimConfig = SimConfig()) -> tuple[np.ndarray, bool]:
-    """Every design under new uniform random targets (nominal +- 0.5 rad) each 10 ms step.
+def foot_depth_m(group) -> np.ndarray:
+    """[n, 4] depth (m, < 0 above) of each foot sphere below the plane of the floor triangle under its centre,
+    from the state last read: geometry alone, independent of Bullet's contacts and of the foot plates."""
+    feet = group.feet_world()
+    ids = np.repeat(np.arange(group.n), 4)
+    z, grad = group.floor_planes(ids, feet[..., :2].reshape(-1, 2))
+    n_z = 1.0 / np.sqrt(1.0 + (grad**2).sum(1))
+    radius = np.array([d.body.foot_radius_m for d in group.designs])[ids]
+    return (radius - (feet[..., 2].ravel() - z) * n_z).reshape(group.n, 4)
 
-    Returns (deepest foot penetration per design over the run [15] m, whether every state stayed finite).
+
+def _random_targets(steps: int, seed: int = 0, cfg: SimConfig = SimConfig(), terrain: Terrain | None = None):
+    """Every design under new uniform random targets (nominal +- 0.5 rad) each 10 ms step, on flat floors or on
+    `terrain` (one row, given to every robot, its roughness drawn from `seed`).
+
+    Returns (deepest foot penetration per design over the run [15] m from Bullet's contacts at the end of each
+    control step, the same from geometry (`foot_depth_m`) after every 2 ms substep, whether every state stayed
+    finite).
     """
     c = new_client()
-    group = make_group(c, range(len(DESIGNS)), cfg)
+    group = make_group(c, range(len(DESIGNS)), cfg, reset=terrain is None)
+    if terrain is not None:
+        n = group.n
+        rows = Terrain(np.repeat(terrain.friction, n), np.repeat(terrain.slope, n, 0),
+                       np.repeat(terrain.roughness_m, n))
+        group.set_terrain(np.arange(n), rows, np.random.default_rng(100 + seed))
+        group.reset(np.arange(n))
     rng = np.random.default_rng(seed)
-    depth, finite = np.zeros(group.n), True
+    depth, geometric, finite = np.zeros(group.n), np.zeros(group.n), True
+    read = group._read_joints_and_poses
+
+    def read_and_measure():  # after every substep's stepSimulation
+        nonlocal geometric
+        read()
+        geometric = np.maximum(geometric, foot_depth_m(group).max(1))
+
+    group._read_joints_and_poses = read_and_measure
     for _ in range(steps):
         group.set_targets(group.nominal + 0.5 * rng.uniform(-1, 1, group.nominal.shape))
         group.step()
@@ -480,7 +508,11 @@ def _random_targets(steps: int, seed: int = 0, cfg: SimConfig = SimConfig()) -> 
                                                      group.base_ang_vel, group.joint_pos, group.joint_vel,
                                                      group.knee, group.knee_speed, group.torque))
     c.disconnect()
-    return depth, finite
+    return depth, geometric, finite
+
+
+ROUGH = Terrain(np.array([0.8]), np.array([[0.06, -0.04]]), np.array([0.01]))
+"""The study's roughest floor: 1 cm bumps on a tilt of about 4 degrees."""
 
 
 def test_foot_penetration_counts_feet_only(client):
@@ -508,14 +540,14 @@ triangle's edge (normal tilted 40-55 degrees), and the contact cache merges poin
 each other, so from a factor of about 0.4 the real contact is replaced and loaded feet sink at 0.3-0.5 m/s
 (at 0.6-1.0 they fall through; a triangle mesh with internal-edge info behaves the same). A 6 mm margin with
 0.3 gives 1.8-2.9 mm. Contact ERP, solver iterations, split impulse, CCD and series-spring dampers do not get
-under 2 mm either. On a box floor (`SimConfig.planar`: one exact sphere-box point, threshold 0.6, contact ERP
+under 2 mm either. On a box floor (`SimConfig.for_floor("box")`: one exact sphere-box point, threshold 0.6, contact ERP
 0.8) the same runs give 0.3-1.2 mm: `test_planar_floor_random_targets_ten_seconds_within_two_mm`."""
 
 
 def test_random_targets_two_seconds_no_nan_no_deep_penetration():
     """Robustness: 2 s of random targets at 100 Hz on every design keep every state finite and no foot deeper
     than PENETRATION_AT_2MS_M (5 mm) in the floor."""
-    depth, finite = _random_targets(200)
+    depth, _, finite = _random_targets(200)
     assert finite
     assert np.all(depth <= PENETRATION_AT_2MS_M), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
 
@@ -526,34 +558,40 @@ def test_random_targets_two_seconds_no_nan_no_deep_penetration():
 def test_random_targets_ten_seconds_within_two_mm():
     """Robustness target of the foundation issue on the height field (the default floor): 10 s of random
     targets at 100 Hz on every design, no NaN and no foot deeper than 2 mm in the floor."""
-    depth, finite = _random_targets(1000, seed=1)
+    depth, _, finite = _random_targets(1000, seed=1)
     assert finite
     assert np.all(depth <= 2e-3), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
 
 
-def test_planar_floor_random_targets_two_seconds_within_two_mm():
-    """Robustness on the box floor (SimConfig.planar): 2 s of random targets at 100 Hz on every design keep
-    every state finite and no foot deeper than 2 mm in the floor (speculative contacts catch the fast feet)."""
-    depth, finite = _random_targets(200, cfg=SimConfig.planar())
+@pytest.mark.parametrize("terrain", [None, ROUGH], ids=["flat", "rough"])
+def test_box_floor_random_targets_two_seconds_within_two_mm(terrain):
+    """Robustness on box floors (SimConfig.for_floor("box")), flat and with 1 cm roughness on a tilt: 2 s of random
+    targets at 100 Hz on every design keep every state finite and no foot deeper than 2 mm in the floor, both
+    by Bullet's contacts and by geometry against the floor's own triangles after every substep."""
+    depth, geometric, finite = _random_targets(200, cfg=SimConfig.for_floor("box"), terrain=terrain)
     assert finite
     assert np.all(depth <= 2e-3), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
+    assert np.all(geometric <= 2e-3), dict(zip([d.name for d in DESIGNS], np.round(geometric * 1e3, 2)))
 
 
 @pytest.mark.slow
-def test_planar_floor_random_targets_ten_seconds_within_two_mm():
-    """Robustness target of the foundation issue, on the box floor (SimConfig.planar): 10 s of random targets
-    at 100 Hz on every design, three seeds, no NaN and no foot deeper than 2 mm in the floor."""
-    for seed in (1, 2, 3):
-        depth, finite = _random_targets(1000, seed=seed, cfg=SimConfig.planar())
-        assert finite
-        assert np.all(depth <= 2e-3), (seed, dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2))))
+def test_box_floor_random_targets_ten_seconds_within_two_mm():
+    """Robustness target of the foundation issue, on box floors: 10 s of random targets at 100 Hz on every
+    design, three seeds each flat and with 1 cm roughness on a tilt, no NaN and no foot deeper than 2 mm in the
+    floor (Bullet's contacts, and geometry after every substep)."""
+    for terrain in (None, ROUGH):
+        for seed in (1, 2, 3):
+            depth, geometric, finite = _random_targets(1000, seed=seed, cfg=SimConfig.for_floor("box"), terrain=terrain)
+            assert finite
+            worst = np.maximum(depth, geometric)
+            assert np.all(worst <= 2e-3), (seed, dict(zip([d.name for d in DESIGNS], np.round(worst * 1e3, 2))))
 
 
 def test_box_floor_top_face_is_the_tilted_plane(client):
     """Box floor geometry: a floor tilted by slope (dz/dx, dz/dy) = (0.08, -0.05) is hit by vertical rays at
     floor_height (the plane z = 0.08 x - 0.05 y through the robot's origin) to 1e-6 m, with the unit normal
     (-0.08, 0.05, 1) / |.|, and standing robots are placed on it with their lowest foot 2 mm above it."""
-    group = make_group(client, [0, 5], SimConfig.planar(), reset=False)
+    group = make_group(client, [0, 5], SimConfig.for_floor("box"), reset=False)
     slope = np.array([[0.08, -0.05], [0.08, -0.05]])
     group.set_terrain([0, 1], Terrain(np.full(2, 0.8), slope, np.zeros(2)), np.random.default_rng(0))
     xy = group.origins[1, :2] + np.array([[0.3, 0.2], [-1.2, 0.7], [0.6, -0.4], [1.5, -1.5]])
@@ -589,18 +627,59 @@ def test_rough_height_field_floor_height_is_bullets_surface(client):
         assert abs(gap.min() - 2e-3) < 2e-4
 
 
-def test_box_floor_refuses_roughness(client):
-    """Bad input: a box floor is planar, so asking it for roughness names the field and the floor to use."""
-    group = make_group(client, [0], SimConfig.planar(), reset=False)
-    with pytest.raises(ValueError, match=r"field 'roughness_m' must be 0 on box floors"):
-        group.set_terrain([0], Terrain(np.full(1, 0.8), np.zeros((1, 2)), np.full(1, 0.005)), np.random.default_rng(0))
+def test_feet_world_is_pybullets_link_frames(client):
+    """Foot kinematics: feet_world (numpy forward kinematics) equals PyBullet's foot link frames for every design,
+    standing and after 0.3 s of random targets (hips swung, sliders moved, body pitched and rolled), to within
+    one float32 step of each coordinate plus 1e-8 m: getLinkState hands link frames over as float32 (6.04 m
+    comes back as 6.040849685668945), while feet_world works in doubles."""
+    group = make_group(client, range(len(DESIGNS)))
+
+    def frames():
+        return np.array([[client.getLinkState(b, int(j), computeForwardKinematics=1)[4] for j in FOOT]
+                         for b in group.bodies])
+
+    def assert_equal_to_float32(feet, ref):
+        assert np.all(np.abs(feet - ref) <= np.spacing(np.abs(ref).astype(np.float32)) + 1e-8), np.abs(feet - ref).max()
+
+    assert_equal_to_float32(group.feet_world(), frames())
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        group.set_targets(group.nominal + 0.5 * rng.uniform(-1, 1, group.nominal.shape))
+        group.step()
+    assert np.ptp(group.joint_pos[:, HIP]) > 0.3
+    assert_equal_to_float32(group.feet_world(), frames())
+
+
+def test_box_floor_plates_lie_on_the_rough_floor(client):
+    """Rough box floors: after a reset every foot's plate has its top face centred on the floor triangle under
+    that foot (position to 1e-9 m) with that triangle's normal (to 1e-9), the body's box sits at the rough floor's
+    mean height (half the roughness over the tilt plane), and the lowest foot starts 2 mm above the floor."""
+    group = make_group(client, [0, 5], SimConfig.for_floor("box"), reset=False)
+    group.set_terrain([0, 1], Terrain(np.full(2, 0.8), np.array([[0.06, -0.04], [0.0, 0.03]]), np.full(2, 0.01)),
+                      np.random.default_rng(0))
+    group.reset([0, 1])
+    half = PLATE_HALF_EXTENTS_M[2]
+    for i in range(2):
+        feet = group.feet_world()[i]
+        z, grad = group.floor_planes(np.full(4, i), feet[:, :2])
+        normal = np.concatenate([-grad, np.ones((4, 1))], 1) / np.sqrt(1 + (grad**2).sum(1, keepdims=True))
+        for k, plate in enumerate(group.plates[i]):
+            pos, quat = client.getBasePositionAndOrientation(int(plate))
+            up = laws.quat_to_matrix(np.array([quat]))[0][:, 2]
+            np.testing.assert_allclose(up, normal[k], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(np.array(pos) + half * up, [*feet[k, :2], z[k]], rtol=0, atol=1e-9)
+        gap = feet[:, 2] - group.designs[i].body.foot_radius_m - z
+        assert abs(gap.min() - 2e-3) < 2e-4
+        box_top = client.rayTest([*group.origins[i, :2] + [1.5, 1.5], 2.0], [*group.origins[i, :2] + [1.5, 1.5], -2.0])
+        tilt = group.terrain.slope[i] @ [1.5, 1.5]
+        assert box_top[0][0] == group.floors[i] and abs(box_top[0][3][2] - (tilt + 0.005)) < 1e-6
 
 
 @pytest.mark.slow
 def test_random_targets_ten_seconds_no_nan_no_deep_penetration():
     """Robustness: 10 s of random targets at 100 Hz on every design keep every state finite and no foot deeper
     than PENETRATION_AT_2MS_M in the floor."""
-    depth, finite = _random_targets(1000, seed=1)
+    depth, _, finite = _random_targets(1000, seed=1)
     assert finite
     assert np.all(depth <= PENETRATION_AT_2MS_M), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
 
