@@ -41,6 +41,11 @@ HIP_COLS, FOOT_COLS = slice(0, None, 2), slice(1, None, 2)
 """The HIP and FOOT columns of an [n, 8] array as slices: a view, not a fancy-index copy (for the hot loop)."""
 _FIRST, _SECOND = itemgetter(0), itemgetter(1)
 BOX_FLOOR_HALF_THICKNESS_M = 0.05
+HULL_MARGIN_M = 0.001
+"""PyBullet's collision margin of a convex hull: its surface lies this far outside its vertices."""
+TOUCH_M = 5e-4
+"""A contact point closer than this is touching (`body_contacts`); farther ones are speculative."""
+"""PyBullet's collision margin of a convex hull: its surface lies this far outside its vertices."""
 PLATE_HALF_EXTENTS_M = (0.015, 0.015, 0.005)
 """A foot plate (box floors): 3 cm square, so that its foot, re-centred every `plate_recentre_m`, nears no edge."""
 
@@ -69,15 +74,17 @@ class SimConfig:
     """Coulomb friction is linear below this speed (explicit-step stability)."""
     stop_snap_m: float = 5e-5
     """A foot slider this close inside one of its stops is put on it (see `RobotGroup._hold_foot_stops`)."""
-    floor: str = "height_field"
-    """Floor shape: "height_field" (tilt and roughness in Bullet's triangles) or "box" (a tilted box for the
-    body and legs, and one plate per foot tangent to the rough floor under it; see `for_floor`)."""
-    contact_breaking_threshold: float = 0.02
-    """Bullet's `contactBreakingThreshold` factor (x a shape's size: about 0.2 mm for the 6 mm foot at 0.02).
-    It is one global of the Bullet library, shared by every client in the process, read when a contact pair
-    first meets: keep one floor kind per process."""
-    contact_erp: float = 0.08
-    """Fraction of a contact's penetration the solver removes per step (`contactERP`; PyBullet's default 0.08)."""
+    floor: str = "box"
+    """Floor model: "box" (a tilted box for the body and legs, and one plate per foot tangent to the rough floor
+    under it) or "height_field" (tilt and roughness in Bullet's triangles; what the shipped policy trained on,
+    where fast feet sink up to 5 mm and, on rough floors, can fall through). See `for_floor`."""
+    contact_breaking_threshold: float = 0.6
+    """Bullet's `contactBreakingThreshold` factor (x a shape's size: 6 mm ahead of the 6 mm foot at 0.6; the
+    height field's 0.02, PyBullet's default, is 0.2 mm). It is one global of the Bullet library, shared by every
+    client in the process, read when a contact pair first meets: keep one floor kind per process."""
+    contact_erp: float = 0.8
+    """Fraction of a contact's penetration the solver removes per step (`contactERP`; PyBullet's default, and
+    the height field's, is 0.08)."""
     plate_recentre_m: float = 0.002
     """Box floors: a foot plate is moved under its foot once the foot is this far (sideways) from where the
     plate was put; the plate is the plane of the floor's triangle there, so this bounds the error at creases."""
@@ -323,7 +330,9 @@ class RobotGroup:
         """Create robot i's floor body (its own height-field or box shape); returns (body id, shape id)."""
         if self.cfg.floor == "box":
             half = 0.5 * self.cfg.floor_size_m
-            shape = self.c.createCollisionShape(pb.GEOM_BOX, halfExtents=[half, half, BOX_FLOOR_HALF_THICKNESS_M])
+            corners = [[x, y, z] for x in (-half, half) for y in (-half, half)
+                       for z in (-BOX_FLOOR_HALF_THICKNESS_M, BOX_FLOOR_HALF_THICKNESS_M - HULL_MARGIN_M)]
+            shape = self.c.createCollisionShape(pb.GEOM_MESH, vertices=corners)
             centre, quat = self._box_pose(i)
             floor = self.c.createMultiBody(0, shape, basePosition=centre, baseOrientation=quat)
         else:
@@ -713,8 +722,13 @@ class RobotGroup:
             self._place_plates()
 
     def body_contacts(self) -> np.ndarray:
-        """[n] number of contact points that are not foot-floor (the body touching anything)."""
-        return np.array([len(self.c.getContactPoints(bodyA=b, linkIndexA=-1)) for b in self.bodies], float)
+        """[n] number of contact points that are not foot-floor (the body touching anything).
+
+        Only points closer than `TOUCH_M` count: with speculative contacts (box
+        floors) Bullet also reports points up to the breaking threshold away.
+        """
+        get, touch = self.c.getContactPoints, TOUCH_M
+        return np.array([sum(p[8] < touch for p in get(bodyA=b, linkIndexA=-1)) for b in self.bodies], float)
 
     def foot_penetration_m(self) -> np.ndarray:
         """[n] deepest foot-floor penetration (m, >= 0), from Bullet's contacts (plates included on box floors)."""

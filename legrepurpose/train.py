@@ -39,6 +39,7 @@ from .env import EnvConfig, make_env
 from .exploration import GaitNoise, collection_policy
 from .policy import head_state_dict, make_actor_critic
 from .runinfo import git_state, write_run_info
+from .sim import SimConfig
 from .train_config import (  # noqa: F401  (re-exported: the configs are part of this module's API)
     PRESETS,
     RESUME_OVERRIDABLE,
@@ -456,7 +457,7 @@ def train(cfg: TrainConfig, run_dir, resume: bool = False, overrides: dict | Non
     """Train (or resume) a run; returns its last checkpoint.
 
     On resume the run's own config.json is used; only RESUME_OVERRIDABLE fields
-    given in `overrides` change (and are written back).
+    given in `overrides`, and the floor model (`overrides["floor"]`), change (and are written back).
     """
     if resume:
         saved = json.loads((Path(run_dir) / "config.json").read_text())
@@ -464,6 +465,13 @@ def train(cfg: TrainConfig, run_dir, resume: bool = False, overrides: dict | Non
         before = config_from_dict(saved)
         cfg = replace(before, **allowed)
         changed = {k: [getattr(before, k), v] for k, v in allowed.items() if getattr(before, k) != v}
+        floor = (overrides or {}).get("floor")
+        if floor is not None and floor != before.env.sim.floor:
+            # Another floor model from here on, with the contact settings it is built for.
+            sim = replace(before.env.sim, floor=floor, **SimConfig.FLOOR_CONTACTS[floor])
+            cfg = replace(cfg, env=replace(cfg.env, sim=sim))
+            keys = ("floor", *SimConfig.FLOOR_CONTACTS[floor])
+            changed["env.sim"] = [{k: getattr(before.env.sim, k) for k in keys}, {k: getattr(sim, k) for k in keys}]
         (Path(run_dir) / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
     trainer = Trainer(cfg, run_dir, resume=resume)
     if resume:  # recorded once the checkpoint has loaded, from the update it holds

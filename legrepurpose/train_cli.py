@@ -23,6 +23,11 @@ def cmd_train(args) -> int:
         if not 0.0 <= args.gait_clock_hz <= 10.0:
             raise ValueError(f"train: --gait-clock-hz = {args.gait_clock_hz} is outside the allowed range [0, 10] Hz")
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, gait_clock_hz=args.gait_clock_hz))
+    if args.floor is not None:
+        from .sim import SimConfig
+
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, sim=SimConfig.for_floor(args.floor)))
+        overrides["floor"] = args.floor
     if args.resume:
         last = train(cfg, args.resume, resume=True, overrides=overrides, progress=not args.quiet)
     else:
@@ -70,6 +75,9 @@ def register(sub, add) -> None:
     p.add_argument("--lr", type=float, help="initial learning rate (then adapted on the KL; study: 1e-3)")
     p.add_argument("--entropy-coef", type=float,
                    help="PPO entropy bonus (study: 0.01); with --resume it changes from there on (see resumes.jsonl)")
+    p.add_argument("--floor", choices=["box", "height_field"],
+                   help="floor model (SimConfig.floor; new runs default to box); with --resume it changes from there "
+                        "on (see resumes.jsonl)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     w = add(sub, "warmstart", cmd_warmstart,

@@ -355,7 +355,9 @@ def test_hip_no_load_speed_is_torque_limit_over_damping(client):
 
 # ---------------------------------------------------------------- (6) standing
 
-FLOORS = pytest.mark.parametrize("sim_cfg", [SimConfig(), SimConfig.for_floor("box")], ids=["height_field", "box"])
+HEIGHT_FIELD = SimConfig.for_floor("height_field")
+"""The floor the shipped policy trained on (SimConfig's default until session 9)."""
+FLOORS = pytest.mark.parametrize("sim_cfg", [HEIGHT_FIELD, SimConfig.for_floor("box")], ids=["height_field", "box"])
 """The physics checks that hold on both floor models (SimConfig.floor)."""
 
 
@@ -528,9 +530,10 @@ def test_foot_penetration_counts_feet_only(client):
 
 
 PENETRATION_AT_2MS_M = 5e-3
-"""What a 2 ms step allows on the height field (the default floor, needed for roughness): a foot arriving at
-1-2.8 m/s (per-step random targets ring the series springs) sinks speed x dt before Bullet makes the contact.
-Measured 3.7-5.0 mm over 10 s (seeds 1-4); walking-like motion 0.4-1 mm.
+"""What a 2 ms step allows on the flat height field (`HEIGHT_FIELD`, the shipped policy's training floor): a foot
+arriving at 1-2.8 m/s (per-step random targets ring the series springs) sinks speed x dt before Bullet makes the
+contact. Measured 3.7-5.0 mm over 10 s (seeds 1-4); walking-like motion 0.4-1 mm. On 1 cm roughness feet also
+fall through it (`test_height_field_rough_feet_stay_on_the_floor`).
 
 Why: Bullet makes no speculative (positive-distance) contact for a foot above the height field: a triangle is
 only tested when the foot's bounding box touches it (plus the field's collision margin, 0 by default), and
@@ -540,14 +543,16 @@ triangle's edge (normal tilted 40-55 degrees), and the contact cache merges poin
 each other, so from a factor of about 0.4 the real contact is replaced and loaded feet sink at 0.3-0.5 m/s
 (at 0.6-1.0 they fall through; a triangle mesh with internal-edge info behaves the same). A 6 mm margin with
 0.3 gives 1.8-2.9 mm. Contact ERP, solver iterations, split impulse, CCD and series-spring dampers do not get
-under 2 mm either. On a box floor (`SimConfig.for_floor("box")`: one exact sphere-box point, threshold 0.6, contact ERP
-0.8) the same runs give 0.3-1.2 mm: `test_planar_floor_random_targets_ten_seconds_within_two_mm`."""
+under 2 mm either, nor does a compound of convex cells (Bullet tests a compound's child only once bounding boxes
+touch: 1.3-3.8 mm). On box floors (SimConfig's default: one exact sphere-box point per foot, on a plate tangent to
+the rough floor, threshold 0.6, contact ERP 0.8) the same runs give 0.3-1.4 mm, flat or rough:
+`test_box_floor_random_targets_ten_seconds_within_two_mm`."""
 
 
-def test_random_targets_two_seconds_no_nan_no_deep_penetration():
-    """Robustness: 2 s of random targets at 100 Hz on every design keep every state finite and no foot deeper
-    than PENETRATION_AT_2MS_M (5 mm) in the floor."""
-    depth, _, finite = _random_targets(200)
+def test_height_field_random_targets_two_seconds_no_nan_no_deep_penetration():
+    """Robustness on the flat height field: 2 s of random targets at 100 Hz on every design keep every state
+    finite and no foot deeper than PENETRATION_AT_2MS_M (5 mm) in the floor."""
+    depth, _, finite = _random_targets(200, cfg=HEIGHT_FIELD)
     assert finite
     assert np.all(depth <= PENETRATION_AT_2MS_M), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
 
@@ -555,12 +560,25 @@ def test_random_targets_two_seconds_no_nan_no_deep_penetration():
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="on the height field the issue's 2 mm bound under 100 Hz random targets is "
                    "not met at the mandated 2 ms step (measured up to 5 mm); the box floor meets it")
-def test_random_targets_ten_seconds_within_two_mm():
-    """Robustness target of the foundation issue on the height field (the default floor): 10 s of random
-    targets at 100 Hz on every design, no NaN and no foot deeper than 2 mm in the floor."""
-    depth, _, finite = _random_targets(1000, seed=1)
+def test_height_field_random_targets_ten_seconds_within_two_mm():
+    """Robustness target of the foundation issue on the flat height field: 10 s of random targets at 100 Hz on
+    every design, no NaN and no foot deeper than 2 mm in the floor."""
+    depth, _, finite = _random_targets(1000, seed=1, cfg=HEIGHT_FIELD)
     assert finite
     assert np.all(depth <= 2e-3), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="on 1 cm roughness feet fall through the height field under 100 Hz random "
+                   "targets (geometric depth 80-130 mm, seeds 1-4); box floors keep them within 1.4 mm")
+def test_height_field_rough_feet_stay_on_the_floor():
+    """Robustness on the rough height field: 10 s of random targets at 100 Hz on every design, on 1 cm roughness
+    and a tilt, keep every foot within 2 mm of the floor's triangles (geometry, after every substep). They do
+    not: a foot that sinks under a triangle has no contact from below and keeps falling (Bullet's contacts, which
+    see only the feet still in touch, report at most 5 mm)."""
+    _, geometric, finite = _random_targets(1000, seed=1, cfg=HEIGHT_FIELD, terrain=ROUGH)
+    assert finite
+    assert np.all(geometric <= 2e-3), dict(zip([d.name for d in DESIGNS], np.round(geometric * 1e3, 2)))
 
 
 @pytest.mark.parametrize("terrain", [None, ROUGH], ids=["flat", "rough"])
@@ -612,7 +630,7 @@ def test_rough_height_field_floor_height_is_bullets_surface(client):
     """Floor geometry on the height field: on a tilted floor with 1 cm roughness, floor_height equals where
     vertical rays hit Bullet's triangles to 1e-6 m at 500 random points (bilinear interpolation is up to 3 mm
     off there), and robots are placed with their lowest foot 2 mm above that surface."""
-    group = make_group(client, [0, 5], reset=False)
+    group = make_group(client, [0, 5], HEIGHT_FIELD, reset=False)
     group.set_terrain([0, 1], Terrain(np.full(2, 0.8), np.array([[0.05, -0.03], [0.0, 0.0]]), np.full(2, 0.01)),
                       np.random.default_rng(0))
     for i in range(2):
@@ -676,10 +694,10 @@ def test_box_floor_plates_lie_on_the_rough_floor(client):
 
 
 @pytest.mark.slow
-def test_random_targets_ten_seconds_no_nan_no_deep_penetration():
-    """Robustness: 10 s of random targets at 100 Hz on every design keep every state finite and no foot deeper
-    than PENETRATION_AT_2MS_M in the floor."""
-    depth, _, finite = _random_targets(1000, seed=1)
+def test_height_field_random_targets_ten_seconds_no_nan_no_deep_penetration():
+    """Robustness on the flat height field: 10 s of random targets at 100 Hz on every design keep every state
+    finite and no foot deeper than PENETRATION_AT_2MS_M in the floor."""
+    depth, _, finite = _random_targets(1000, seed=1, cfg=HEIGHT_FIELD)
     assert finite
     assert np.all(depth <= PENETRATION_AT_2MS_M), dict(zip([d.name for d in DESIGNS], np.round(depth * 1e3, 2)))
 

@@ -22,7 +22,8 @@ from legrepurpose import train as train_mod
 from legrepurpose.design import DESIGNS
 from legrepurpose.env_cli import summarise
 from legrepurpose.policy import load_policy
-from legrepurpose.train import Trainer, config_from_dict, latest_checkpoint, smoke, train
+from legrepurpose.sim import SimConfig
+from legrepurpose.train import Trainer, config_from_dict, config_to_dict, latest_checkpoint, smoke, train
 
 SMOKE_FRAMES = smoke().frames_per_update
 """Samples per smoke update (8 robots x 16 steps)."""
@@ -157,6 +158,37 @@ def test_resume_that_changes_the_entropy_coefficient_records_it_and_trains_with_
     assert lines[0]["changed"] == {"total_updates": [1, 2], "entropy_coef": [smoke().entropy_coef, 0.0]}
     assert lines[1]["changed"] == {"total_updates": [2, 3]}
     assert all(len(x["git_commit"]) == 40 for x in lines)
+
+
+def test_config_written_before_floor_models_reads_as_the_height_field():
+    """Compatibility: a run config whose sim section has no floor (written before box floors existed, like the
+    shipped run's) reads back as the height field with PyBullet's contacts (threshold 0.02, ERP 0.08), so it
+    resumes in the physics it trained in; a config that names its floor keeps it, and new configs are box floors."""
+    d = config_to_dict(smoke())
+    assert d["env"]["sim"]["floor"] == "box"
+    for key in ("floor", "contact_breaking_threshold", "contact_erp"):
+        del d["env"]["sim"][key]
+    sim = config_from_dict(d).env.sim
+    assert (sim.floor, sim.contact_breaking_threshold, sim.contact_erp) == ("height_field", 0.02, 0.08)
+    assert config_from_dict(config_to_dict(smoke())).env.sim == smoke().env.sim
+
+
+def test_resume_on_another_floor_records_it_and_trains_on_it(tmp_path):
+    """A resume with floor 'box' of a height-field run writes the box floor and its contact settings to
+    config.json (which the envs are built from), trains on, and records {env.sim: [before, after]} in resumes.jsonl."""
+    height_field = SimConfig.for_floor("height_field")
+    cfg = dataclasses.replace(smoke(), total_updates=1, checkpoint_every=1,
+                              env=dataclasses.replace(smoke().env, sim=height_field))
+    fresh_train(cfg, tmp_path / "r")
+    train(cfg, tmp_path / "r", resume=True, overrides={"total_updates": 2, "floor": "box"}, progress=False)
+    saved = config_from_dict(json.loads((tmp_path / "r" / "config.json").read_text()))
+    assert saved.env.sim == dataclasses.replace(height_field, floor="box", contact_breaking_threshold=0.6,
+                                                contact_erp=0.8)
+    line = json.loads((tmp_path / "r" / "resumes.jsonl").read_text().splitlines()[-1])
+    assert line["changed"]["env.sim"] == [
+        {"floor": "height_field", "contact_breaking_threshold": 0.02, "contact_erp": 0.08},
+        {"floor": "box", "contact_breaking_threshold": 0.6, "contact_erp": 0.8}]
+    assert torch.load(latest_checkpoint(tmp_path / "r"), weights_only=False)["update"] == 2
 
 
 def test_entropy_coefficient_out_of_range_is_refused():
