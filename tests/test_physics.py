@@ -384,6 +384,28 @@ def test_every_design_stands_still_under_gravity(client, sim_cfg):
         assert feet == set(FOOT.tolist()), DESIGNS[i].name
 
 
+@FLOORS
+def test_body_dropped_on_its_back_lands_without_bouncing(client, sim_cfg):
+    """Rigid body contact, on either floor model: every design dropped upside down from 0.3 m comes to rest on
+    its back without bouncing: after its body first touches the floor, the body rises at under 0.2 of its
+    impact speed (a box-shaped floor, which Bullet meets with no contact ahead of the body, threw it back up at
+    0.6 under a contact ERP of 0.8), and it ends lying on its back (touching, its centre half a body height up)."""
+    group = make_group(client, range(len(DESIGNS)), sim_cfg)
+    half = np.array([d.body.size_m[2] / 2 for d in group.designs])
+    for i, b in enumerate(group.bodies):
+        client.resetBasePositionAndOrientation(b, (group.origins[i] + [0, 0, 0.3]).tolist(),
+                                               pybullet.getQuaternionFromEuler([np.pi, 0, 0]))
+    group._read_state()
+    rec = run(group, 80, lambda g: np.stack([g.base_pos[:, 2], g.base_vel[:, 2], g.body_contacts()], 1))
+    for i in range(group.n):
+        z, vz, touching = rec[:, i, 0] - group.origins[i, 2], rec[:, i, 1], rec[:, i, 2] > 0
+        first = int(np.argmax(touching))
+        impact = -vz[:first].min()
+        assert touching.any() and impact > 2.0
+        assert vz[first:].max() < 0.2 * impact, (DESIGNS[i].name, np.round(vz[first:first + 10], 2))
+        assert touching[-1] and abs(z[-1] - half[i]) < 5e-4
+
+
 # ---------------------------------------------------------------- (7) friction
 
 @FLOORS
