@@ -41,11 +41,10 @@ HIP_COLS, FOOT_COLS = slice(0, None, 2), slice(1, None, 2)
 """The HIP and FOOT columns of an [n, 8] array as slices: a view, not a fancy-index copy (for the hot loop)."""
 _FIRST, _SECOND = itemgetter(0), itemgetter(1)
 BOX_FLOOR_HALF_THICKNESS_M = 0.05
-HULL_MARGIN_M = 0.001
-"""PyBullet's collision margin of a convex hull: its surface lies this far outside its vertices."""
+BODY_CONTACT_STIFFNESS_N_PER_M = 3e4
+"""Box floors: the body's contacts are this spring, critically damped (0.15 mm sag under its weight)."""
 TOUCH_M = 5e-4
 """A contact point closer than this is touching (`body_contacts`); farther ones are speculative."""
-"""PyBullet's collision margin of a convex hull: its surface lies this far outside its vertices."""
 PLATE_HALF_EXTENTS_M = (0.015, 0.015, 0.005)
 """A foot plate (box floors): 3 cm square, so that its foot, re-centred every `plate_recentre_m`, nears no edge."""
 
@@ -263,6 +262,11 @@ class RobotGroup:
         # PyBullet enables velocity motors by default: they would lock every joint.
         self.c.setJointMotorControlArray(body, list(range(N_JOINTS)), pb.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS)
         self.c.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0)
+        if self.cfg.floor == "box":
+            # Box-box contacts have no contact ahead of the body, and at contact ERP 0.8 a body falling onto its
+            # back rebounded at 0.6 of its impact speed: the body's contacts are a critically damped spring.
+            k = BODY_CONTACT_STIFFNESS_N_PER_M
+            self.c.changeDynamics(body, -1, contactStiffness=k, contactDamping=2.0 * np.sqrt(k * design.total_mass_kg))
         for j in range(N_JOINTS):
             # The default 100 rad/s clamp silently damps stiff springs.
             self.c.changeDynamics(body, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
@@ -330,9 +334,7 @@ class RobotGroup:
         """Create robot i's floor body (its own height-field or box shape); returns (body id, shape id)."""
         if self.cfg.floor == "box":
             half = 0.5 * self.cfg.floor_size_m
-            corners = [[x, y, z] for x in (-half, half) for y in (-half, half)
-                       for z in (-BOX_FLOOR_HALF_THICKNESS_M, BOX_FLOOR_HALF_THICKNESS_M - HULL_MARGIN_M)]
-            shape = self.c.createCollisionShape(pb.GEOM_MESH, vertices=corners)
+            shape = self.c.createCollisionShape(pb.GEOM_BOX, halfExtents=[half, half, BOX_FLOOR_HALF_THICKNESS_M])
             centre, quat = self._box_pose(i)
             floor = self.c.createMultiBody(0, shape, basePosition=centre, baseOrientation=quat)
         else:

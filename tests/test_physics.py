@@ -388,8 +388,10 @@ def test_every_design_stands_still_under_gravity(client, sim_cfg):
 def test_body_dropped_on_its_back_lands_without_bouncing(client, sim_cfg):
     """Rigid body contact, on either floor model: every design dropped upside down from 0.3 m comes to rest on
     its back without bouncing: after its body first touches the floor, the body rises at under 0.2 of its
-    impact speed (a box-shaped floor, which Bullet meets with no contact ahead of the body, threw it back up at
-    0.6 under a contact ERP of 0.8), and it ends lying on its back (touching, its centre half a body height up)."""
+    impact speed (on box floors, rigid body contacts under a contact ERP of 0.8 threw it back up at 0.6: Bullet
+    makes no box-box contact ahead of the body, so it lands 4 mm deep; its contacts there are now a critically
+    damped spring, BODY_CONTACT_STIFFNESS_N_PER_M), and it ends lying on its back (touching, its centre half a
+    body height up to 0.5 mm)."""
     group = make_group(client, range(len(DESIGNS)), sim_cfg)
     half = np.array([d.body.size_m[2] / 2 for d in group.designs])
     for i, b in enumerate(group.bodies):
