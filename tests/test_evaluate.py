@@ -105,6 +105,22 @@ def test_evaluate_cli_smoke(tmp_path, capsys):
                  "--seconds", "0.3", "--batch-robots", "4", "--out", str(tmp_path), "--quiet"])
     assert code == 0
     assert (tmp_path / "trials.csv").exists() and (tmp_path / "maps.csv").exists()
+    assert json.loads((tmp_path / "meta.json").read_text())["sim"]["floor"] == "box"
+
+
+def test_evaluate_on_the_height_field_records_it_and_refuses_to_mix_floors(tmp_path):
+    """`evaluate --floor height_field` runs on the height field with its contact settings, says so in meta.json,
+    and a later sweep into the same folder on another floor is refused (its parts would mix two physics)."""
+    from legrepurpose.cli import main
+
+    args = ["evaluate", "--policy", "zero", "--cells", "start", "--trials", "1", "--designs", "5",
+            "--seconds", "0.3", "--batch-robots", "4", "--out", str(tmp_path), "--quiet"]
+    assert main(args + ["--floor", "height_field"]) == 0
+    sim = json.loads((tmp_path / "meta.json").read_text())["sim"]
+    assert (sim["floor"], sim["contact_breaking_threshold"], sim["contact_erp"]) == ("height_field", 0.02, 0.08)
+    with pytest.raises(ValueError, match="holds a sweep with other arguments"):
+        evaluate("zero", tmp_path, EvalConfig(trials=1, cells="start", seconds=0.3, settle_seconds=0.15,
+                                              batch_robots=4), designs=[5], progress=False)
 
 
 def _write_csv(path, columns, rows):

@@ -330,6 +330,8 @@ def test_sim_config_refuses_values_outside_their_range():
             replace(SUBSTEP, **bad)
     with pytest.raises(ValueError, match=r"field 'floor' is 'ice'; allowed: box, height_field"):
         replace(SUBSTEP, floor="ice")
+    with pytest.raises(ValueError, match=r"field 'floor' is 'ice'; allowed: box, height_field"):
+        SimConfig.for_floor("ice")
 
 
 def test_hip_no_load_speed_is_torque_limit_over_damping(client):
