@@ -99,8 +99,10 @@ class SimConfig:
         """The config of a floor model with its contact settings (`FLOOR_CONTACTS`), plus `overrides`.
 
         "box": convex floors with speculative contacts, where no foot sinks 2 mm
-        under 100 Hz random targets, rough or not. "height_field": Bullet's
-        triangles with PyBullet's contact defaults, where feet sink up to 5 mm.
+        under 100 Hz random targets, rough or not (the default). "height_field":
+        Bullet's triangles with PyBullet's contact defaults, what the shipped
+        policy trained on, where fast feet sink up to 5 mm and, on rough floors,
+        can fall through (a foot under a triangle meets nothing from below).
 
         On a height field a foot more than about 0.2 mm above the floor has no
         contact, so a foot arriving at 1-3 m/s sinks up to speed x dt (4.5 mm)
@@ -119,7 +121,7 @@ class SimConfig:
         the foot, moved with the foot (`RobotGroup._place_plates`). With the
         threshold at 0.6 (6 mm ahead of the foot) and a contact ERP of 0.8 (at
         PyBullet's 0.08 a loaded foot keeps sinking for several steps) the deepest
-        foot is under 1.2 mm over 10 s, on 1 cm roughness too
+        foot is under 1.5 mm over 10 s, on 1 cm roughness too
         (`tests/test_physics.py`, `PENETRATION_AT_2MS_M`).
         """
         if floor not in cls.FLOOR_CONTACTS:
