@@ -5,6 +5,7 @@ the shipped policy, into results/hardware/virtual/, and draw Fig. 9, Fig. 10 and
 """
 
 import argparse
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -28,6 +29,7 @@ if __name__ == "__main__":
         start_cell_comparison,
         tracking_budget,
     )
+    from legrepurpose.sim import SimConfig
 
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--run", default=str(REPO / "runs" / "laptop"))
@@ -40,6 +42,7 @@ if __name__ == "__main__":
     policy = ship_checkpoint(args.run, out)
     print(f"shipped {policy}")
     py, cli = sys.executable, [sys.executable, "-m", "legrepurpose.cli"]
+    floor = SimConfig().floor
     run(py, REPO / "paper_figures" / "training_curve.py", "--results", out, "--out", out / "training_curve.png")
     import shutil
 
@@ -47,10 +50,13 @@ if __name__ == "__main__":
         target = out / f"eval_start_{name}"
         # A new policy needs a new sweep; the zero-action sweep is deterministic, and `evaluate` resumes it
         # when its arguments match (and refuses it when they do not).
-        trials = target / "trials.csv"
+        trials, meta = target / "trials.csv", target / "meta.json"
+        # An outdated table has no yaw rates (measured before TRIAL_COLUMNS had them), or ran on another floor
+        # model (tables without one ran on the height field, the only floor then).
         outdated = trials.exists() and not has_yaw_rates(trials)
+        outdated |= meta.exists() and json.loads(meta.read_text()).get("sim", {}).get("floor", "height_field") != floor
         if target.exists() and (name == "policy" or outdated):
-            shutil.rmtree(target)  # (an outdated table has no yaw rates: measured before TRIAL_COLUMNS had them)
+            shutil.rmtree(target)
         run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,
             "--batch-robots", 4 * args.trials, "--quiet")
     rows = start_cell_comparison(out / "eval_start_policy" / "trials.csv", out / "eval_start_zero" / "trials.csv")
