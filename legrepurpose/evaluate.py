@@ -250,8 +250,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     meta_path = out / "meta.json"
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
-        # Sweeps written before the floor was recorded ran on the height field, the only floor then.
-        old_sim = old.get("sim") or asdict(SimConfig.for_floor("height_field"))
+        old_sim = asdict(SimConfig.from_dict(old.get("sim")))  # sweeps without one ran on the height field
         if (old.get("config"), old.get("policy_sha256"), old.get("designs"), old_sim) != (
                 meta["config"], meta["policy_sha256"], meta["designs"], meta["sim"]):
             raise ValueError(f"evaluate: {out} holds a sweep with other arguments; use another --out")

@@ -49,6 +49,21 @@ PLATE_HALF_EXTENTS_M = (0.015, 0.015, 0.005)
 """A foot plate (box floors): 3 cm square, so that its foot, re-centred every `plate_recentre_m`, nears no edge."""
 
 
+def _onto_normals(grad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals [k, 3] of planes with gradients dz/dx, dz/dy [k, 2], and the quaternions [k, 4] (x, y, z, w)
+    of the rotations taking z onto them.
+
+    The normal is (-gx, -gy, 1) / s; the rotation (z x n, 1 + z . n), normalised, is proportional to
+    (gy, -gx, 0, 1 + s). Few numpy calls: foot plates use it every substep.
+    """
+    gx, gy = grad[:, 0], grad[:, 1]
+    s = np.sqrt(1.0 + gx * gx + gy * gy)
+    normal = np.stack([-gx, -gy, np.ones_like(s)], 1) / s[:, None]
+    quat = np.stack([gy, -gx, np.zeros_like(s), 1.0 + s], 1)
+    quat /= np.sqrt(gx * gx + gy * gy + (1.0 + s) ** 2)[:, None]
+    return normal, quat
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Numerical settings of the physics model."""
@@ -124,9 +139,17 @@ class SimConfig:
         foot is under 1.5 mm over 10 s, on 1 cm roughness too
         (`tests/test_physics.py`, `PENETRATION_AT_2MS_M`).
         """
-        if floor not in cls.FLOOR_CONTACTS:
-            raise ValueError(f"sim config: field 'floor' is {floor!r}; allowed: {', '.join(cls.FLOOR_CONTACTS)}")
-        return cls(**{"floor": floor, **cls.FLOOR_CONTACTS[floor], **overrides})
+        # An unknown floor gets no contact settings here and is refused by __post_init__.
+        return cls(**{"floor": floor, **cls.FLOOR_CONTACTS.get(floor, {}), **overrides})
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> SimConfig:
+        """A config from its `asdict` form; one written before floors had a choice (no 'floor', or no sim
+        section at all) is the height field with PyBullet's contacts, the only floor model then."""
+        d = dict(d or {})
+        if "floor" not in d:
+            d = {"floor": "height_field", **cls.FLOOR_CONTACTS["height_field"], **d}
+        return cls(**d)
 
     def __post_init__(self):
         """Refuse values outside what the model is built and tested for, naming the field and the range."""
@@ -184,8 +207,7 @@ class Terrain:
 
     def normals(self) -> np.ndarray:
         """[n, 3] unit floor normals in the world frame."""
-        n = np.concatenate([-self.slope, np.ones((len(self.slope), 1))], 1)
-        return n / np.linalg.norm(n, axis=1, keepdims=True)
+        return _onto_normals(self.slope)[0]
 
 
 class ServoParams:
@@ -348,13 +370,9 @@ class RobotGroup:
     def _box_pose(self, i: int) -> tuple[list[float], list[float]]:
         """(centre, orientation) of robot i's box floor: normal to its tilt, top face through its origin raised by
         half the roughness (the mean height of the bumps, which the feet meet on their plates)."""
-        normal = self.terrain.normals()[i]
-        axis = np.cross([0.0, 0.0, 1.0], normal)  # the rotation taking z onto the normal
-        sin = np.linalg.norm(axis)
-        quat = (0.0, 0.0, 0.0, 1.0) if sin < 1e-12 else pb.getQuaternionFromAxisAngle(
-            (axis / sin).tolist(), float(np.arctan2(sin, normal[2])))
+        (normal,), (quat,) = _onto_normals(self.terrain.slope[i:i + 1])
         top = self.origins[i] + [0.0, 0.0, 0.5 * self.terrain.roughness_m[i]]
-        return list(top - BOX_FLOOR_HALF_THICKNESS_M * normal), list(quat)
+        return (top - BOX_FLOOR_HALF_THICKNESS_M * normal).tolist(), quat.tolist()
 
     def _make_plates(self) -> np.ndarray:
         """One plate body per foot (box floors), parked under the floor until `_place_plates` moves it."""
@@ -367,6 +385,7 @@ class RobotGroup:
         self.plates = plates
         for i in range(self.n):
             self._filter_plates(i)
+            self._apply_friction(i)
         return plates
 
     def _filter_plates(self, i: int) -> None:
@@ -384,7 +403,12 @@ class RobotGroup:
         for k, foot in enumerate(FOOT.tolist()):
             c.setCollisionFilterGroupMask(b, foot, 4 << k, 64 << k)
             c.setCollisionFilterGroupMask(int(self.plates[i, k]), -1, 64 << k, 4 << k)
-            c.changeDynamics(int(self.plates[i, k]), -1, lateralFriction=float(self.terrain.friction[i]))
+
+    def _apply_friction(self, i: int) -> None:
+        """Give robot i's floor (and foot plates) its terrain friction."""
+        mu = float(self.terrain.friction[i])
+        for body in [self.floors[i], *([] if self.plates is None else self.plates[i].tolist())]:
+            self.c.changeDynamics(body, -1, lateralFriction=mu)
 
     def floor_planes(self, ids, xy_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Height (m) [k] and gradient dz/dx, dz/dy [k, 2] of the floor under world points [k, 2] of robots ids [k].
@@ -429,13 +453,11 @@ class RobotGroup:
             if self.cfg.floor == "box":
                 self.c.resetBasePositionAndOrientation(self.floors[i], *self._box_pose(i))
                 self._plate_anchor[i] = np.inf
-                for plate in self.plates[i].tolist():
-                    self.c.changeDynamics(plate, -1, lateralFriction=float(terrain_rows.friction[k]))
             else:
                 self._heightfield(h, replace=self.floor_shapes[i])
                 self.c.resetBasePositionAndOrientation(self.floors[i], self._floor_position(i, h), [0, 0, 0, 1])
                 self._align_floor(i)
-            self.c.changeDynamics(self.floors[i], -1, lateralFriction=float(terrain_rows.friction[k]))
+            self._apply_friction(i)
 
     def _align_floor(self, i: int) -> None:
         """Shift robot i's floor body so that its surface matches `floor_height` (measured with rays).
@@ -660,14 +682,10 @@ class RobotGroup:
         near = foot[:, 2] - z < self.cfg.plate_reach_m + self._foot_radius[i]
         if not np.count_nonzero(near):
             return
-        i, k, foot, z, (gx, gy) = i[near], k[near], foot[near], z[near], grad[near].T
-        # Unit normal (-gx, -gy, 1) / s; the rotation taking z onto it, (z x n, 1 + z . n) normalised, is
-        # proportional to (gy, -gx, 0, 1 + s).
-        s = np.sqrt(1.0 + gx * gx + gy * gy)
-        quat = np.stack([gy, -gx, np.zeros_like(s), 1.0 + s], 1)
-        quat /= np.sqrt(gx * gx + gy * gy + (1.0 + s) ** 2)[:, None]
-        half = PLATE_HALF_EXTENTS_M[2] / s
-        centre = np.stack([foot[:, 0] + half * gx, foot[:, 1] + half * gy, z - half], 1)
+        i, k, foot, z = i[near], k[near], foot[near], z[near]
+        normal, quat = _onto_normals(grad[near])
+        top = np.concatenate([foot[:, :2], z[:, None]], 1)
+        centre = top - PLATE_HALF_EXTENTS_M[2] * normal
         self._plate_anchor[i, k] = foot[:, :2]
         reset, cid, plates = pb.resetBasePositionAndOrientation, self.cid, self.plates[i, k].tolist()
         for plate, c, q in zip(plates, centre.tolist(), quat.tolist()):

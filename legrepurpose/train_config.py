@@ -137,12 +137,9 @@ def config_from_dict(d: dict) -> TrainConfig:
     from .sim import SimConfig
 
     env = dict(d.get("env", {}))
-    sim = dict(env.get("sim", {}))
-    if "floor" not in sim:  # written before floors had a choice: the height field, with PyBullet's contacts
-        sim = {"floor": "height_field", **SimConfig.FLOOR_CONTACTS["height_field"], **sim}
     env_cfg = EnvConfig(
         episode_steps=env.get("episode_steps", 500), robots_per_client=env.get("robots_per_client", 16),
-        sim=SimConfig(**sim), randomization=task.Randomization(**{
+        sim=SimConfig.from_dict(env.get("sim")), randomization=task.Randomization(**{
             k: tuple(v) if isinstance(v, list) else v for k, v in env.get("randomization", {}).items()}),
         task_ranges=task.TaskRanges(**{k: tuple(v) if isinstance(v, list) else v
                                        for k, v in env.get("task_ranges", {}).items()}),

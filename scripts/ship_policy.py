@@ -54,7 +54,7 @@ if __name__ == "__main__":
         # An outdated table has no yaw rates (measured before TRIAL_COLUMNS had them), or ran on another floor
         # model (tables without one ran on the height field, the only floor then).
         outdated = trials.exists() and not has_yaw_rates(trials)
-        outdated |= meta.exists() and json.loads(meta.read_text()).get("sim", {}).get("floor", "height_field") != floor
+        outdated |= meta.exists() and SimConfig.from_dict(json.loads(meta.read_text()).get("sim")).floor != floor
         if target.exists() and (name == "policy" or outdated):
             shutil.rmtree(target)
         run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,

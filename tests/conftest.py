@@ -102,3 +102,14 @@ def run(group: RobotGroup, steps: int, record: Callable[[RobotGroup], np.ndarray
         if record is not None:
             out.append(np.array(record(group), copy=True))
     return np.stack(out) if record is not None else None
+
+
+def foot_depth_m(group) -> np.ndarray:
+    """[n, 4] depth (m, < 0 above) of each foot sphere below the plane of the floor triangle under its centre,
+    from the state last read: geometry alone, independent of Bullet's contacts and of the foot plates."""
+    feet = group.feet_world()
+    ids = np.repeat(np.arange(group.n), 4)
+    z, grad = group.floor_planes(ids, feet[..., :2].reshape(-1, 2))
+    n_z = 1.0 / np.sqrt(1.0 + (grad**2).sum(1))
+    radius = np.array([d.body.foot_radius_m for d in group.designs])[ids]
+    return (radius - (feet[..., 2].ravel() - z) * n_z).reshape(group.n, 4)

@@ -9,6 +9,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 import torch
+from conftest import foot_depth_m
 from tensordict import TensorDict
 from torchrl.envs import ParallelEnv
 from torchrl.envs.utils import check_env_specs
@@ -499,8 +500,6 @@ def test_env_on_box_floors_draws_rough_floors_under_the_feet():
     for g in env.groups:
         assert g.cfg.floor == "box" and np.all(g.terrain.roughness_m > 0) and np.all(g.terrain.slope != 0)
         assert np.ptp(g.heights[0] - g.heights[0].mean()) > 0.5 * g.terrain.roughness_m[0]
-        feet = g.feet_world()
-        z, grad = g.floor_planes(np.repeat(np.arange(g.n), 4), feet[..., :2].reshape(-1, 2))
-        gap = (feet[..., 2].ravel() - z) / np.sqrt(1 + (grad**2).sum(1)) - g.designs[0].body.foot_radius_m
+        gap = -foot_depth_m(g)
         assert np.all(np.abs(gap) < 5e-4), np.round(gap * 1e3, 2)
     env.close()

@@ -15,6 +15,7 @@ from conftest import (
     SUBSTEP,
     SYMMETRIC,
     design_values,
+    foot_depth_m,
     foot_load,
     hold_in_air,
     leg_values,
@@ -490,17 +491,6 @@ def test_trajectory_does_not_depend_on_the_other_robots():
 
 
 # ---------------------------------------------------------------- (9) robustness
-
-def foot_depth_m(group) -> np.ndarray:
-    """[n, 4] depth (m, < 0 above) of each foot sphere below the plane of the floor triangle under its centre,
-    from the state last read: geometry alone, independent of Bullet's contacts and of the foot plates."""
-    feet = group.feet_world()
-    ids = np.repeat(np.arange(group.n), 4)
-    z, grad = group.floor_planes(ids, feet[..., :2].reshape(-1, 2))
-    n_z = 1.0 / np.sqrt(1.0 + (grad**2).sum(1))
-    radius = np.array([d.body.foot_radius_m for d in group.designs])[ids]
-    return (radius - (feet[..., 2].ravel() - z) * n_z).reshape(group.n, 4)
-
 
 def _random_targets(steps: int, seed: int = 0, cfg: SimConfig = SimConfig(), terrain: Terrain | None = None):
     """Every design under new uniform random targets (nominal +- 0.5 rad) each 10 ms step, on flat floors or on
