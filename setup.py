@@ -8,6 +8,8 @@ setup(
     description="Which front/rear legs for a new force-based task: PyBullet + TorchRL reproduction of "
     "'Informed Repurposing of Quadruped Legs for New Tasks'",
     packages=find_packages(include=["legrepurpose", "legrepurpose.*"]),
+    package_data={"legrepurpose": ["data/reference/*", "data/shipped/*"]},
+    zip_safe=False,
     python_requires=">=3.11,<3.12",
     install_requires=[
         "torch==2.13.0",

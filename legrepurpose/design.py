@@ -113,7 +113,7 @@ class Leg:
         )
 
 
-# Table I / ../shared/reference/legs.csv. Leg masses are not published: each is
+# Table I / data/reference/legs.csv. Leg masses are not published: each is
 # (simulated mass of the symmetric design - body mass) / 4 from the study's
 # designs.csv, rounded to 0.1 g; the foot carriage is taken as 10 g for every leg.
 SIX_LEGS: tuple[Leg, ...] = (

@@ -46,7 +46,7 @@ class EnvConfig:
     episode_steps: int = 500
     """5 s at 100 Hz, then truncation."""
     robots_per_client: int = 16
-    """Robots in one PyBullet world (SIM_NOTES: 8 to 32 is fastest)."""
+    """Robots in one PyBullet world (docs/model.md: 8 to 32 is fastest)."""
     sim: SimConfig = field(default_factory=SimConfig)
     randomization: task.Randomization = field(default_factory=task.Randomization)
     task_ranges: task.TaskRanges = field(default_factory=task.TaskRanges)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -28,6 +27,7 @@ import numpy as np
 from scipy import stats
 
 from legrepurpose.design import DESIGNS, JOINT_NAMES
+from legrepurpose.resources import reference_path
 
 PX_CENTRES_M = np.array([-0.1, 0.0, 0.1])
 """Application-point x of cell ix = 0, 1, 2 (rear, centre, front), body frame."""
@@ -41,20 +41,14 @@ N_FORWARD_FX_CELLS = 4
 TORQUE_COLUMNS = tuple(f"mean_abs_torque_{j}" for j in JOINT_NAMES)
 MAP_COLUMNS = ("design", "ix", "iz", "ifx", "ifz", "px_m", "pz_m", "fx_N", "fz_N", "velocity_reward", "cot",
                *TORQUE_COLUMNS)
-"""Columns of ../shared/reference/paper_maps.csv, in order."""
+"""Columns of the paper's reference maps (package data `data/reference/paper_maps.csv`), in order."""
 EXTRA_COLUMNS = ("n_trials", "n_cot_trials", "velocity_reward_std", "velocity_reward_ci95")
 """Columns `save_maps` appends after MAP_COLUMNS (absent from the paper's file)."""
 
 
-def shared_dir() -> Path:
-    """The project's shared folder: $LEGREPURPOSE_SHARED, else the checkout's sibling `shared/`."""
-    env = os.environ.get("LEGREPURPOSE_SHARED")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared"
-
-
 def paper_maps_path() -> Path:
-    """Where the paper's reference maps live."""
-    return shared_dir() / "reference" / "paper_maps.csv"
+    """Where the paper's reference maps live (package data)."""
+    return reference_path("paper_maps.csv")
 
 
 @dataclass(frozen=True)
@@ -206,7 +200,7 @@ def load_maps(path: str | Path, source: str = "ours") -> PerformanceMap:
 
 
 def load_paper_maps(path: str | Path | None = None) -> PerformanceMap:
-    """The paper's reference maps (source 'paper'); default ../shared/reference/paper_maps.csv."""
+    """The paper's reference maps (source 'paper'); default the package's copy."""
     return load_maps(paper_maps_path() if path is None else path, source="paper")
 
 

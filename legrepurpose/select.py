@@ -36,6 +36,7 @@ import numpy as np
 from legrepurpose.design import DESIGNS
 from legrepurpose.map_analysis import design_label, format_table
 from legrepurpose.maps import PX_CENTRES_M, PerformanceMap, load_maps_dir, load_paper_maps
+from legrepurpose.resources import shipped_maps_path
 
 TASKS = ("pull", "push", "carry")
 POINTS = ("rear", "center", "front")
@@ -183,7 +184,7 @@ def _load(source: str, maps: str | None) -> tuple[PerformanceMap, str]:
         return pmap, f"paper (reference data), {pmap.meta['path']}"
     if source != "ours":
         raise ValueError(f"source must be 'paper' or 'ours', not {source!r}")
-    path = Path(maps) if maps else Path(__file__).resolve().parents[1] / "results"
+    path = Path(maps) if maps else shipped_maps_path()
     pmap = load_maps_dir(path)
     return pmap, f"ours, {pmap.meta['path']}"
 

@@ -3,7 +3,7 @@
 Each `RobotGroup` owns several robots (each on its own floor patch, far
 apart: a height field, or a tilted box and, for each foot, a plate tangent
 to the rough floor under it; `SimConfig.floor`) in a client it is given; an
-env spreads its robots over several groups (SIM_NOTES.md: 8 to 32 robots per
+env spreads its robots over several groups (docs/model.md: 8 to 32 robots per
 client is fastest). One control
 step is `SimConfig.substeps` separate `stepSimulation` calls of
 `physics_dt_s`; before each, servo and spring forces are computed in numpy

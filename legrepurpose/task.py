@@ -92,7 +92,7 @@ def sample_task(n: int, n_designs: int, rng: np.random.Generator, ranges: TaskRa
 
 @dataclass(frozen=True)
 class Randomization:
-    """Domain randomisation ranges (the study's, ../shared/reference/README.md)."""
+    """Domain randomisation ranges (the study's, legrepurpose/data/reference/README.md)."""
 
     floor_friction: tuple[float, float] = (0.4, 1.0)
     max_tilt_rad: float = float(np.deg2rad(5.0))

@@ -1,6 +1,6 @@
 """URDF text from a design, built with ElementTree (numpy only, no PyBullet).
 
-Model (the "reduced" leg of SIM_NOTES.md): per leg a hip joint (revolute,
+Model (the "reduced" leg of docs/model.md): per leg a hip joint (revolute,
 pitch) carrying a thigh link (knee servo, femur and linkage), and a foot
 joint (prismatic along the leg axis through the hip) carrying the foot
 carriage. The knee servo rotor and the massless knee-driven carriage are

@@ -28,7 +28,7 @@ from legrepurpose.design import DESIGNS
 from legrepurpose.figures import style
 from legrepurpose.hardware.experiment import condition_summary, load_trials, virtual_label
 from legrepurpose.map_analysis import design_totals
-from legrepurpose.maps import shared_dir
+from legrepurpose.resources import reference_path
 
 NAME = "table2_sim_vs_real"
 COLUMNS = ("design", "rear_leg", "front_leg", "sim_total_velocity_reward", "sim_average_cot",
@@ -113,13 +113,11 @@ def write_markdown(table: list[dict], agreement: dict, path: Path) -> Path:
     lines += ["", "Rank agreement (Spearman's rho over designs):",
               f"- sim total velocity reward vs real average speed: {_rho(agreement['speed'])}",
               f"- sim average COT vs real average COT: {_rho(agreement['cot'])}"]
-    ref = shared_dir() / "reference" / "paper_table2.csv"
-    if ref.exists():
-        with open(ref, newline="") as f:
-            rows = list(csv.DictReader(f))
-        cols = list(rows[0])
-        lines += ["", "## The paper's Table II (reference data, not ours)", "", "| " + " | ".join(cols) + " |",
-                  "|" + "---|" * len(cols), *("| " + " | ".join(r[c] for c in cols) + " |" for r in rows)]
+    with open(reference_path("paper_table2.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    cols = list(rows[0])
+    lines += ["", "## The paper's Table II (reference data, not ours)", "", "| " + " | ".join(cols) + " |",
+              "|" + "---|" * len(cols), *("| " + " | ".join(r[c] for c in cols) + " |" for r in rows)]
     path.write_text("\n".join(lines) + "\n")
     return path
 

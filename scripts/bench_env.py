@@ -23,7 +23,7 @@ def main() -> None:
     env = bench_env(args.robots, args.steps, args.workers)
     n, w = env["robots"], env["workers"]
     print(f"robot control steps/s, {n} robots, best of {env['rounds']} interleaved rounds "
-          f"(SIM_NOTES floor: about 4k-6k per core on an idle machine):")
+          f"(docs/model.md floor: about 4k-6k per core on an idle machine):")
     print(f"  physics floor, 1 process      {env['floor_steps_per_s']:8.0f}")
     print(f"  full model, no env, 1 process {env['full_model_steps_per_s']:8.0f}")
     print(f"  make_env({n}).rollout         {env['env_steps_per_s']:8.0f}   env/floor {env['env_over_floor']:.2f}  "

@@ -18,14 +18,11 @@ from legrepurpose.design import (
     get_design,
     load_user_designs,
 )
-
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference"
-if not REFERENCE.is_dir():  # the checkout may sit elsewhere; /work/shared is the project's shared folder
-    REFERENCE = Path("/work/shared/reference")
+from legrepurpose.resources import reference_path
 
 
 def _csv(name: str) -> list[dict]:
-    with open(REFERENCE / name, newline="") as f:
+    with open(reference_path(name), newline="") as f:
         return list(csv.DictReader(f))
 
 

@@ -26,6 +26,7 @@ from legrepurpose.maps import (
     paper_maps_path,
     save_maps,
 )
+from legrepurpose.resources import reference_path
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v", "cot",
                  *TORQUE_COLUMNS]
@@ -61,7 +62,7 @@ def test_paper_totals_reproduce_table2(paper):
     for d, vel, cot in [(2, 374.9, 1.29), (8, 348.3, 1.13), (11, 282.7, 1.79)]:
         assert totals[d]["total_velocity_reward"] == pytest.approx(vel, abs=0.05)
         assert totals[d]["average_cot"] == pytest.approx(cot, abs=0.005)
-    with open(paper_maps_path().parent / "paper_table2.csv") as f:
+    with open(reference_path("paper_table2.csv")) as f:
         for row in csv.DictReader(f):
             t = totals[int(row["design"])]
             assert round(t["total_velocity_reward"]) == float(row["sim_total_velocity_reward"])

@@ -3,5 +3,5 @@
 `protocol` frames, checks and (de)serialises messages; `link` runs them over
 a serial port. Both use the standard library and pyserial only (no torch, no
 pybullet), so deployment and logging stay light. The contract they follow is
-/work/shared/ROBOT_PROTOCOL.md.
+docs/protocol.md.
 """

@@ -1,4 +1,4 @@
-"""Codec for the robot's serial protocol, version 1 (ROBOT_PROTOCOL.md).
+"""Codec for the robot's serial protocol, version 1 (docs/protocol.md).
 
 One frame on the wire, little-endian::
 

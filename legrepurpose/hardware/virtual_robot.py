@@ -3,7 +3,7 @@
 It answers on a pseudo-terminal it creates (`VirtualRobot(...).start().path`)
 or on any port `serial.serial_for_url` opens, so the host code (RobotLink,
 deploy, experiment) runs unchanged against it. Firmware behaviour, after
-/work/shared/ROBOT_PROTOCOL.md:
+docs/protocol.md:
 
 - torque off at power-up (servos limp: no position drive, no back-EMF
   damping, gear friction only) and nothing streamed until STREAM;
