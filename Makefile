@@ -17,7 +17,7 @@ $(STAMP): setup.py
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/legrepurpose demo
+	$(VENV)/bin/legrepurpose demo --out results/demo --urdf-reference urdf
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

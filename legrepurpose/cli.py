@@ -10,9 +10,6 @@ import argparse
 import sys
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-RESULTS = REPO_ROOT / "results"
-
 
 def _design_arg(value: str):
     from .design import DesignError, get_design
@@ -61,7 +58,7 @@ def cmd_physics_check(args) -> int:
 def cmd_demo(args) -> int:
     from .demo import run_demo
 
-    return run_demo(out_dir=Path(args.out))
+    return run_demo(out_dir=Path(args.out), urdf_reference=args.urdf_reference)
 
 
 def _add(sub, name, fn, help_text):
@@ -80,11 +77,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _add(sub, "urdf", cmd_urdf, "write URDF files")
     p.add_argument("--design", type=_design_arg, default="all", help="index 0-14, name, or 'all'")
-    p.add_argument("--out", default=str(REPO_ROOT / "urdf"))
+    p.add_argument("--out", required=True, help="folder for the URDF files")
 
     p = _add(sub, "render", cmd_render, "render one design standing, offscreen (TinyRenderer), to PNG")
     p.add_argument("--design", type=_design_arg, default=0)
-    p.add_argument("--out", default=str(RESULTS / "design.png"))
+    p.add_argument("--out", required=True, help="PNG file to write")
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
 
@@ -93,7 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds", type=float, default=2.0)
 
     p = _add(sub, "demo", cmd_demo, "the main job on its embedded defaults (what `make demo` runs)")
-    p.add_argument("--out", default=str(RESULTS / "demo"))
+    p.add_argument("--out", required=True, help="folder for everything the demo writes (make demo: results/demo)")
+    p.add_argument("--urdf-reference", help="folder of checked-in URDFs to compare the generated ones with")
 
     for register in _extensions():
         register(sub, _add)

@@ -9,7 +9,6 @@ from argparse import Namespace
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-SHIPPED_POLICY = REPO_ROOT / "results" / "policy" / "policy.pt"
 DEMO_DESIGNS = (2, 8, 11)
 """The three designs the study took to hardware."""
 DEMO_TRIALS = 4
@@ -28,12 +27,13 @@ def _section(title: str) -> None:
     print(f"\n=== {title} " + "=" * max(0, 70 - len(title)))
 
 
-def run_demo(out_dir: Path) -> int:
+def run_demo(out_dir: Path, urdf_reference: str | Path | None = None) -> int:
     """Run every stage, printing where each output went; returns a process exit code."""
     from .design import DESIGNS, format_design_table
     from .evaluate import EvalConfig, evaluate
     from .physics_check import run_physics_check
     from .render import render_design
+    from .resources import shipped_policy_path
     from .select import select_cli
     from .urdf import urdf_filename, write_urdfs
 
@@ -44,8 +44,11 @@ def run_demo(out_dir: Path) -> int:
 
     _section("URDF generation")
     paths = write_urdfs(out_dir / "urdf")
-    same = all(filecmp.cmp(p, REPO_ROOT / "urdf" / urdf_filename(d), shallow=False) for p, d in zip(paths, DESIGNS))
-    print(f"wrote {len(paths)} URDFs to {out_dir / 'urdf'}; identical to the checked-in urdf/: {same}")
+    print(f"wrote {len(paths)} URDFs to {out_dir / 'urdf'}")
+    if urdf_reference is not None:
+        ref = Path(urdf_reference)
+        same = all(filecmp.cmp(p, ref / urdf_filename(d), shallow=False) for p, d in zip(paths, DESIGNS))
+        print(f"identical to {ref}: {same}")
 
     _section("physics check, design 0")
     ok = run_physics_check(0, seconds=2.0)
@@ -54,9 +57,10 @@ def run_demo(out_dir: Path) -> int:
     print(f"wrote {render_design(0, out_dir / 'design_0.png')}")
 
     _section("performance maps (few trials: a preview, not the paper's 200 per cell)")
-    policy = str(SHIPPED_POLICY) if SHIPPED_POLICY.exists() else "zero"
+    shipped = shipped_policy_path()
+    policy = str(shipped) if shipped.is_file() else "zero"
     if policy == "zero":
-        print(f"no shipped policy at {SHIPPED_POLICY}: evaluating the zero-action baseline instead")
+        print(f"no shipped policy at {shipped}: evaluating the zero-action baseline instead")
     cells = "unlocked" if policy != "zero" else "start"
     eval_dir = out_dir / f"eval_{'policy' if policy != 'zero' else 'zero'}"
     trials = evaluate(policy, eval_dir, EvalConfig(trials=DEMO_TRIALS, cells=cells, batch_robots=32),

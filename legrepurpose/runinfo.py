@@ -9,13 +9,14 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+PACKAGE_DIR = Path(__file__).resolve().parent
+"""Git is asked about the code that runs: the package's own folder (no repository for an installed wheel)."""
 PACKAGES = ("legrepurpose", "torch", "torchrl", "tensordict", "pybullet", "numpy", "scipy", "matplotlib", "pyserial")
 
 
 def _git(*args: str) -> str:
     try:
-        return subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, timeout=30).stdout
+        return subprocess.run(["git", *args], cwd=PACKAGE_DIR, capture_output=True, text=True, timeout=30).stdout
     except (OSError, subprocess.SubprocessError):
         return ""
 
