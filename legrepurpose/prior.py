@@ -1,7 +1,7 @@
 """A scripted trot prior, and behaviour cloning of it into the actor (a warm start for PPO; beyond the paper).
 
 Why: the study trained from scratch for 1.5e10 samples. On a 2-core machine
-we reach about 1e7 in a session, and every from-scratch run we made
+a few hours of training reach about 1e7, and every from-scratch run we made
 (`results/training_runs/`) settled on standing still, although an open-loop
 trot earns about twice the per-step reward of standing (the calibration
 below measures it). So we start PPO from a policy that already walks:

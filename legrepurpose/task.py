@@ -66,7 +66,7 @@ def weighted_terms(terms: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 @dataclass(frozen=True)
 class TaskRanges:
-    """Ranges of the task inputs a reset samples when none are given (issue: env default)."""
+    """Ranges of the task inputs a reset samples when none are given."""
 
     force_box: tuple[float, float, float, float] = (0.15, 0.075, 4.0, 4.0)
     """Half-widths of the uniform box of [px, pz, fx, fz] (m, m, N, N)."""

@@ -106,14 +106,11 @@ def laptop() -> TrainConfig:
     per update.
 
     The study's PPO settings (entropy 0.01, initial action std 1, Adam eps
-    1e-5) at a batch a third of its 51,200. History (results/training_runs/):
-    at 2,048 samples per update and an initial std of 0.3, neither of two runs
-    explored a gait; at 4,096 (64 robots x 32 steps per worker) a warm-started
-    gait random-walked away (run 12: deterministic start-cell r_v 1.074 at
-    update 200, 0.839 at update 550), since the KL rule takes a constant step
-    per update along a noisy gradient. At 16,384 the shipped run held and
-    improved its gait. The longer rollouts also spend a smaller share of each
-    update on starting the collector's iteration.
+    1e-5) at a batch a third of its 51,200. Smaller batches fail here: the KL
+    rule takes a constant step per update along the gradient, so a noisy
+    gradient random-walks a warm-started gait away (docs/history.md). The
+    longer rollouts also spend a smaller share of each update on starting the
+    collector's iteration.
     """
     return TrainConfig(preset="laptop", robots_per_worker=64, steps_per_update=128, trainer_threads=2)
 

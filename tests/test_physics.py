@@ -359,7 +359,7 @@ def test_hip_no_load_speed_is_torque_limit_over_damping(client):
 # ---------------------------------------------------------------- (6) standing
 
 HEIGHT_FIELD = SimConfig.for_floor("height_field")
-"""The floor the shipped policy trained on (SimConfig's default until session 9)."""
+"""The height-field floor model (SimConfig.floor "height_field"), on which most of the shipped policy's training ran."""
 FLOORS = pytest.mark.parametrize("sim_cfg", [HEIGHT_FIELD, SimConfig.for_floor("box")], ids=["height_field", "box"])
 """The physics checks that hold on both floor models (SimConfig.floor)."""
 
@@ -574,10 +574,10 @@ def test_height_field_random_targets_two_seconds_no_nan_no_deep_penetration():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="on the height field the issue's 2 mm bound under 100 Hz random targets is "
+@pytest.mark.xfail(strict=True, reason="on the height field the 2 mm penetration bound under 100 Hz random targets is "
                    "not met at the mandated 2 ms step (measured up to 5 mm); the box floor meets it")
 def test_height_field_random_targets_ten_seconds_within_two_mm():
-    """Robustness target of the foundation issue on the flat height field: 10 s of random targets at 100 Hz on
+    """The 2 mm penetration bound on the flat height field: 10 s of random targets at 100 Hz on
     every design, no NaN and no foot deeper than 2 mm in the floor."""
     depth, _, finite = _random_targets(1000, seed=1, cfg=HEIGHT_FIELD)
     assert finite
@@ -610,7 +610,7 @@ def test_box_floor_random_targets_two_seconds_within_two_mm(terrain):
 
 @pytest.mark.slow
 def test_box_floor_random_targets_ten_seconds_within_two_mm():
-    """Robustness target of the foundation issue, on box floors: 10 s of random targets at 100 Hz on every
+    """The 2 mm penetration bound on box floors: 10 s of random targets at 100 Hz on every
     design, three seeds each flat and with 1 cm roughness on a tilt, no NaN and no foot deeper than 2 mm in the
     floor (Bullet's contacts, and geometry after every substep)."""
     for terrain in (None, ROUGH):
