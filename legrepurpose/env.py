@@ -30,7 +30,8 @@ from torchrl.envs import EnvBase
 
 from . import laws, observation, task
 from .design import DESIGNS, Design
-from .sim import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig, Terrain
+from .floors import Terrain
+from .sim import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig
 
 ACTION_SCALE_RAD = 0.5
 """Desired joint angle = nominal + ACTION_SCALE_RAD x action."""
@@ -190,7 +191,7 @@ class LegEnv(EnvBase):
             direction = self.rng.uniform(-np.pi, np.pi, k)
             slope = np.tan(tilt)[:, None] * np.stack([np.cos(direction), np.sin(direction)], -1)
             terrain = Terrain(self.rng.uniform(*r.floor_friction, k), slope, self.rng.uniform(0, r.max_roughness_m, k))
-            g.set_terrain(local, terrain, self.rng)
+            g.floor.set_terrain(local, terrain, self.rng)
         scales = self.rng.uniform(*r.servo_scale, (k, len(ServoParams.FIELDS), N_JOINTS))
         g.servo.set_scales(local, scales)
 

@@ -24,7 +24,7 @@ def standing_checks(design, seconds: float) -> dict:
     # The floor's force on each foot (normal plus friction), projected on that leg's axis,
     # less the foot's own weight, is what the series spring carries.
     force = np.zeros((4, 3))
-    for p in g.foot_contacts(0):
+    for p in g.floor.foot_contacts(0):
         force[(p[3] - 1) // 2] += p[9] * np.array(p[7]) + p[10] * np.array(p[11]) + p[12] * np.array(p[13])
     axes = np.array([laws.quat_to_matrix(np.array([g.c.getLinkState(g.bodies[0], int(j))[5]]))[0][:, 2]
                      for j in FOOT])

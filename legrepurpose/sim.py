@@ -24,44 +24,25 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from operator import itemgetter
+from typing import ClassVar
 
 import numpy as np
 import pybullet as pb
 
 from . import laws
 from .design import GRAVITY_M_PER_S2, Design, check_range
+from .floors import FLOOR_MODELS
 from .urdf import design_to_urdf
 
 N_JOINTS = 8
 HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)
 _JOINT_LIST = list(range(N_JOINTS))
-_FOOT_SET = frozenset(FOOT.tolist())
 """PyBullet joint indices of the hips and foot sliders (URDF order FL, FR, RL, RR)."""
 HIP_COLS, FOOT_COLS = slice(0, None, 2), slice(1, None, 2)
 """The HIP and FOOT columns of an [n, 8] array as slices: a view, not a fancy-index copy (for the hot loop)."""
 _FIRST, _SECOND = itemgetter(0), itemgetter(1)
-BOX_FLOOR_HALF_THICKNESS_M = 0.05
-BODY_CONTACT_STIFFNESS_N_PER_M = 3e4
-"""Box floors: the body's contacts are this spring, critically damped (0.15 mm sag under its weight)."""
 TOUCH_M = 5e-4
 """A contact point closer than this is touching (`body_contacts`); farther ones are speculative."""
-PLATE_HALF_EXTENTS_M = (0.015, 0.015, 0.005)
-"""A foot plate (box floors): 3 cm square, so that its foot, re-centred every `plate_recentre_m`, nears no edge."""
-
-
-def _onto_normals(grad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals [k, 3] of planes with gradients dz/dx, dz/dy [k, 2], and the quaternions [k, 4] (x, y, z, w)
-    of the rotations taking z onto them.
-
-    The normal is (-gx, -gy, 1) / s; the rotation (z x n, 1 + z . n), normalised, is proportional to
-    (gy, -gx, 0, 1 + s). Few numpy calls: foot plates use it every substep.
-    """
-    gx, gy = grad[:, 0], grad[:, 1]
-    s = np.sqrt(1.0 + gx * gx + gy * gy)
-    normal = np.stack([-gx, -gy, np.ones_like(s)], 1) / s[:, None]
-    quat = np.stack([gy, -gx, np.zeros_like(s), 1.0 + s], 1)
-    quat /= np.sqrt(gx * gx + gy * gy + (1.0 + s) ** 2)[:, None]
-    return normal, quat
 
 
 @dataclass(frozen=True)
@@ -105,9 +86,8 @@ class SimConfig:
     plate_reach_m: float = 0.02
     """Box floors: plates follow only feet whose centre is within this (plus the foot radius) of the floor."""
 
-    FLOOR_CONTACTS = {"box": {"contact_breaking_threshold": 0.6, "contact_erp": 0.8},
-                      "height_field": {"contact_breaking_threshold": 0.02, "contact_erp": 0.08}}
-    """The contact settings each floor model is built and tested with (`for_floor`)."""
+    FLOOR_CONTACTS: ClassVar[dict[str, dict[str, float]]] = {name: m.CONTACTS for name, m in FLOOR_MODELS.items()}
+    """The contact settings each floor model (`legrepurpose.floors`) is built and tested with (`for_floor`)."""
 
     @classmethod
     def for_floor(cls, floor: str, **overrides) -> SimConfig:
@@ -133,7 +113,7 @@ class SimConfig:
         threshold ahead of the foot. So each robot gets a tilted box (what the
         body and legs meet; at the rough floor's mean height) and each foot a
         plate, a small box whose top is the plane of the floor's triangle under
-        the foot, moved with the foot (`RobotGroup._place_plates`). With the
+        the foot, moved with the foot (`floors.BoxFloor`). With the
         threshold at 0.6 (6 mm ahead of the foot) and a contact ERP of 0.8 (at
         PyBullet's 0.08 a loaded foot keeps sinking for several steps) the deepest
         foot is under 1.5 mm over 10 s, on 1 cm roughness too
@@ -189,27 +169,6 @@ def series_damping_ns_per_m(k_n_per_m: float, foot_mass_kg: float, cfg: SimConfi
     return 2.0 * cfg.unresolved_damping_ratio * np.sqrt(k_n_per_m * foot_mass_kg)
 
 
-@dataclass
-class Terrain:
-    """Per-robot floor: friction, planar tilt and random roughness."""
-
-    friction: np.ndarray
-    """[n] floor friction coefficient (Bullet multiplies it with the foot's 1.0)."""
-    slope: np.ndarray
-    """[n, 2] floor gradient dz/dx, dz/dy (tilt)."""
-    roughness_m: np.ndarray
-    """[n] peak height of the random bumps."""
-
-    @staticmethod
-    def flat(n: int, friction: float = 0.8) -> Terrain:
-        """Level, smooth floors."""
-        return Terrain(np.full(n, friction), np.zeros((n, 2)), np.zeros(n))
-
-    def normals(self) -> np.ndarray:
-        """[n, 3] unit floor normals in the world frame."""
-        return _onto_normals(self.slope)[0]
-
-
 class ServoParams:
     """Per-robot, per-joint servo parameters [n, 8] (randomisable)."""
 
@@ -246,20 +205,14 @@ class RobotGroup:
         side = int(np.ceil(np.sqrt(n)))
         self.origins = np.array([[(i % side) * cfg.robot_spacing_m, (i // side) * cfg.robot_spacing_m, 0.0]
                                  for i in range(n)])
+        self.floor = FLOOR_MODELS[cfg.floor](client, cfg, self.origins)
+        """Each robot's floor patch (`legrepurpose.floors`): its terrain, geometry and bodies."""
+        self.terrain = self.floor.terrain
         self._urdf_cache: dict[str, str] = {}
-        self.bodies = [self._load(d, o) for d, o in zip(self.designs, self.origins)]
+        self.bodies = [self._load(i, d, o) for i, (d, o) in enumerate(zip(self.designs, self.origins))]
         self._init_leg_arrays()
         self.servo = ServoParams(n, self.designs[0].body.servo)
-        self.terrain = Terrain.flat(n)
-        self._floor_rows = int(round(cfg.floor_size_m / cfg.floor_cell_m)) + 1
-        self.heights = np.stack([self._floor_heights(i, None) for i in range(n)])
-        """[n, rows, rows] floor height samples (row = y, column = x), tilt and roughness: what `floor_height` reads."""
-        self._triangle_planes = np.empty((n, self._floor_rows - 1, self._floor_rows - 1, 2, 3))
-        for i in range(n):
-            self._update_triangle_planes(i)
-        self.floors, self.floor_shapes = map(list, zip(*[self._make_floor(i) for i in range(n)]))
-        self.plates = self._make_plates() if cfg.floor == "box" else None
-        """[n, 4] foot plate bodies (box floors), or None."""
+        self.floor.build()
         self.q_des = np.zeros((n, N_JOINTS))
         self.wrench_force = np.zeros((n, 3))
         self.wrench_moment = np.zeros((n, 3))
@@ -272,7 +225,7 @@ class RobotGroup:
         """Wall time spent inside stepSimulation (benchmarks: the physics share of a step)."""
 
     # ----- construction -------------------------------------------------------------------------
-    def _load(self, design: Design, origin) -> int:
+    def _load(self, i: int, design: Design, origin) -> int:
         import os
         import tempfile
 
@@ -286,11 +239,7 @@ class RobotGroup:
         # PyBullet enables velocity motors by default: they would lock every joint.
         self.c.setJointMotorControlArray(body, list(range(N_JOINTS)), pb.VELOCITY_CONTROL, forces=[0.0] * N_JOINTS)
         self.c.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0)
-        if self.cfg.floor == "box":
-            # Box-box contacts have no contact ahead of the body, and at contact ERP 0.8 a body falling onto its
-            # back rebounded at 0.6 of its impact speed: the body's contacts are a critically damped spring.
-            k = BODY_CONTACT_STIFFNESS_N_PER_M
-            self.c.changeDynamics(body, -1, contactStiffness=k, contactDamping=2.0 * np.sqrt(k * design.total_mass_kg))
+        self.floor.attach(i, body, design)
         for j in range(N_JOINTS):
             # The default 100 rad/s clamp silently damps stiff springs.
             self.c.changeDynamics(body, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
@@ -312,7 +261,6 @@ class RobotGroup:
         self._hip_origin = np.array([[[sx * d.body.hip_x_m, sy * d.body.hip_y_m, d.body.hip_z_m]
                                       for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1))] for d in self.designs])
         self._leg_length = np.array([[lg.total_length_m for lg in ls] for ls in legs])
-        self._foot_radius = np.array([d.body.foot_radius_m for d in self.designs])
         self.lower = np.array([[lim[0] for lim in d.joint_limits_rad()] for d in self.designs])
         self.upper = np.array([[lim[1] for lim in d.joint_limits_rad()] for d in self.designs])
         self.nominal = np.array([d.nominal_joint_angles_rad() for d in self.designs])
@@ -328,163 +276,14 @@ class RobotGroup:
         """[n, 4, 2] (extended, retracted) stop of each foot slider (m), as Bullet holds them."""
         return np.stack([self._stop_low[:, FOOT_COLS], self._stop_high[:, FOOT_COLS]], -1)
 
-    def _floor_heights(self, i: int, rng: np.random.Generator | None) -> np.ndarray:
-        """Height samples [rows, rows] (row = y, column = x) of robot i's floor: its tilt plus random bumps.
-
-        Bumps are independent uniform heights in [0, roughness] at each sample,
-        i.e. a rough floor with a `floor_cell_m` wavelength.
-        """
-        rows, cell = self._floor_rows, self.cfg.floor_cell_m
-        axis = (np.arange(rows) - (rows - 1) / 2) * cell
-        x, y = np.meshgrid(axis, axis, indexing="xy")
-        h = self.terrain.slope[i, 0] * x + self.terrain.slope[i, 1] * y
-        if rng is not None and self.terrain.roughness_m[i] > 0:
-            h = h + rng.uniform(0, self.terrain.roughness_m[i], h.shape)
-        return h
-
-    def _heightfield(self, h: np.ndarray, replace: int = -1) -> int:
-        rows = self._floor_rows
-        return self.c.createCollisionShape(
-            pb.GEOM_HEIGHTFIELD, meshScale=[self.cfg.floor_cell_m, self.cfg.floor_cell_m, 1.0],
-            heightfieldData=h.ravel().tolist(), numHeightfieldRows=rows, numHeightfieldColumns=rows,
-            replaceHeightfieldIndex=replace,
-        )
-
-    def _floor_position(self, i: int, h: np.ndarray) -> list[float]:
-        # Bullet centres a height field vertically on the middle of its height range.
-        return list(self.origins[i] + [0.0, 0.0, 0.5 * (h.max() + h.min())])
-
-    def _make_floor(self, i: int):
-        """Create robot i's floor body (its own height-field or box shape); returns (body id, shape id)."""
-        if self.cfg.floor == "box":
-            half = 0.5 * self.cfg.floor_size_m
-            shape = self.c.createCollisionShape(pb.GEOM_BOX, halfExtents=[half, half, BOX_FLOOR_HALF_THICKNESS_M])
-            centre, quat = self._box_pose(i)
-            floor = self.c.createMultiBody(0, shape, basePosition=centre, baseOrientation=quat)
-        else:
-            shape = self._heightfield(self.heights[i])
-            floor = self.c.createMultiBody(0, shape, basePosition=self._floor_position(i, self.heights[i]))
-        self.c.changeDynamics(floor, -1, lateralFriction=float(self.terrain.friction[i]))
-        return floor, shape
-
-    def _box_pose(self, i: int) -> tuple[list[float], list[float]]:
-        """(centre, orientation) of robot i's box floor: normal to its tilt, top face through its origin raised by
-        half the roughness (the mean height of the bumps, which the feet meet on their plates)."""
-        (normal,), (quat,) = _onto_normals(self.terrain.slope[i:i + 1])
-        top = self.origins[i] + [0.0, 0.0, 0.5 * self.terrain.roughness_m[i]]
-        return (top - BOX_FLOOR_HALF_THICKNESS_M * normal).tolist(), quat.tolist()
-
-    def _make_plates(self) -> np.ndarray:
-        """One plate body per foot (box floors), parked under the floor until `_place_plates` moves it."""
-        shape = self.c.createCollisionShape(pb.GEOM_BOX, halfExtents=list(PLATE_HALF_EXTENTS_M))
-        # Rigid bodies, not multibodies: static ones then cost Bullet's dynamics pipeline nothing (15 % faster).
-        park = [(o + [0.0, 0.0, -1.0]).tolist() for o in self.origins]
-        plates = np.array([[self.c.createMultiBody(0, shape, basePosition=p, useMaximalCoordinates=True)
-                            for _ in range(4)] for p in park])
-        self._plate_anchor = np.full((self.n, 4, 2), np.inf)
-        self.plates = plates
-        for i in range(self.n):
-            self._filter_plates(i)
-            self._apply_friction(i)
-        return plates
-
-    def _filter_plates(self, i: int) -> None:
-        """Robot i's feet meet only their own plates, and its other links only the box floor.
-
-        Collision filter groups and masks, a bit test in Bullet's broadphase (pair
-        filters, a hash lookup for every overlap, made stepSimulation 25 % slower):
-        body and legs are group 1, the floor group 2; foot k is group 4 << k and
-        its plate 64 << k, each the other's mask.
-        """
-        b, c = self.bodies[i], self.c
-        c.setCollisionFilterGroupMask(self.floors[i], -1, 2, 1)
-        for link in range(-1, N_JOINTS):
-            c.setCollisionFilterGroupMask(b, link, 1, 2)
-        for k, foot in enumerate(FOOT.tolist()):
-            c.setCollisionFilterGroupMask(b, foot, 4 << k, 64 << k)
-            c.setCollisionFilterGroupMask(int(self.plates[i, k]), -1, 64 << k, 4 << k)
-
-    def _apply_friction(self, i: int) -> None:
-        """Give robot i's floor (and foot plates) its terrain friction."""
-        mu = float(self.terrain.friction[i])
-        for body in [self.floors[i], *([] if self.plates is None else self.plates[i].tolist())]:
-            self.c.changeDynamics(body, -1, lateralFriction=mu)
-
-    def floor_planes(self, ids, xy_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Height (m) [k] and gradient dz/dx, dz/dy [k, 2] of the floor under world points [k, 2] of robots ids [k].
-
-        Each cell of the height samples is split along its (x+1, y)-(x, y+1)
-        diagonal, which is how btHeightfieldTerrainShape cuts it (checked with
-        rays to 1e-8 m); box floors' feet meet the same triangles on their plates.
-        """
-        ids = np.asarray(ids)
-        rows, cell = self._floor_rows, self.cfg.floor_cell_m
-        uv = (np.asarray(xy_world, float) - self.origins[ids, :2]) / cell + (rows - 1) / 2
-        uv = np.clip(uv, 0, rows - 1.001)
-        j0 = uv.astype(int)  # uv >= 0: truncation is the floor
-        t = uv - j0
-        # Row = y, column = x; triangle 1 is the upper one (u + v > 1).
-        coef = self._triangle_planes[ids, j0[:, 1], j0[:, 0], (t[:, 0] + t[:, 1] > 1).astype(int)]
-        z = coef[:, 0] + coef[:, 1] * t[:, 0] + coef[:, 2] * t[:, 1]
-        return z, coef[:, 1:] / cell
-
-    def _update_triangle_planes(self, i: int) -> None:
-        """Robot i's plane of each floor triangle, z = c0 + cu u + cv v in cell units (u, v in [0, 1] from the
-        cell's (x, y) corner), as [rows - 1, rows - 1, 2 (lower, upper), 3 (c0, cu, cv)]."""
-        h = self.heights[i]
-        a, b, c, d = h[:-1, :-1], h[:-1, 1:], h[1:, :-1], h[1:, 1:]  # corners (x, y), (x+1, y), (x, y+1), (x+1, y+1)
-        lower = np.stack([a, b - a, c - a], -1)  # u + v <= 1: a + u (b - a) + v (c - a)
-        upper = np.stack([b + c - d, d - c, d - b], -1)  # d + (1 - u)(c - d) + (1 - v)(b - d)
-        self._triangle_planes[i] = np.stack([lower, upper], -2)
-
-    def floor_height(self, i: int, xy_world: np.ndarray) -> np.ndarray:
-        """Floor height (m) under world points [k, 2] of robot i's patch (see `floor_planes`)."""
-        xy = np.asarray(xy_world, float)
-        return self.floor_planes(np.full(len(xy), i), xy)[0]
-
-    def set_terrain(self, ids, terrain_rows: Terrain, rng: np.random.Generator) -> None:
-        """Give robots `ids` new floors (friction, tilt, roughness): height fields replaced in place, or boxes moved."""
-        for k, i in enumerate(ids):
-            self.terrain.friction[i] = terrain_rows.friction[k]
-            self.terrain.slope[i] = terrain_rows.slope[k]
-            self.terrain.roughness_m[i] = terrain_rows.roughness_m[k]
-            h = self.heights[i] = self._floor_heights(i, rng)
-            self._update_triangle_planes(i)
-            if self.cfg.floor == "box":
-                self.c.resetBasePositionAndOrientation(self.floors[i], *self._box_pose(i))
-                self._plate_anchor[i] = np.inf
-            else:
-                self._heightfield(h, replace=self.floor_shapes[i])
-                self.c.resetBasePositionAndOrientation(self.floors[i], self._floor_position(i, h), [0, 0, 0, 1])
-                self._align_floor(i)
-            self._apply_friction(i)
-
-    def _align_floor(self, i: int) -> None:
-        """Shift robot i's floor body so that its surface matches `floor_height` (measured with rays).
-
-        A replaced height field keeps the vertical centring of the one it
-        replaced, so the body offset that fits new heights must be measured.
-        """
-        probes = self.origins[i, :2] + np.array([[1.5, 1.5], [-1.5, 1.5], [1.5, -1.5], [-1.5, -1.5]])
-        hits = self.c.rayTestBatch([[x, y, 2.0] for x, y in probes], [[x, y, -2.0] for x, y in probes])
-        for (x, y), hit in zip(probes, hits):
-            if hit[0] == self.floors[i]:
-                shift = self.floor_height(i, np.array([[x, y]]))[0] - hit[3][2]
-                pos, orn = self.c.getBasePositionAndOrientation(self.floors[i])
-                self.c.resetBasePositionAndOrientation(self.floors[i], [pos[0], pos[1], pos[2] + shift], orn)
-                return
-
     def set_design(self, i: int, design: Design) -> None:
         """Swap robot i to another design (reloads its body; a no-op when unchanged)."""
         if self.designs[i].name == design.name:
             return
         self.c.removeBody(self.bodies[i])
         self.designs[i] = design
-        self.bodies[i] = self._load(design, self.origins[i])
+        self.bodies[i] = self._load(i, design, self.origins[i])
         self._init_leg_arrays()
-        if self.plates is not None:
-            self._filter_plates(i)
-            self._plate_anchor[i] = np.inf
 
     # ----- state --------------------------------------------------------------------------------
     def _read_state(self) -> None:
@@ -615,7 +414,7 @@ class RobotGroup:
         set_efforts, push, twist, step = (pb.setJointMotorControlArray, pb.applyExternalForce,
                                           pb.applyExternalTorque, pb.stepSimulation)
         force, moment = self.wrench_force.tolist(), self.wrench_moment.tolist()
-        clock = time.perf_counter
+        clock, floor_substep, feet_world = time.perf_counter, self.floor.before_substep, self.feet_world
         for _ in range(self.cfg.substeps):
             efforts = self._substep_forces().tolist()
             # The force acts at the centre of mass: the base position PyBullet returned after the last substep.
@@ -623,8 +422,7 @@ class RobotGroup:
                 set_efforts(b, joints, torque_mode, forces=e, physicsClientId=cid)
                 push(b, -1, f, pos, world, physicsClientId=cid)
                 twist(b, -1, m, world, physicsClientId=cid)
-            if self.plates is not None:
-                self._place_plates()
+            floor_substep(feet_world)
             t0 = clock()
             step(physicsClientId=cid)
             self.physics_time_s += clock() - t0
@@ -659,37 +457,6 @@ class RobotGroup:
             target = float(high if high - jp[i, j] < 2 * half else self._stop_low[i, j])
             pb.resetJointState(self.bodies[i], int(j), target, float(self.joint_vel[i, j]), physicsClientId=self.cid)
             jp[i, j] = target
-
-    def _place_plates(self) -> None:
-        """Move each foot's plate under it: its top the plane of the floor's triangle below the foot's centre.
-
-        Only feet within `plate_reach_m` of the floor and more than
-        `plate_recentre_m` (sideways) from where their plate was put are moved, so
-        a standing foot keeps its plate and the plate never nears its edges. The
-        plate is static (zero velocity), so friction acts as on a fixed floor; at
-        a crease the plane continues the triangle under the foot, which is
-        within recentre x the change of slope of the surface (0.6 mm on 1 cm
-        roughness at the worst).
-        """
-        feet = self.feet_world()
-        xy = feet[..., :2]
-        moved = np.abs(xy - self._plate_anchor).max(-1) > self.cfg.plate_recentre_m
-        if not np.count_nonzero(moved):
-            return
-        i, k = np.nonzero(moved)
-        foot = feet[i, k]
-        z, grad = self.floor_planes(i, foot[:, :2])
-        near = foot[:, 2] - z < self.cfg.plate_reach_m + self._foot_radius[i]
-        if not np.count_nonzero(near):
-            return
-        i, k, foot, z = i[near], k[near], foot[near], z[near]
-        normal, quat = _onto_normals(grad[near])
-        top = np.concatenate([foot[:, :2], z[:, None]], 1)
-        centre = top - PLATE_HALF_EXTENTS_M[2] * normal
-        self._plate_anchor[i, k] = foot[:, :2]
-        reset, cid, plates = pb.resetBasePositionAndOrientation, self.cid, self.plates[i, k].tolist()
-        for plate, c, q in zip(plates, centre.tolist(), quat.tolist()):
-            reset(plate, c, q, physicsClientId=cid)
 
     @property
     def mean_positive_power(self) -> np.ndarray:
@@ -728,7 +495,7 @@ class RobotGroup:
             feet_w = feet @ rot.T + self.origins[i]
             # Foot bottoms with the body centre `height` above the origin; lift the lowest one clear of the floor.
             bottoms = feet_w[:, 2] + height - self.designs[i].body.foot_radius_m
-            lift = max(float(np.max(self.floor_height(i, feet_w[:, :2]) - bottoms)), 0.0)
+            lift = max(float(np.max(self.floor.height(i, feet_w[:, :2]) - bottoms)), 0.0)
             pos = self.origins[i] + [0.0, 0.0, height + lift + clearance_m]
             self.c.resetBasePositionAndOrientation(b, pos.tolist(), quat)
             self.c.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0])
@@ -739,9 +506,7 @@ class RobotGroup:
         self.q_des[ids] = self.nominal[ids]
         self._read_state()
         self._read_velocities()
-        if self.plates is not None:
-            self._plate_anchor[ids] = np.inf
-            self._place_plates()
+        self.floor.after_reset(ids, self.feet_world)
 
     def body_contacts(self) -> np.ndarray:
         """[n] number of contact points that are not foot-floor (the body touching anything).
@@ -756,15 +521,7 @@ class RobotGroup:
         """[n] deepest foot-floor penetration (m, >= 0), from Bullet's contacts (plates included on box floors)."""
         out = np.zeros(self.n)
         for i in range(self.n):
-            depths = [-p[8] for p in self.foot_contacts(i)]
+            depths = [-p[8] for p in self.floor.foot_contacts(i)]
             if depths:
                 out[i] = max(0.0, max(depths))
         return out
-
-    def foot_contacts(self, i: int) -> list[tuple]:
-        """Bullet's contact points between robot i's feet and its floor (its foot plates on box floors)."""
-        b, get = self.bodies[i], self.c.getContactPoints
-        if self.plates is None:
-            return [p for p in get(bodyA=b, bodyB=self.floors[i]) if p[3] in _FOOT_SET]
-        return [p for k, plate in enumerate(self.plates[i].tolist())
-                for p in get(bodyA=b, bodyB=plate, linkIndexA=int(FOOT[k]))]

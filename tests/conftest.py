@@ -109,7 +109,7 @@ def foot_depth_m(group) -> np.ndarray:
     from the state last read: geometry alone, independent of Bullet's contacts and of the foot plates."""
     feet = group.feet_world()
     ids = np.repeat(np.arange(group.n), 4)
-    z, grad = group.floor_planes(ids, feet[..., :2].reshape(-1, 2))
+    z, grad = group.floor.planes(ids, feet[..., :2].reshape(-1, 2))
     n_z = 1.0 / np.sqrt(1.0 + (grad**2).sum(1))
     radius = np.array([d.body.foot_radius_m for d in group.designs])[ids]
     return (radius - (feet[..., 2].ravel() - z) * n_z).reshape(group.n, 4)

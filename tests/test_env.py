@@ -66,8 +66,8 @@ def sim_state(env, i: int) -> dict[str, np.ndarray]:
     lin, ang = pb.getBaseVelocity(b, physicsClientId=cid)
     joints = pb.getJointStates(b, list(range(pb.getNumJoints(b, physicsClientId=cid))), physicsClientId=cid)
     state = {"pose": np.r_[pos, orn], "velocity": np.r_[lin, ang], "joints": np.array([s[:2] for s in joints]),
-             "floor_pose": np.r_[pb.getBasePositionAndOrientation(g.floors[j], physicsClientId=cid)[0]],
-             "heights": g.heights[j].copy(), "friction": g.terrain.friction[j].copy()}
+             "floor_pose": np.r_[pb.getBasePositionAndOrientation(g.floor.bodies[j], physicsClientId=cid)[0]],
+             "heights": g.floor.heights[j].copy(), "friction": g.terrain.friction[j].copy()}
     for name in ("knee", "knee_speed", "q_des", "nominal", "moment_arm", "k_series"):
         state[name] = getattr(g, name)[j].copy()
     for name in g.servo.FIELDS:
@@ -499,7 +499,7 @@ def test_env_on_box_floors_draws_rough_floors_under_the_feet():
     zero_steps(env, env.reset(task_td(design=[0, 2, 8, 11], force=np.zeros((4, 4)), command=np.zeros((4, 2)))), 50)
     for g in env.groups:
         assert g.cfg.floor == "box" and np.all(g.terrain.roughness_m > 0) and np.all(g.terrain.slope != 0)
-        assert np.ptp(g.heights[0] - g.heights[0].mean()) > 0.5 * g.terrain.roughness_m[0]
+        assert np.ptp(g.floor.heights[0] - g.floor.heights[0].mean()) > 0.5 * g.terrain.roughness_m[0]
         gap = -foot_depth_m(g)
         assert np.all(np.abs(gap) < 5e-4), np.round(gap * 1e3, 2)
     env.close()

@@ -26,7 +26,8 @@ from conftest import (
 
 from legrepurpose import laws
 from legrepurpose.design import DESIGNS, GRAVITY_M_PER_S2
-from legrepurpose.sim import FOOT, HIP, PLATE_HALF_EXTENTS_M, SimConfig, Terrain
+from legrepurpose.floors import PLATE_HALF_EXTENTS_M, Terrain
+from legrepurpose.sim import FOOT, HIP, SimConfig
 
 LEG_NAMES = ("d_vx", "d_wz", "d_COT", "d_h", "d_l", "d_k")
 DT = SUBSTEP.physics_dt_s
@@ -383,7 +384,7 @@ def test_every_design_stands_still_under_gravity(client, sim_cfg):
     assert np.all(slider >= -5e-4) and np.all(slider <= leg_values(group, "travel_m") + 5e-4)
     assert np.all(group.body_contacts() == 0)
     for i in range(group.n):
-        feet = {p[3] for p in group.foot_contacts(i)}
+        feet = {p[3] for p in group.floor.foot_contacts(i)}
         assert feet == set(FOOT.tolist()), DESIGNS[i].name
 
 
@@ -428,7 +429,7 @@ def test_push_below_friction_holds_above_slides(client, sim_cfg):
     mu, push_s = 0.2, 1.0
     n = len(DESIGNS)
     group = make_group(client, list(range(n)) * 2, sim_cfg, reset=False)
-    group.set_terrain(np.arange(2 * n), Terrain.flat(2 * n, friction=mu), np.random.default_rng(0))
+    group.floor.set_terrain(np.arange(2 * n), Terrain.flat(2 * n, friction=mu), np.random.default_rng(0))
     group.reset(np.arange(2 * n))
     run(group, 100)
     mass = np.array([d.total_mass_kg for d in group.designs])
@@ -506,7 +507,7 @@ def _random_targets(steps: int, seed: int = 0, cfg: SimConfig = SimConfig(), ter
         n = group.n
         rows = Terrain(np.repeat(terrain.friction, n), np.repeat(terrain.slope, n, 0),
                        np.repeat(terrain.roughness_m, n))
-        group.set_terrain(np.arange(n), rows, np.random.default_rng(100 + seed))
+        group.floor.set_terrain(np.arange(n), rows, np.random.default_rng(100 + seed))
         group.reset(np.arange(n))
     rng = np.random.default_rng(seed)
     depth, geometric, finite = np.zeros(group.n), np.zeros(group.n), True
@@ -623,41 +624,41 @@ def test_box_floor_random_targets_ten_seconds_within_two_mm():
 
 def test_box_floor_top_face_is_the_tilted_plane(client):
     """Box floor geometry: a floor tilted by slope (dz/dx, dz/dy) = (0.08, -0.05) is hit by vertical rays at
-    floor_height (the plane z = 0.08 x - 0.05 y through the robot's origin) to 1e-6 m, with the unit normal
+    floor.height (the plane z = 0.08 x - 0.05 y through the robot's origin) to 1e-6 m, with the unit normal
     (-0.08, 0.05, 1) / |.|, and standing robots are placed on it with their lowest foot 2 mm above it."""
     group = make_group(client, [0, 5], SimConfig.for_floor("box"), reset=False)
     slope = np.array([[0.08, -0.05], [0.08, -0.05]])
-    group.set_terrain([0, 1], Terrain(np.full(2, 0.8), slope, np.zeros(2)), np.random.default_rng(0))
+    group.floor.set_terrain([0, 1], Terrain(np.full(2, 0.8), slope, np.zeros(2)), np.random.default_rng(0))
     xy = group.origins[1, :2] + np.array([[0.3, 0.2], [-1.2, 0.7], [0.6, -0.4], [1.5, -1.5]])
     hits = client.rayTestBatch([[x, y, 2.0] for x, y in xy], [[x, y, -2.0] for x, y in xy])
     rel = xy - group.origins[1, :2]
     np.testing.assert_allclose([h[3][2] for h in hits], 0.08 * rel[:, 0] - 0.05 * rel[:, 1], atol=1e-6)
-    np.testing.assert_allclose(group.floor_height(1, xy), 0.08 * rel[:, 0] - 0.05 * rel[:, 1], atol=1e-9)
+    np.testing.assert_allclose(group.floor.height(1, xy), 0.08 * rel[:, 0] - 0.05 * rel[:, 1], atol=1e-9)
     np.testing.assert_allclose([h[4] for h in hits], np.tile([-0.08, 0.05, 1.0] / np.sqrt(1.0089), (4, 1)),
                                atol=1e-6)
     group.reset([0, 1])
     client.performCollisionDetection()
     feet = np.array([[client.getLinkState(group.bodies[1], int(j))[0] for j in FOOT]])[0]
-    gap = feet[:, 2] - group.designs[1].body.foot_radius_m - group.floor_height(1, feet[:, :2])
+    gap = feet[:, 2] - group.designs[1].body.foot_radius_m - group.floor.height(1, feet[:, :2])
     assert abs(gap.min() - 2e-3) < 2e-4
 
 
 def test_rough_height_field_floor_height_is_bullets_surface(client):
-    """Floor geometry on the height field: on a tilted floor with 1 cm roughness, floor_height equals where
+    """Floor geometry on the height field: on a tilted floor with 1 cm roughness, floor.height equals where
     vertical rays hit Bullet's triangles to 1e-6 m at 500 random points (bilinear interpolation is up to 3 mm
     off there), and robots are placed with their lowest foot 2 mm above that surface."""
     group = make_group(client, [0, 5], HEIGHT_FIELD, reset=False)
-    group.set_terrain([0, 1], Terrain(np.full(2, 0.8), np.array([[0.05, -0.03], [0.0, 0.0]]), np.full(2, 0.01)),
+    group.floor.set_terrain([0, 1], Terrain(np.full(2, 0.8), np.array([[0.05, -0.03], [0.0, 0.0]]), np.full(2, 0.01)),
                       np.random.default_rng(0))
     for i in range(2):
         xy = group.origins[i, :2] + np.random.default_rng(i).uniform(-1.9, 1.9, (500, 2))
         hits = client.rayTestBatch([[x, y, 2.0] for x, y in xy], [[x, y, -2.0] for x, y in xy])
-        assert all(h[0] == group.floors[i] for h in hits)
-        np.testing.assert_allclose(group.floor_height(i, xy), [h[3][2] for h in hits], rtol=0, atol=1e-6)
+        assert all(h[0] == group.floor.bodies[i] for h in hits)
+        np.testing.assert_allclose(group.floor.height(i, xy), [h[3][2] for h in hits], rtol=0, atol=1e-6)
     group.reset([0, 1])
     for i in range(2):
         feet = np.array([client.getLinkState(group.bodies[i], int(j))[0] for j in FOOT])
-        gap = feet[:, 2] - group.designs[i].body.foot_radius_m - group.floor_height(i, feet[:, :2])
+        gap = feet[:, 2] - group.designs[i].body.foot_radius_m - group.floor.height(i, feet[:, :2])
         assert abs(gap.min() - 2e-3) < 2e-4
 
 
@@ -689,15 +690,15 @@ def test_box_floor_plates_lie_on_the_rough_floor(client):
     that foot (position to 1e-9 m) with that triangle's normal (to 1e-9), the body's box sits at the rough floor's
     mean height (half the roughness over the tilt plane), and the lowest foot starts 2 mm above the floor."""
     group = make_group(client, [0, 5], SimConfig.for_floor("box"), reset=False)
-    group.set_terrain([0, 1], Terrain(np.full(2, 0.8), np.array([[0.06, -0.04], [0.0, 0.03]]), np.full(2, 0.01)),
+    group.floor.set_terrain([0, 1], Terrain(np.full(2, 0.8), np.array([[0.06, -0.04], [0.0, 0.03]]), np.full(2, 0.01)),
                       np.random.default_rng(0))
     group.reset([0, 1])
     half = PLATE_HALF_EXTENTS_M[2]
     for i in range(2):
         feet = group.feet_world()[i]
-        z, grad = group.floor_planes(np.full(4, i), feet[:, :2])
+        z, grad = group.floor.planes(np.full(4, i), feet[:, :2])
         normal = np.concatenate([-grad, np.ones((4, 1))], 1) / np.sqrt(1 + (grad**2).sum(1, keepdims=True))
-        for k, plate in enumerate(group.plates[i]):
+        for k, plate in enumerate(group.floor.plates[i]):
             pos, quat = client.getBasePositionAndOrientation(int(plate))
             up = laws.quat_to_matrix(np.array([quat]))[0][:, 2]
             np.testing.assert_allclose(up, normal[k], rtol=0, atol=1e-9)
@@ -706,7 +707,7 @@ def test_box_floor_plates_lie_on_the_rough_floor(client):
         assert abs(gap.min() - 2e-3) < 2e-4
         box_top = client.rayTest([*group.origins[i, :2] + [1.5, 1.5], 2.0], [*group.origins[i, :2] + [1.5, 1.5], -2.0])
         tilt = group.terrain.slope[i] @ [1.5, 1.5]
-        assert box_top[0][0] == group.floors[i] and abs(box_top[0][3][2] - (tilt + 0.005)) < 1e-6
+        assert box_top[0][0] == group.floor.bodies[i] and abs(box_top[0][3][2] - (tilt + 0.005)) < 1e-6
 
 
 @pytest.mark.slow
