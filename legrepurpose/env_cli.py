@@ -59,18 +59,16 @@ def cost_of_transport(power_w: np.ndarray, vx_m_per_s: np.ndarray, mass_kg: floa
 
 
 def make_policy(spec: str, seed: int = 0):
-    """obs [n, 46] -> action [n, 8] numpy callable for 'zero', 'random' (uniform in [-1, 1]) or a checkpoint path."""
+    """obs [n, 46] -> action [n, 8] numpy callable for 'zero', 'random' (uniform in [-1, 1]) or a policy file
+    ('shipped', a deployable policy or a training checkpoint; `policy.load_policy` refuses anything else by name)."""
     if spec == "zero":
         return lambda obs: np.zeros((len(obs), 8))
     if spec == "random":
         rng = np.random.default_rng(seed)
         return lambda obs: rng.uniform(-1.0, 1.0, (len(obs), 8))
-    path = Path(spec)
-    if not path.is_file():
-        raise FileNotFoundError(f"rollout: --policy must be 'zero', 'random' or a checkpoint file; no file {path}")
     from .policy import load_policy
 
-    return load_policy(path)
+    return load_policy(spec)
 
 
 def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization: bool = True, visuals: bool = False,

@@ -101,8 +101,9 @@ def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot
 
 # ----- cells and policy --------------------------------------------------------------------------
 def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int) -> list[np.ndarray]:
-    """Per design, the [k, 4] cell indices to evaluate."""
-    from .curriculum import CurriculumConfig, ForceCurriculum
+    """Per design, the [k, 4] cell indices to evaluate; 'unlocked' reads them from a policy file's contents
+    (a deployable policy or a training checkpoint: `policy.unlocked_cells`)."""
+    from .curriculum import CurriculumConfig
 
     cfg = CurriculumConfig()
     if mode == "start":
@@ -110,13 +111,14 @@ def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int) -> list[np.nda
     if mode == "all":
         grid = np.stack(np.meshgrid(*[np.arange(s) for s in cfg.grid_shape], indexing="ij"), -1).reshape(-1, 4)
         return [grid for _ in range(n_designs)]
-    cur = ForceCurriculum(n_designs)
-    cur.load_state_dict(ckpt_state["curriculum"])
-    return [np.array(cur.unlocked_cells(d), dtype=int) for d in range(n_designs)]
+    from .policy import unlocked_cells
+
+    return unlocked_cells(ckpt_state, n_designs)
 
 
 def load_policy_fn(policy: str):
-    """'zero' -> zeros, 'random' isn't meaningful for maps; else a checkpoint path -> deterministic policy."""
+    """'zero' -> zeros, 'random' isn't meaningful for maps; else a policy file ('shipped', a deployable policy or a
+    training checkpoint) -> deterministic policy."""
     if policy == "zero":
         return lambda obs: np.zeros((len(obs), 8))
     from .policy import load_policy
@@ -214,8 +216,9 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
 
 
 def _read_rows(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+    from .tables import read_table
+
+    return read_table(path)
 
 
 def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list[int] | None = None,
@@ -226,7 +229,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
 
     from . import maps
     from .env import EnvConfig, make_env
-    from .policy import gait_clock_hz
+    from .policy import gait_clock_hz, policy_from_state, read_policy_file
     from .runinfo import package_versions
     from .sim import SimConfig
 
@@ -239,12 +242,12 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     for d in designs:
         if not 0 <= d < len(DESIGNS):
             raise ValueError(f"evaluate: design {d} is outside the allowed range [0, {len(DESIGNS) - 1}]")
-    state = {} if policy == "zero" else torch.load(policy, map_location="cpu", weights_only=False)
     if cfg.cells == "unlocked" and policy == "zero":
         raise ValueError("evaluate: --cells unlocked needs a checkpoint's curriculum; use --cells start|all")
+    policy_file, state = (None, {}) if policy == "zero" else read_policy_file(policy)
     cells = checkpoint_cells(state, cfg.cells, len(DESIGNS))
     env_config = env_config or EnvConfig()
-    meta = {"policy": str(policy), "policy_sha256": None if policy == "zero" else file_sha256(policy),
+    meta = {"policy": str(policy), "policy_sha256": None if policy == "zero" else file_sha256(policy_file),
             "config": asdict(cfg), "designs": designs, "sim": asdict(env_config.sim), "versions": package_versions(),
             "trained_updates": state.get("update"), "trained_frames": state.get("frames")}
     meta_path = out / "meta.json"
@@ -255,7 +258,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
                 meta["config"], meta["policy_sha256"], meta["designs"], meta["sim"]):
             raise ValueError(f"evaluate: {out} holds a sweep with other arguments; use another --out")
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
-    policy_fn = load_policy_fn(policy)
+    policy_fn = load_policy_fn(policy) if policy == "zero" else policy_from_state(policy_file, state)
     # The policy's own observation contract (gait clock or not) decides the env's observation.
     env_config = replace(env_config, gait_clock_hz=gait_clock_hz(policy_fn))
     env = make_env(cfg.batch_robots, seed=cfg.seed, config=env_config)

@@ -28,6 +28,7 @@ from scipy import stats
 
 from legrepurpose.design import DESIGNS, JOINT_NAMES
 from legrepurpose.resources import reference_path
+from legrepurpose.tables import read_table, table_exists
 
 PX_CENTRES_M = np.array([-0.1, 0.0, 0.1])
 """Application-point x of cell ix = 0, 1, 2 (rear, centre, front), body frame."""
@@ -164,8 +165,7 @@ def _design_index(text: str) -> int:
 
 
 def _read_rows(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_table(path)  # plain or .csv.gz
     if not rows:
         raise ValueError(f"{path}: no rows")
     return rows
@@ -239,13 +239,14 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
 
 
 def load_maps_dir(results_dir: str | Path, source: str = "ours") -> PerformanceMap:
-    """Our maps from a folder: DIR/maps.csv if present, else aggregated from DIR/trials.csv (or that file itself)."""
+    """Our maps from a folder: DIR/maps.csv if present, else aggregated from DIR/trials.csv (or that file itself);
+    either may be stored as .csv.gz (`tables`)."""
     p = Path(results_dir)
     if p.is_file():
         return maps_from_trials(p) if p.name.startswith("trials") else load_maps(p, source)
-    if (p / "maps.csv").exists():
+    if table_exists(p / "maps.csv"):
         return load_maps(p / "maps.csv", source)
-    if (p / "trials.csv").exists():
+    if table_exists(p / "trials.csv"):
         return maps_from_trials(p / "trials.csv")
     raise FileNotFoundError(f"{p}: neither maps.csv nor trials.csv found (run the evaluation first)")
 

@@ -1,8 +1,8 @@
-"""Shipping a trained policy: copy its checkpoint and run files, and compare it with the zero-action baseline."""
+"""Shipping a trained policy: its deployable file and one resumable copy of its run, and the comparison with the
+zero-action baseline."""
 
 from __future__ import annotations
 
-import csv
 import json
 import shutil
 from pathlib import Path
@@ -10,26 +10,39 @@ from pathlib import Path
 import numpy as np
 
 from .design import DESIGNS
+from .tables import read_table
 from .task import velocity_reward
 from .train import latest_checkpoint
 
 UNLOCK_THRESHOLD = 1.21
 RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "init_actor.pt", "resumes.jsonl")
 """Files of a run folder that describe it (init_actor.pt: the warm start, when the run had one)."""
+SHIPPED_POLICY_LABEL = "legrepurpose/data/shipped/policy.pt"
+"""How results name the package's deployable policy (repository-relative; `--policy shipped` loads it)."""
 
 
-def ship_checkpoint(run_dir, out_dir) -> Path:
-    """Copy a run's latest checkpoint (as policy.pt) and its self-description files into out_dir.
+def ship_checkpoint(run_dir, out_dir, policy_path=None) -> Path:
+    """Ship a run's latest checkpoint: write its deployable policy and keep one resumable copy of the run.
 
-    out_dir/run/ receives a resumable copy of the run folder (its files and the
-    latest checkpoint), so that `legrepurpose train --resume out_dir/run` continues it.
-    A run that was resumed in place from out_dir/run is shipped from there:
-    its older checkpoints are removed and its files kept.
+    - policy_path (default: the package's `resources.shipped_policy_path()`) receives the deployable file
+      (`policy.write_deployable`: actor weights, what it takes to run them, the unlocked cells, provenance).
+    - out_dir/run/ becomes the one resumable copy: the run's files (RUN_FILES) and its latest checkpoint only,
+      so that `legrepurpose train --resume out_dir/run` continues it. A run resumed in place from out_dir/run
+      is shipped from there: its older checkpoints are removed and its files kept.
+    - out_dir/source.json records the provenance; copies an older version of this function left in out_dir
+      (policy.pt and the run files beside run/) are removed, so each file exists once.
+
+    Returns the deployable file's path.
     """
+    from .evaluate import file_sha256
+    from .policy import write_deployable
+    from .resources import shipped_policy_path
+
     run_dir, out = Path(run_dir), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt = latest_checkpoint(run_dir)
-    shutil.copy(ckpt, out / "policy.pt")
+    target = shipped_policy_path() if policy_path is None else Path(policy_path)
+    write_deployable(ckpt, target, source_run=run_dir)  # before anything is removed: a bad checkpoint stops here
     resumable = out / "run"
     in_place = resumable.exists() and resumable.resolve() == run_dir.resolve()
     if in_place:
@@ -41,22 +54,23 @@ def ship_checkpoint(run_dir, out_dir) -> Path:
             shutil.rmtree(resumable)
         (resumable / "checkpoints").mkdir(parents=True)
         shutil.copy(ckpt, resumable / "checkpoints" / ckpt.name)
-    for name in RUN_FILES:
-        if (run_dir / name).exists():
-            shutil.copy(run_dir / name, out / name)
-            if not in_place:
+        for name in RUN_FILES:
+            if (run_dir / name).exists():
                 shutil.copy(run_dir / name, resumable / name)
-    source = {"run_dir": run_dir.resolve().name, "checkpoint": ckpt.name}
+    for name in ("policy.pt", *RUN_FILES):
+        (out / name).unlink(missing_ok=True)
+    label = SHIPPED_POLICY_LABEL if policy_path is None else target.name
+    source = {"run_dir": run_dir.resolve().name, "checkpoint": ckpt.name, "checkpoint_sha256": file_sha256(ckpt),
+              "resumable_copy": "run/", "policy": label, "policy_sha256": file_sha256(target)}
     (out / "source.json").write_text(json.dumps(source, indent=2) + "\n")
-    return out / "policy.pt"
+    return target
 
 
 def per_design_rv(trials_csv) -> dict[int, tuple[float, float, int]]:
     """Per design: mean r_v over trials, its 95 % half-width (normal approximation), trial count."""
     by: dict[int, list[float]] = {}
-    with open(trials_csv, newline="") as f:
-        for r in csv.DictReader(f):
-            by.setdefault(int(r["design"]), []).append(float(r["r_v"]))
+    for r in read_table(trials_csv):
+        by.setdefault(int(r["design"]), []).append(float(r["r_v"]))
     out = {}
     for d, v in sorted(by.items()):
         a = np.asarray(v)
@@ -83,8 +97,7 @@ def _has_mean_wz(rows: list[dict]) -> bool:
 def has_yaw_rates(trials_csv) -> bool:
     """Whether a trials table records each trial's mean yaw rate (tables from before TRIAL_COLUMNS had mean_wz
     do not, and `command_following` / `tracking_budget` then give NaN for yaw)."""
-    with open(trials_csv, newline="") as f:
-        return _has_mean_wz(list(csv.DictReader(f)))
+    return _has_mean_wz(read_table(trials_csv))
 
 
 def _slope_and_correlation(cmd: np.ndarray, value: np.ndarray) -> tuple[float, float]:
@@ -97,8 +110,7 @@ def command_following(trials_csv) -> dict[str, float]:
     """Does the robot move as commanded? Least-squares slope of the trials' mean vx on their vx command
     (1: tracks it, 0: ignores it), their correlation, and the mean |vx| (m/s); the same for the yaw rate wz
     (rad/s) where the table has it (`mean_wz`; older tables do not: NaN)."""
-    with open(trials_csv, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_table(trials_csv)
     cmd = np.array([float(r["vx_cmd"]) for r in rows])
     vx = np.array([float(r["mean_vx"]) for r in rows])
     slope, corr = _slope_and_correlation(cmd, vx)
@@ -129,8 +141,7 @@ def tracking_budget(trials_csv) -> dict[str, float]:
     r_v = 2 exp(-25 (dvx^2 + dwz^2)) is scored per step, so what separates the actual mean from the steady one is
     variation within a trial (stride wobble, start-up); what separates the steady one from 2 is the error of the
     mean speeds. Needs the mean_wz column."""
-    with open(trials_csv, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_table(trials_csv)
     if not _has_mean_wz(rows):
         raise ValueError(f"tracking_budget: {trials_csv} has no mean_wz column (re-run `legrepurpose evaluate`)")
     col = {k: np.array([float(r[k]) for r in rows]) for k in ("r_v", "vx_cmd", "wz_cmd", "mean_vx", "mean_wz")}

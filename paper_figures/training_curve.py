@@ -3,21 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
 
 from legrepurpose.design import DESIGNS
 from legrepurpose.figures.style import apply_style, save
+from legrepurpose.tables import read_table
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 def read_log(path: Path) -> dict[str, np.ndarray]:
-    """Columns of a run's log.csv as float arrays."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+    """Columns of a run's log.csv (or log.csv.gz) as float arrays."""
+    rows = read_table(path)
     if not rows:
         raise ValueError(f"{path}: no rows")
     return {k: np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows]) for k in rows[0]}

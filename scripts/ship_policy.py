@@ -1,7 +1,11 @@
-"""Ship a training run's latest checkpoint to results/policy/ with its curve and a start-cell comparison.
+"""Ship a training run's latest checkpoint: the deployable policy, one resumable copy, a curve, start cells.
 
-Then (with --hardware) run the paper's experiment against the virtual robot for designs 2, 8 and 11 with
-the shipped policy, into results/hardware/virtual/, and draw Fig. 9, Fig. 10 and Table II from those logs.
+Writes the deployable policy file (`legrepurpose/data/shipped/policy.pt`, or --policy-out), makes
+results/policy/run/ the one resumable copy of the run (its files and latest checkpoint), draws the
+training curve and compares the policy with zero action on the start cells. Then (with --hardware)
+runs the paper's experiment against the virtual robot for designs 2, 8 and 11 with the shipped policy,
+into results/hardware/virtual/, keeps one example trial folder per design (trials.csv has every trial)
+and draws Fig. 9, Fig. 10 and Table II from those logs.
 """
 
 import argparse
@@ -19,6 +23,7 @@ def run(*cmd):
 
 
 if __name__ == "__main__":
+    from legrepurpose.hardware.experiment import prune_trial_logs
     from legrepurpose.report import (
         command_following,
         format_budget,
@@ -34,16 +39,19 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--run", default=str(REPO / "runs" / "laptop"))
     p.add_argument("--out", default=str(REPO / "results" / "policy"))
+    p.add_argument("--policy-out", default=None,
+                   help="deployable policy file (default: the package's, legrepurpose/data/shipped/policy.pt)")
     p.add_argument("--trials", type=int, default=8, help="trials per start cell")
     p.add_argument("--hardware", action="store_true", help="also run the virtual-robot experiment")
     p.add_argument("--hardware-trials", type=int, default=3)
     args = p.parse_args()
     out = Path(args.out)
-    policy = ship_checkpoint(args.run, out)
-    print(f"shipped {policy}")
+    policy_file = ship_checkpoint(args.run, out, args.policy_out)
+    print(f"shipped {policy_file}")
+    policy = "shipped" if args.policy_out is None else policy_file  # results then name the package's policy
     py, cli = sys.executable, [sys.executable, "-m", "legrepurpose.cli"]
     floor = SimConfig().floor
-    run(py, REPO / "paper_figures" / "training_curve.py", "--results", out, "--out", out / "training_curve.png")
+    run(py, REPO / "paper_figures" / "training_curve.py", "--results", out / "run", "--out", out / "training_curve.png")
     import shutil
 
     for name, pol in (("policy", policy), ("zero", "zero")):
@@ -75,6 +83,8 @@ if __name__ == "__main__":
                 shutil.rmtree(hw / f"design_{d}")  # the experiment resumes a folder: start it over for the new policy
             run(*cli, "experiment", "--virtual", "--lockstep", "--design", d, "--policy", policy,
                 "--trials", args.hardware_trials, "--out", hw / f"design_{d}")
+            removed = prune_trial_logs(hw / f"design_{d}")
+            print(f"design {d}: kept one example trial folder, removed {removed} (trials.csv keeps every trial)")
         run(py, REPO / "paper_figures" / "fig9_real_speed.py", "--results", hw, "--out", hw / "fig9_speed.png")
         run(py, REPO / "paper_figures" / "fig10_real_cot.py", "--results", hw, "--out", hw / "fig10_cot.png")
         run(py, REPO / "paper_figures" / "table2_sim_vs_real.py", "--results", hw, "--sim-source", "paper",

@@ -113,3 +113,33 @@ def foot_depth_m(group) -> np.ndarray:
     n_z = 1.0 / np.sqrt(1.0 + (grad**2).sum(1))
     radius = np.array([d.body.foot_radius_m for d in group.designs])[ids]
     return (radius - (feet[..., 2].ravel() - z) * n_z).reshape(group.n, 4)
+
+
+def write_small_checkpoint(path, update: int = 4, clock_hz: float = 6.0, unlock_extra: int = 3, seed: int = 0):
+    """Write a training checkpoint of the trainer's layout (actor, curriculum, config, sizes) without training:
+    a freshly initialised actor (seeded) for the observation the gait clock implies, and a curriculum with the
+    start cells plus `unlock_extra` more cells of design 1 unlocked. Returns the path."""
+    import torch
+
+    from legrepurpose.curriculum import ForceCurriculum
+    from legrepurpose.observation import observation_size
+    from legrepurpose.policy import make_actor
+
+    obs_dim = observation_size(clock_hz > 0)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        actor = make_actor(obs_dim, 8)
+        with torch.no_grad():  # a mean that is not near zero, so that equal actions mean equal weights
+            for prm in actor.parameters():
+                prm.add_(0.05 * torch.randn_like(prm))
+    cur = ForceCurriculum(len(DESIGNS))
+    locked = np.argwhere(~cur.unlocked[1])[:unlock_extra]
+    for cell in locked:
+        cur.unlocked[1][tuple(cell)] = True
+    state = {"update": update, "frames": 1000 * update, "lr": 1e-4, "actor": actor.state_dict(),
+             "critic": {}, "optimizer": {}, "curriculum": cur.state_dict(),
+             "config": {"env": {"gait_clock_hz": clock_hz, "sim": {"floor": "box"}}}, "obs_dim": obs_dim,
+             "act_dim": 8, "design_names": [d.name for d in DESIGNS]}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(state, path)
+    return path

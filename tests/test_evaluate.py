@@ -183,37 +183,55 @@ def test_command_following_measures_yaw_where_the_table_has_it(tmp_path):
 
 
 def test_ship_checkpoint_makes_a_resumable_copy(tmp_path):
-    """Shipping: the latest checkpoint becomes policy.pt, and out/run/ holds config, log and that checkpoint, so
-    that `--resume out/run` finds what a resume needs."""
+    """Shipping: the latest checkpoint becomes the deployable policy file (its provenance names that checkpoint
+    and its sha256), and out/run/ holds config, log and that checkpoint alone, so that `--resume out/run` finds
+    what a resume needs; no second copy of the checkpoint or the run files lies beside run/."""
+    from conftest import write_small_checkpoint
+
+    from legrepurpose.evaluate import file_sha256
+    from legrepurpose.policy import read_policy_file
     from legrepurpose.report import ship_checkpoint
     from legrepurpose.train import latest_checkpoint
 
     run = tmp_path / "run_src"
-    (run / "checkpoints").mkdir(parents=True)
-    for name in ("ckpt_0000002.pt", "ckpt_0000004.pt"):
-        (run / "checkpoints" / name).write_bytes(name.encode())
+    for update in (2, 4):
+        write_small_checkpoint(run / "checkpoints" / f"ckpt_{update:07d}.pt", update=update, seed=update)
     (run / "config.json").write_text("{}")
     (run / "log.csv").write_text("update\n1\n")
-    policy = ship_checkpoint(run, tmp_path / "out")
-    assert policy.read_bytes() == b"ckpt_0000004.pt"
-    assert latest_checkpoint(tmp_path / "out" / "run").name == "ckpt_0000004.pt"
-    assert (tmp_path / "out" / "run" / "config.json").exists()
+    out = tmp_path / "out"
+    (out).mkdir()
+    (out / "policy.pt").write_bytes(b"an older version's full copy")
+    policy = ship_checkpoint(run, out, tmp_path / "deployable.pt")
+    assert policy == tmp_path / "deployable.pt"
+    prov = read_policy_file(policy)[1]["provenance"]
+    assert prov["checkpoint"] == "ckpt_0000004.pt"
+    assert prov["checkpoint_sha256"] == file_sha256(run / "checkpoints" / "ckpt_0000004.pt")
+    assert latest_checkpoint(out / "run").name == "ckpt_0000004.pt"
+    assert sorted(p.name for p in (out / "run" / "checkpoints").iterdir()) == ["ckpt_0000004.pt"]
+    assert (out / "run" / "config.json").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["run", "source.json"]
+    source = json.loads((out / "source.json").read_text())
+    assert source["policy_sha256"] == file_sha256(policy) and source["checkpoint"] == "ckpt_0000004.pt"
 
 
 def test_ship_checkpoint_from_a_run_resumed_in_place(tmp_path):
     """Shipping a run that was resumed in place (`train --resume out/run`) keeps that folder, its log and its
-    latest checkpoint (the old code deleted out/run before copying from it) and drops its older checkpoints."""
+    latest checkpoint (the old code deleted out/run before copying from it) and drops its older checkpoints;
+    the deployable file comes from that latest checkpoint."""
+    from conftest import write_small_checkpoint
+
+    from legrepurpose.policy import read_policy_file
     from legrepurpose.report import ship_checkpoint
 
     run = tmp_path / "out" / "run"
-    (run / "checkpoints").mkdir(parents=True)
-    for name in ("ckpt_0000002.pt", "ckpt_0000004.pt"):
-        (run / "checkpoints" / name).write_bytes(name.encode())
+    for update in (2, 4):
+        write_small_checkpoint(run / "checkpoints" / f"ckpt_{update:07d}.pt", update=update, seed=update)
     (run / "log.csv").write_text("update\n1\n2\n")
-    policy = ship_checkpoint(run, tmp_path / "out")
-    assert policy.read_bytes() == b"ckpt_0000004.pt"
+    policy = ship_checkpoint(run, tmp_path / "out", tmp_path / "deployable.pt")
+    assert read_policy_file(policy)[1]["update"] == 4
     assert sorted(p.name for p in (run / "checkpoints").iterdir()) == ["ckpt_0000004.pt"]
-    assert (run / "log.csv").read_text() == (tmp_path / "out" / "log.csv").read_text() == "update\n1\n2\n"
+    assert (run / "log.csv").read_text() == "update\n1\n2\n"
+    assert not (tmp_path / "out" / "log.csv").exists()  # one copy: the run's own
 
 
 def test_tracking_budget_separates_mean_error_from_variation_within_a_trial(tmp_path):

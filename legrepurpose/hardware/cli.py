@@ -62,7 +62,8 @@ def _count(name: str, lo: int, hi: int):
 
 def _add_task_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--design", type=_design, required=True, help="design index 0-14")
-    p.add_argument("--policy", required=True, help="checkpoint file, or 'zero' (nominal pose, no torch)")
+    p.add_argument("--policy", required=True, help="policy file: 'shipped' (the package's deployable policy), a "
+                   "deployable policy or a training checkpoint; or 'zero' (nominal pose, no torch)")
     p.add_argument("--duration", type=_float("--duration"), default=5.0, help="trial length, s (robot clock), > 0")
 
 

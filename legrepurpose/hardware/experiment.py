@@ -30,6 +30,7 @@ import datetime
 import json
 import math
 import os
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -359,6 +360,30 @@ def _measure(answer, virtual_robot, direction: int, ask, print_fn) -> tuple[floa
     distance = ask_until_valid(ask, "  tape-measured distance (m): ", parse_distance, print_fn)
     time_s = ask_until_valid(ask, "  elapsed time (s): ", parse_time, print_fn)
     return distance, time_s, "operator"
+
+
+def prune_trial_logs(out_dir: str | Path, keep: int = 1) -> int:
+    """Keep the trial folders of the first `keep` rows of out_dir/trials.csv and delete the other trial folders of
+    the series; returns how many were deleted.
+
+    The figures and Table II read trials.csv alone (one row per trial: condition, speed, power, COT), so a kept
+    series stays complete for them; the kept folders are full examples (raw bytes, telemetry, commands, meta).
+    Folders that no row names (aborted attempts) go too. The rows' `log_dir` keeps naming every trial's folder.
+    """
+    out = Path(out_dir)
+    rows = read_trials(out / "trials.csv")
+    if not rows:
+        raise ValueError(f"{out}: no trials.csv rows; nothing says which trial folders belong to the series")
+    kept = {(out / r["log_dir"]).resolve() for r in rows[:keep]}
+    removed = 0
+    for folder in sorted(out.glob("design*/*/trial*")):
+        if folder.is_dir() and folder.resolve() not in kept:
+            shutil.rmtree(folder)
+            removed += 1
+    for cond in sorted(out.glob("design*/*")):
+        if cond.is_dir() and not any(cond.iterdir()):
+            cond.rmdir()
+    return removed
 
 
 # --- reading results back (the figure scripts) ---

@@ -1,7 +1,8 @@
 """The policy as the host runs it on the robot, and how fast it answers.
 
-`resolve_policy` turns 'zero' (action 0: the nominal pose), a checkpoint
-path (loaded with torch, here only, on one thread), a callable obs [n, 46]
+`resolve_policy` turns 'zero' (action 0: the nominal pose), a policy file
+('shipped', a deployable policy or a training checkpoint, loaded with torch,
+here only, on one thread, by `legrepurpose.policy.load_policy`'s reader), a callable obs [n, 46]
 float32 -> actions [n, 8], or a `NamedPolicy` into a `NamedPolicy`, whose
 label meta.json records. `policy_latency_s` times one call on a neutral
 observation, the check `deploy.run_trial` makes before it touches the robot.
@@ -14,7 +15,6 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -44,23 +44,24 @@ class NamedPolicy:
 
 
 def resolve_policy(policy) -> NamedPolicy:
-    """'zero', a checkpoint path (loaded with torch, here only), a callable or a NamedPolicy, as a NamedPolicy."""
+    """'zero', a policy file ('shipped', a deployable policy or a checkpoint; loaded with torch, here only), a
+    callable or a NamedPolicy, as a NamedPolicy."""
     if isinstance(policy, NamedPolicy):
         return policy
     if isinstance(policy, str) and policy == "zero":
         return NamedPolicy(zero_policy, "zero")
     if isinstance(policy, (str, os.PathLike)):
-        path = Path(policy)
-        if not path.is_file():
-            raise FileNotFoundError(f"policy checkpoint {path} not found (or pass 'zero')")
         import torch
 
-        from legrepurpose.policy import load_policy
+        from legrepurpose.policy import SHIPPED, policy_from_state, read_policy_file
 
         # One small MLP every 10 ms: a single thread is fastest and leaves the other cores to the link's reader
         # (on a 2-core laptop two torch threads took 34 ms a step against 0.4 ms for one).
         torch.set_num_threads(1)
-        return NamedPolicy(load_policy(path), str(path.resolve()))
+        path, state = read_policy_file(policy)  # PolicyFileError (a ValueError) names a file that is no policy
+        # The package's own policy is labelled 'shipped' (not this machine's path to it), any other by its path.
+        label = SHIPPED if str(policy) == SHIPPED else str(path.resolve())
+        return NamedPolicy(policy_from_state(path, state), label)
     if callable(policy):
         return NamedPolicy(policy, getattr(policy, "__name__", type(policy).__name__))
     raise TypeError(f"policy must be 'zero', a checkpoint path or a callable; got {policy!r}")

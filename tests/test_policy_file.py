@@ -1,0 +1,169 @@
+"""Policy files: the deployable format (actor weights and what it takes to run them), the training checkpoint it
+comes from, the one reader every consumer goes through, and its refusals."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import write_small_checkpoint
+
+from legrepurpose.design import DESIGNS
+from legrepurpose.policy import (
+    DEPLOYABLE_FORMAT,
+    PolicyFileError,
+    load_policy,
+    read_policy_file,
+    unlocked_cells,
+    write_deployable,
+)
+from legrepurpose.resources import shipped_policy_path
+
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED_CHECKPOINT = REPO / "results" / "policy" / "run" / "checkpoints" / "ckpt_0005469.pt"
+MAX_DEPLOYABLE_BYTES = 1_000_000
+
+
+def _observations(obs_dim: int, n: int = 512) -> np.ndarray:
+    """Observations spread well beyond the training range, so that clipped and unclipped actions both occur."""
+    return np.random.default_rng(7).normal(0.0, 2.0, (n, obs_dim)).astype(np.float32)
+
+
+@pytest.fixture
+def small_pair(tmp_path):
+    """(training checkpoint, the deployable file written from it)."""
+    ckpt = write_small_checkpoint(tmp_path / "run" / "checkpoints" / "ckpt_0000004.pt")
+    return ckpt, write_deployable(ckpt, tmp_path / "policy.pt")
+
+
+def test_deployable_file_is_small_and_holds_what_running_it_needs(small_pair):
+    """The deployable file is under 1 MB and carries format, weights, sizes, gait clock, network class and hidden
+    sizes, the action rule, unlocked cells per design and provenance (checkpoint sha256, update, samples, floor)."""
+    from legrepurpose.evaluate import file_sha256
+
+    ckpt, deployable = small_pair
+    assert deployable.stat().st_size < MAX_DEPLOYABLE_BYTES
+    state = torch.load(deployable, weights_only=True)  # plain tensors and values: no pickled code needed
+    assert state["format"] == DEPLOYABLE_FORMAT and state["format_version"] == 1
+    assert (state["obs_dim"], state["act_dim"], state["gait_clock_hz"]) == (48, 8, 6.0)
+    assert state["network"] == {"class": "GaussianHead", "activation": "ELU", "hidden": [512, 256, 128]}
+    assert state["action"]["low"] == -1.0 and state["action"]["high"] == 1.0
+    assert "optimizer" not in state and "critic" not in state
+    prov = state["provenance"]
+    assert prov["checkpoint"] == "ckpt_0000004.pt" and prov["checkpoint_sha256"] == file_sha256(ckpt)
+    assert (prov["update"], prov["samples"], prov["floor"]) == (4, 4000, "box")
+    assert len(state["unlocked_cells"]) == len(DESIGNS)
+
+
+def test_deployable_gives_bit_identical_actions_to_its_checkpoint(small_pair):
+    """On the same observations the deployable file's deterministic actions equal the checkpoint's bit for bit,
+    and both expect the same gait clock."""
+    ckpt, deployable = small_pair
+    a, b = load_policy(ckpt), load_policy(deployable)
+    obs = _observations(48)
+    assert np.array_equal(a(obs), b(obs))
+    assert a.gait_clock_hz == b.gait_clock_hz == 6.0
+
+
+def test_deployable_unlocked_cells_equal_the_checkpoints(small_pair):
+    """The unlocked cells per design read from the deployable file equal those of the checkpoint's curriculum
+    (design 1 has three more than the start cells), and evaluate's 'unlocked' mode reads them from either."""
+    from legrepurpose.evaluate import checkpoint_cells
+
+    ckpt, deployable = small_pair
+    from_ckpt = checkpoint_cells(read_policy_file(ckpt)[1], "unlocked", len(DESIGNS))
+    from_file = checkpoint_cells(read_policy_file(deployable)[1], "unlocked", len(DESIGNS))
+    assert [c.tolist() for c in from_ckpt] == [c.tolist() for c in from_file]
+    assert len(from_file[1]) == len(from_file[0]) + 3
+
+
+@pytest.mark.skipif(not (shipped_policy_path().is_file() and SHIPPED_CHECKPOINT.is_file()),
+                    reason="needs the shipped policy and the checkout's resumable checkpoint")
+def test_shipped_policy_is_the_resumable_checkpoint_deployed():
+    """The package's shipped policy is under 1 MB, names the resumable checkpoint by sha256, acts bit-identically
+    to it and lists the same unlocked cells (2027 in all); 'shipped' loads it."""
+    from legrepurpose.evaluate import file_sha256
+
+    shipped = shipped_policy_path()
+    assert shipped.stat().st_size < MAX_DEPLOYABLE_BYTES
+    _, state = read_policy_file("shipped")
+    _, ckpt_state = read_policy_file(SHIPPED_CHECKPOINT)
+    assert state["provenance"]["checkpoint_sha256"] == file_sha256(SHIPPED_CHECKPOINT)
+    assert state["update"] == ckpt_state["update"] == 5469
+    obs = _observations(48)
+    assert np.array_equal(load_policy("shipped")(obs), load_policy(SHIPPED_CHECKPOINT)(obs))
+    cells, ckpt_cells = unlocked_cells(state, len(DESIGNS)), unlocked_cells(ckpt_state, len(DESIGNS))
+    assert [c.tolist() for c in cells] == [c.tolist() for c in ckpt_cells]
+    assert sum(len(c) for c in cells) == 2027
+
+
+def test_truncated_empty_random_and_foreign_files_are_refused_by_name(small_pair, tmp_path):
+    """A truncated policy file, random bytes, an empty file, a torch file of another structure and a missing path
+    are each refused with one PolicyFileError (a ValueError) whose message names the file and what is wrong."""
+    _, deployable = small_pair
+    data = deployable.read_bytes()
+    cases = {
+        "truncated.pt": (data[: len(data) // 2], "not a readable torch file"),
+        "random.pt": (np.random.default_rng(1).bytes(4096), "not a readable torch file"),
+        "empty.pt": (b"", "empty"),
+    }
+    for name, (content, what) in cases.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(PolicyFileError, match=what) as err:
+            load_policy(tmp_path / name)
+        assert str(tmp_path / name) in str(err.value) and "\n" not in str(err.value)
+        assert err.value.__cause__ is None and (err.value.__context__ is None or err.value.__suppress_context__)
+    torch.save({"weights": torch.zeros(3)}, tmp_path / "other.pt")
+    torch.save([1, 2, 3], tmp_path / "list.pt")
+    for name, what in (("other.pt", "neither a deployable policy nor a training checkpoint"), ("list.pt", "list")):
+        with pytest.raises(PolicyFileError, match=what) as err:
+            load_policy(tmp_path / name)
+        assert str(tmp_path / name) in str(err.value)
+    with pytest.raises(ValueError, match="no such file"):
+        load_policy(tmp_path / "absent.pt")
+    state = torch.load(deployable, weights_only=True)
+    state["actor_head"] = {k: v[:1] for k, v in state["actor_head"].items()}
+    torch.save(state, tmp_path / "wrong_sizes.pt")
+    with pytest.raises(PolicyFileError, match="actor weights do not fit") as err:
+        load_policy(tmp_path / "wrong_sizes.pt")
+    assert "wrong_sizes.pt" in str(err.value)
+
+
+def test_every_consumer_takes_the_deployable_file_and_the_word_shipped(small_pair, tmp_path):
+    """rollout's make_policy, the host's resolve_policy and evaluate (with --cells unlocked) take the deployable
+    file as they take a checkpoint; 'shipped' names the package's file; a bad file reaches them as the loader's
+    PolicyFileError."""
+    from legrepurpose.env_cli import make_policy
+    from legrepurpose.evaluate import EvalConfig, evaluate
+    from legrepurpose.hardware.host_policy import resolve_policy
+
+    ckpt, deployable = small_pair
+    obs = _observations(48, 4)
+    for spec in (ckpt, deployable):
+        assert np.array_equal(make_policy(str(spec))(obs), resolve_policy(str(spec))(obs))
+    assert resolve_policy(str(deployable)).gait_clock_hz == 6.0
+    cfg = EvalConfig(trials=1, seconds=0.2, settle_seconds=0.1, cells="unlocked", batch_robots=8)
+    trials = evaluate(str(deployable), tmp_path / "eval", cfg, designs=[1], progress=False)
+    rows = trials.read_text().splitlines()
+    assert len(rows) == 1 + 7  # header, 4 start cells + 3 more
+    meta = json.loads((tmp_path / "eval" / "meta.json").read_text())
+    assert meta["trained_updates"] == 4
+    (tmp_path / "bad.pt").write_bytes(b"not a policy")
+    with pytest.raises(PolicyFileError, match="bad.pt"):
+        make_policy(str(tmp_path / "bad.pt"))
+    with pytest.raises(PolicyFileError, match="bad.pt"):
+        resolve_policy(str(tmp_path / "bad.pt"))
+    if shipped_policy_path().is_file():
+        named = resolve_policy("shipped")
+        assert named.label == "shipped" and named.gait_clock_hz == 6.0
+        assert make_policy("shipped")(obs).shape == (4, 8)
+
+
+def test_a_deployable_file_is_not_converted_again(small_pair, tmp_path):
+    """Writing a deployable file from a deployable file is refused by name (it has no curriculum state or run)."""
+    _, deployable = small_pair
+    with pytest.raises(PolicyFileError, match="already a deployable policy"):
+        write_deployable(deployable, tmp_path / "again.pt")
