@@ -310,7 +310,7 @@ def unlocked_cells(state: dict, n_designs: int, path: str | Path = "policy") -> 
     return cells
 
 
-def _run_label(run_dir: Path) -> str:
+def run_label(run_dir: Path) -> str:
     """A run folder as provenance names it: relative to the checkout when it lies inside it, else its name (never
     this machine's absolute path)."""
     root = Path(__file__).resolve().parents[1]
@@ -360,7 +360,7 @@ def deployable_policy(checkpoint: str | Path, source_run: str | None = None) -> 
         "design_names": list(state.get("design_names", [d.name for d in DESIGNS])),
         "update": state.get("update"), "frames": state.get("frames"), "train_config": config,
         "provenance": {
-            "source_run": _run_label(run_dir), "checkpoint": path.name, "checkpoint_sha256": file_sha256(path),
+            "source_run": run_label(run_dir), "checkpoint": path.name, "checkpoint_sha256": file_sha256(path),
             "update": state.get("update"), "samples": state.get("frames"),
             "floor": SimConfig.from_dict(config.get("env", {}).get("sim")).floor,
             "training_git_commit": train_commit, "written_by_git_commit": writer["commit"],

@@ -35,7 +35,7 @@ def ship_checkpoint(run_dir, out_dir, policy_path=None) -> Path:
     Returns the deployable file's path.
     """
     from .evaluate import file_sha256
-    from .policy import write_deployable
+    from .policy import run_label, write_deployable
     from .resources import shipped_policy_path
 
     run_dir, out = Path(run_dir), Path(out_dir)
@@ -60,7 +60,7 @@ def ship_checkpoint(run_dir, out_dir, policy_path=None) -> Path:
     for name in ("policy.pt", *RUN_FILES):
         (out / name).unlink(missing_ok=True)
     label = SHIPPED_POLICY_LABEL if policy_path is None else target.name
-    source = {"run_dir": run_dir.resolve().name, "checkpoint": ckpt.name, "checkpoint_sha256": file_sha256(ckpt),
+    source = {"run_dir": run_label(run_dir), "checkpoint": ckpt.name, "checkpoint_sha256": file_sha256(ckpt),
               "resumable_copy": "run/", "policy": label, "policy_sha256": file_sha256(target)}
     (out / "source.json").write_text(json.dumps(source, indent=2) + "\n")
     return target
