@@ -33,7 +33,7 @@ def smooth(x: np.ndarray, window: int) -> np.ndarray:
 
 
 def main(results_dir, out_path, window: int = 20) -> Path:
-    """Draw the curve from results_dir/log.csv (a run folder or results/policy) into out_path."""
+    """Draw the curve from results_dir/log.csv (a run folder, e.g. results/policy/run) into out_path."""
     import matplotlib.pyplot as plt
 
     apply_style()
@@ -60,7 +60,7 @@ def main(results_dir, out_path, window: int = 20) -> Path:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--results", default=str(REPO_ROOT / "results" / "policy"), help="folder with log.csv")
+    parser.add_argument("--results", default=str(REPO_ROOT / "results" / "policy" / "run"), help="folder with log.csv")
     parser.add_argument("--out", default=str(REPO_ROOT / "results" / "policy" / "training_curve.png"))
     parser.add_argument("--window", type=int, default=20)
     args = parser.parse_args()
