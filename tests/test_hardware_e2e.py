@@ -403,6 +403,37 @@ def virtual_results(tmp_path_factory) -> Path:
     return root
 
 
+def test_pruned_series_keeps_one_full_trial_and_draws_the_same_figures(virtual_results, tmp_path):
+    """Keeping one example trial folder per design (`prune_trial_logs`) leaves trials.csv whole: the rows the
+    figures read are unchanged and Fig. 9, Fig. 10 and Table II come out byte-identical; the kept folder is a full
+    trial (raw bytes, telemetry, commands, meta) whose telemetry gives the power its row records."""
+    import shutil
+
+    from legrepurpose.hardware.experiment import prune_trial_logs
+
+    fig9, fig10, table2 = (load_script(n) for n in ("fig9_real_speed", "fig10_real_cot", "table2_sim_vs_real"))
+
+    def draw(root: Path, out: Path) -> list[bytes]:
+        paths = [fig9.main(root, out / "fig9.png"), fig10.main(root, out / "fig10.png"),
+                 table2.main(root, out / "table2.png", sim_source="paper")]
+        return [q.read_bytes() for q in (*paths, out / "table2.csv", out / "table2.md")]
+
+    root = tmp_path / "hardware"
+    shutil.copytree(virtual_results, root)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "source"} for r in rows]  # noqa: E731
+    before_rows, before = strip(load_trials(root)), draw(root, tmp_path / "before")
+    for design in (2, 8, 11):
+        assert prune_trial_logs(root / f"design{design}") == 7
+        kept = [q for q in (root / f"design{design}").glob("design*/*/trial*") if q.is_dir()]
+        assert len(kept) == 1
+        assert sorted(f.name for f in kept[0].iterdir()) == ["commands.csv", "meta.json", "raw.bin", "telemetry.csv"]
+        row = read_trials(root / f"design{design}" / "trials.csv")[0]
+        assert (root / f"design{design}" / row["log_dir"]) == kept[0]
+        assert float(row["power_w"]) == pytest.approx(trial_power_w(kept[0]), rel=1e-5)
+    assert strip(load_trials(root)) == before_rows
+    assert draw(root, tmp_path / "after") == before
+
+
 def test_figure_scripts_run_on_the_trials_and_say_virtual(virtual_results, tmp_path):
     """Fig. 9, Fig. 10 and Table II draw from the produced trials.csv files; each says the data come from the
     virtual robot (simulation), not hardware; Table II lists the three designs with a rank agreement."""
