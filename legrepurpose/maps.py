@@ -28,7 +28,7 @@ from scipy import stats
 
 from legrepurpose.design import DESIGNS, JOINT_NAMES
 from legrepurpose.resources import reference_path
-from legrepurpose.tables import read_table, table_exists
+from legrepurpose.tables import read_table, table_exists, table_path
 
 PX_CENTRES_M = np.array([-0.1, 0.0, 0.1])
 """Application-point x of cell ix = 0, 1, 2 (rear, centre, front), body frame."""
@@ -235,7 +235,7 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
         mean_cot = np.where(n_cot > 0, np.bincount(inv, np.where(counted, cot, 0.0)) / n_cot, np.nan)
     mean_tau = np.stack([np.bincount(inv, tau[:, j]) / n for j in range(8)], axis=1)
     return PerformanceMap(cells[:, 0], cells[:, 1:], mean_rv, mean_cot, mean_tau, n, n_cot, std, ci,
-                          source="ours", meta={"path": str(path), "n_trial_rows": len(rows)})
+                          source="ours", meta={"path": str(table_path(path)), "n_trial_rows": len(rows)})
 
 
 def load_maps_dir(results_dir: str | Path, source: str = "ours") -> PerformanceMap:
