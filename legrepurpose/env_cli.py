@@ -66,9 +66,12 @@ def make_policy(spec: str, seed: int = 0):
     if spec == "random":
         rng = np.random.default_rng(seed)
         return lambda obs: rng.uniform(-1.0, 1.0, (len(obs), 8))
-    from .policy import load_policy
+    from .policy import PolicyFileError, load_policy
 
-    return load_policy(spec)
+    try:
+        return load_policy(spec)
+    except PolicyFileError as e:
+        raise PolicyFileError(f"rollout: --policy: {e}") from None
 
 
 def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization: bool = True, visuals: bool = False,

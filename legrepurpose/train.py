@@ -37,7 +37,7 @@ from .curriculum import CurriculumTransform, ForceCurriculum
 from .design import DESIGNS
 from .env import EnvConfig, make_env
 from .exploration import GaitNoise, collection_policy
-from .policy import head_state_dict, make_actor_critic
+from .policy import head_state_dict, is_deployable, make_actor_critic, read_policy_file
 from .runinfo import git_state, write_run_info
 from .sim import SimConfig
 from .train_config import (  # noqa: F401  (re-exported: the configs are part of this module's API)
@@ -413,13 +413,15 @@ class CsvLogger:
 
 
 def load_actor_mean(actor, path: str | Path) -> None:
-    """Copy the mean network (head.mlp) of the actor saved in `path` (a `warmstart` actor file or a training
-    checkpoint) into `actor`; its noise parameters stay as configured. Sizes must match."""
+    """Copy the mean network (head.mlp) of the actor saved in `path` (a `warmstart` actor file, a training
+    checkpoint or a deployable policy, read by `policy.read_policy_file`) into `actor`; its noise parameters stay
+    as configured. Sizes must match."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"train config: field 'init_actor' = '{path}' is not a file")
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    mean = {k: v for k, v in head_state_dict(state["actor"]).items() if k.startswith("mlp.")}
+    _, state = read_policy_file(path)
+    head_state = state["actor_head"] if is_deployable(state) else head_state_dict(state["actor"])
+    mean = {k: v for k, v in head_state.items() if k.startswith("mlp.")}
     head = actor.module[0].module
     want = head.mlp[0].in_features
     if state.get("obs_dim") != want:

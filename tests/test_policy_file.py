@@ -167,3 +167,18 @@ def test_a_deployable_file_is_not_converted_again(small_pair, tmp_path):
     _, deployable = small_pair
     with pytest.raises(PolicyFileError, match="already a deployable policy"):
         write_deployable(deployable, tmp_path / "again.pt")
+
+
+def test_a_warm_start_takes_the_deployable_file_as_it_takes_the_checkpoint(small_pair):
+    """`train --init-actor` (load_actor_mean) copies the same mean network from the deployable file as from the
+    checkpoint it was written from."""
+    from legrepurpose.policy import make_actor
+    from legrepurpose.train import load_actor_mean
+
+    ckpt, deployable = small_pair
+    a, b = make_actor(48, 8), make_actor(48, 8)
+    load_actor_mean(a, ckpt)
+    load_actor_mean(b, deployable)
+    sa, sb = a.state_dict(), b.state_dict()
+    means = [k for k in sa if ".mlp." in k]
+    assert means and all(torch.equal(sa[k], sb[k]) for k in means)
