@@ -71,7 +71,7 @@ def make_policy(spec: str, seed: int = 0):
     try:
         return load_policy(spec)
     except PolicyFileError as e:
-        raise PolicyFileError(f"rollout: --policy: {e}") from None
+        raise PolicyFileError(f"--policy: {e}") from None
 
 
 def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization: bool = True, visuals: bool = False,

@@ -237,7 +237,6 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     torch.set_num_threads(1)
     out = Path(out_dir)
     parts = out / "parts"
-    parts.mkdir(parents=True, exist_ok=True)
     designs = list(range(len(DESIGNS))) if designs is None else list(designs)
     for d in designs:
         if not 0 <= d < len(DESIGNS):
@@ -246,6 +245,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
         raise ValueError("evaluate: --cells unlocked needs a checkpoint's curriculum; use --cells start|all")
     policy_file, state = (None, {}) if policy == "zero" else read_policy_file(policy)
     cells = checkpoint_cells(state, cfg.cells, len(DESIGNS))
+    parts.mkdir(parents=True, exist_ok=True)  # only once the arguments and the policy file have been checked
     env_config = env_config or EnvConfig()
     meta = {"policy": str(policy), "policy_sha256": None if policy == "zero" else file_sha256(policy_file),
             "config": asdict(cfg), "designs": designs, "sim": asdict(env_config.sim), "versions": package_versions(),

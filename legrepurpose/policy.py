@@ -211,8 +211,12 @@ def policy_path(spec: str | Path) -> Path:
 
 
 def _first_line(e: BaseException) -> str:
-    text = str(e).strip().splitlines()
-    return f"{type(e).__name__}: {text[0][:160]}" if text else type(e).__name__
+    """An exception as one short line: its type and the first sentence of its message."""
+    lines = str(e).strip().splitlines()
+    if not lines:
+        return type(e).__name__
+    sentence = lines[0].split(". ")[0].rstrip(".")
+    return f"{type(e).__name__}: {sentence[:160]}"
 
 
 def is_deployable(state: dict) -> bool:
