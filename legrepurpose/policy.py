@@ -3,6 +3,15 @@
 Sizes come from the env's specs. The actor is a Gaussian over the 8 actions
 with a learned, state-independent standard deviation; the env clips actions
 to [-1, 1]. The critic is a separate MLP of the same hidden sizes.
+
+Policy files, all read by `read_policy_file` (and loaded by `load_policy`), which every consumer uses
+(evaluation, rollout, the host controller, warm starts):
+- a deployable policy (`write_deployable`; the package ships one, `--policy shipped`): the actor's head
+  only, with its sizes, gait clock, network class, action rule, unlocked cells per design and provenance,
+  under 1 MB;
+- a training checkpoint (`train.Trainer.save`: also critic, optimiser, normaliser, curriculum and RNG state);
+- a `warmstart` actor file.
+Anything else is refused with a `PolicyFileError` (a ValueError) that names the file and what is wrong.
 """
 
 from __future__ import annotations
