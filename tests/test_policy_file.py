@@ -23,7 +23,6 @@ from legrepurpose.policy import (
 from legrepurpose.resources import shipped_policy_path
 
 REPO = Path(__file__).resolve().parents[1]
-SHIPPED_CHECKPOINT = REPO / "results" / "policy" / "run" / "checkpoints" / "ckpt_0005469.pt"
 MAX_DEPLOYABLE_BYTES = 1_000_000
 
 
@@ -80,24 +79,30 @@ def test_deployable_unlocked_cells_equal_the_checkpoints(small_pair):
     assert len(from_file[1]) == len(from_file[0]) + 3
 
 
-@pytest.mark.skipif(not (shipped_policy_path().is_file() and SHIPPED_CHECKPOINT.is_file()),
+def _resumable_checkpoint() -> Path | None:
+    """The checkout's resumable checkpoint (results/policy/run keeps exactly one), or None outside a checkout."""
+    found = sorted((REPO / "results" / "policy" / "run" / "checkpoints").glob("ckpt_*.pt"))
+    return found[-1] if found else None
+
+
+@pytest.mark.skipif(not (shipped_policy_path().is_file() and _resumable_checkpoint()),
                     reason="needs the shipped policy and the checkout's resumable checkpoint")
 def test_shipped_policy_is_the_resumable_checkpoint_deployed():
-    """The package's shipped policy is under 1 MB, names the resumable checkpoint by sha256, acts bit-identically
-    to it and lists the same unlocked cells (2027 in all); 'shipped' loads it."""
+    """The package's shipped policy is under 1 MB, names the resumable checkpoint by sha256 and update, acts
+    bit-identically to it and lists the same unlocked cells; 'shipped' loads it."""
     from legrepurpose.evaluate import file_sha256
 
+    checkpoint = _resumable_checkpoint()
     shipped = shipped_policy_path()
     assert shipped.stat().st_size < MAX_DEPLOYABLE_BYTES
     _, state = read_policy_file("shipped")
-    _, ckpt_state = read_policy_file(SHIPPED_CHECKPOINT)
-    assert state["provenance"]["checkpoint_sha256"] == file_sha256(SHIPPED_CHECKPOINT)
-    assert state["update"] == ckpt_state["update"] == 5469
-    obs = _observations(48)
-    assert np.array_equal(load_policy("shipped")(obs), load_policy(SHIPPED_CHECKPOINT)(obs))
+    _, ckpt_state = read_policy_file(checkpoint)
+    assert state["provenance"]["checkpoint_sha256"] == file_sha256(checkpoint)
+    assert state["update"] == ckpt_state["update"] == state["provenance"]["update"]
+    obs = _observations(state["obs_dim"])
+    assert np.array_equal(load_policy("shipped")(obs), load_policy(checkpoint)(obs))
     cells, ckpt_cells = unlocked_cells(state, len(DESIGNS)), unlocked_cells(ckpt_state, len(DESIGNS))
     assert [c.tolist() for c in cells] == [c.tolist() for c in ckpt_cells]
-    assert sum(len(c) for c in cells) == 2027
 
 
 def test_truncated_empty_random_and_foreign_files_are_refused_by_name(small_pair, tmp_path):

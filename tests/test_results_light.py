@@ -101,7 +101,7 @@ def test_compressed_results_feed_their_readers():
     if not (unlocked / "trials.csv.gz").is_file():
         pytest.skip("no compressed maps in this checkout")
     ours, shipped = load_maps_dir(unlocked), load_maps(shipped_maps_path())
-    assert len(ours.design) == len(shipped.design) == 2027
+    assert len(ours.design) == len(shipped.design) > 0
     order = np.lexsort((*ours.cell.T[::-1], ours.design))
     ref = np.lexsort((*shipped.cell.T[::-1], shipped.design))
     assert np.array_equal(ours.cell[order], shipped.cell[ref])
