@@ -3,21 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import numpy as np
 
 from legrepurpose.design import DESIGNS
 from legrepurpose.figures.style import apply_style, save
+from legrepurpose.tables import read_table
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 def read_log(path: Path) -> dict[str, np.ndarray]:
-    """Columns of a run's log.csv as float arrays."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+    """Columns of a run's log.csv (or log.csv.gz) as float arrays."""
+    rows = read_table(path)
     if not rows:
         raise ValueError(f"{path}: no rows")
     return {k: np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows]) for k in rows[0]}
@@ -34,7 +33,7 @@ def smooth(x: np.ndarray, window: int) -> np.ndarray:
 
 
 def main(results_dir, out_path, window: int = 20) -> Path:
-    """Draw the curve from results_dir/log.csv (a run folder or results/policy) into out_path."""
+    """Draw the curve from results_dir/log.csv (a run folder, e.g. results/policy/run) into out_path."""
     import matplotlib.pyplot as plt
 
     apply_style()
@@ -61,7 +60,7 @@ def main(results_dir, out_path, window: int = 20) -> Path:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--results", default=str(REPO_ROOT / "results" / "policy"), help="folder with log.csv")
+    parser.add_argument("--results", default=str(REPO_ROOT / "results" / "policy" / "run"), help="folder with log.csv")
     parser.add_argument("--out", default=str(REPO_ROOT / "results" / "policy" / "training_curve.png"))
     parser.add_argument("--window", type=int, default=20)
     args = parser.parse_args()
