@@ -279,6 +279,19 @@ def get_design(index_or_name: int | str, designs: list[Design] | None = None) ->
     return designs[i]
 
 
+def design_label(design: int | str | Design, designs: list[Design] | None = None) -> str:
+    """The one way every table, figure and selection names a design: 'δ2 front d_vx / rear d_l'.
+
+    The paper writes designs as [rear, front] (δ2 = [d_l, d_vx]); naming both
+    slots leaves no doubt which leg is where. `design` is an index, a name or a
+    Design of `designs` (default the study's 15).
+    """
+    designs = DESIGNS if designs is None else designs
+    d = design if isinstance(design, Design) else get_design(design, designs)
+    i = designs.index(d) if d in designs else None
+    return f"{'δ' + str(i) + ' ' if i is not None else d.name + ': '}front {d.front.name} / rear {d.rear.name}"
+
+
 def leg_table_rows(legs=SIX_LEGS) -> list[dict]:
     """Each leg's parameters and derived properties as a flat dict (for tables and JSON)."""
     rows = []
@@ -301,6 +314,7 @@ def design_table_rows(designs: list[Design] | None = None) -> list[dict]:
         {
             "index": i,
             "name": d.name,
+            "label": design_label(i, designs),
             "front": d.front.name,
             "rear": d.rear.name,
             "mass_kg": d.total_mass_kg,
@@ -314,13 +328,15 @@ def design_table_rows(designs: list[Design] | None = None) -> list[dict]:
 
 def format_design_table(designs: list[Design] | None = None) -> str:
     """The design table as fixed-width text."""
-    header = (f"{'#':>2}  {'front':<6} {'rear':<6} {'mass kg':>8} {'L_mid F m':>9} {'L_mid R m':>9} "
+    designs = DESIGNS if designs is None else designs
+    width = max(len(design_label(i, designs)) for i in range(len(designs)))
+    header = (f"{'design':<{width}}  {'front':<6} {'rear':<6} {'mass kg':>8} {'L_mid F m':>9} {'L_mid R m':>9} "
               f"{'k_s F N/m':>9} {'k_s R N/m':>9}")
     lines = [header, "-" * len(header)]
-    for i, d in enumerate(DESIGNS if designs is None else designs):
+    for i, d in enumerate(designs):
         lines.append(
-            f"{i:>2}  {d.front.name:<6} {d.rear.name:<6} {d.total_mass_kg:>8.4f} {d.front.mid_length_m:>9.3f} "
-            f"{d.rear.mid_length_m:>9.3f} {d.front.series_stiffness_n_per_m:>9.0f} "
+            f"{design_label(i, designs):<{width}}  {d.front.name:<6} {d.rear.name:<6} {d.total_mass_kg:>8.4f} "
+            f"{d.front.mid_length_m:>9.3f} {d.rear.mid_length_m:>9.3f} {d.front.series_stiffness_n_per_m:>9.0f} "
             f"{d.rear.series_stiffness_n_per_m:>9.0f}"
         )
     return "\n".join(lines)

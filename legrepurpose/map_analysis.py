@@ -19,14 +19,10 @@ import math
 import numpy as np
 from scipy import stats
 
-from legrepurpose.design import DESIGNS, SIX_LEGS
+from legrepurpose.design import DESIGNS, SIX_LEGS, design_label
 from legrepurpose.maps import F_STEP_N, PerformanceMap
 
-
-def design_label(design: int) -> str:
-    """The paper's notation: 'δ2 [d_l, d_vx]' = [rear, front]."""
-    d = DESIGNS[design]
-    return f"δ{design} [{d.rear.name}, {d.front.name}]"
+__all__ = ["design_label"]  # re-exported: select and the figures name designs with design.design_label
 
 
 def relative_difference(a: float, b: float) -> float:
