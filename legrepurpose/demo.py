@@ -3,24 +3,12 @@
 from __future__ import annotations
 
 import filecmp
-import importlib.util
-import types
 from argparse import Namespace
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 DEMO_DESIGNS = (2, 8, 11)
 """The three designs the study took to hardware."""
 DEMO_TRIALS = 4
-
-
-def paper_figure(name: str) -> types.ModuleType:
-    """Import a script from paper_figures/ by file name (they are scripts, not a package)."""
-    path = REPO_ROOT / "paper_figures" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"paper_figures.{name}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _section(title: str) -> None:
@@ -31,6 +19,7 @@ def run_demo(out_dir: Path, urdf_reference: str | Path | None = None) -> int:
     """Run every stage, printing where each output went; returns a process exit code."""
     from .design import DESIGNS, format_design_table
     from .evaluate import EvalConfig, evaluate
+    from .figures.paper import fig6, fig8
     from .physics_check import run_physics_check
     from .render import render_design
     from .resources import shipped_policy_path
@@ -66,11 +55,9 @@ def run_demo(out_dir: Path, urdf_reference: str | Path | None = None) -> int:
     trials = evaluate(policy, eval_dir, EvalConfig(trials=DEMO_TRIALS, cells=cells, batch_robots=32),
                       designs=list(DEMO_DESIGNS), progress=True)
     print(f"wrote {trials}")
-    for script, source in (("fig6_velocity_all", "ours"), ("fig6_velocity_all", "paper"),
-                           ("fig8_leg_pairs", "ours"), ("fig8_leg_pairs", "paper")):
-        target = out_dir / f"{script}_{source}.png"
-        paper_figure(script).main(eval_dir, target, source=source)
-        print(f"wrote {target}")
+    for name, figure in (("fig6_velocity_all", fig6), ("fig8_leg_pairs", fig8)):
+        for source in ("ours", "paper"):
+            print(f"wrote {figure(eval_dir, out_dir / f'{name}_{source}.png', source=source)}")
 
     # 0.4 N stays inside the curriculum's start cells, which is all our short training has unlocked so far.
     _section("which legs to pull a 0.4 N load at 0.2 m/s?")

@@ -1,33 +1,14 @@
 """Fig. 10: cost of transport of the tested designs under each loading condition; shaded: the trials' range.
 
-Same layout and data as Fig. 9 (`legrepurpose.figures.conditions.condition_figure`), with
-COT = mean positive mechanical power (servo current x torque constant x
-joint velocity) / (m g speed) per trial. Trials without a COT (no forward
-progress) are left out of the mean and the band.
+Thin wrapper: the figure is `legrepurpose.figures.paper.fig10`. Usage:
+  python paper_figures/fig10_real_cot.py --results results/hardware --out FILE.png
+(every trials.csv under --results, written by `legrepurpose experiment`).
 """
 
-from __future__ import annotations
+from legrepurpose.figures.paper import fig10 as main
+from legrepurpose.figures.style import results_figure_cli
 
-import argparse
-from pathlib import Path
-
-from legrepurpose.figures import style
-from legrepurpose.figures.conditions import condition_figure, default_results_dir, load_rows
-
-NAME = "fig10_real_cot"
-
-
-def main(results_dir: str | Path | None, out_path: str | Path) -> Path:
-    """Draw Fig. 10 from the trials.csv files under `results_dir` (default results/hardware)."""
-    rows = load_rows(default_results_dir() if results_dir is None else results_dir)
-    fig = condition_figure(rows, "cot", "COT",
-                                "Cost of transport under loading conditions (line: mean of trials, band: their range)")
-    return style.save(fig, out_path)
-
+__all__ = ["main"]
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--results", type=Path, default=None, help="folder searched for trials.csv (results/hardware)")
-    p.add_argument("--out", type=Path, default=None, help="output PNG (results/figures/fig10_real_cot.png)")
-    a = p.parse_args()
-    print(main(a.results, a.out or style.default_out_path(NAME, "ours")))
+    results_figure_cli(__doc__.splitlines()[0], main, "folder searched for trials.csv (e.g. results/hardware)")

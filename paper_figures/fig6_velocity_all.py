@@ -1,21 +1,14 @@
-"""Fig. 6: velocity reward of all 15 designs (lighter = better)."""
+"""Fig. 6: velocity reward of all 15 designs (lighter = better).
 
-from __future__ import annotations
+Thin wrapper: the figure is `legrepurpose.figures.paper.fig6`. Usage:
+  python paper_figures/fig6_velocity_all.py --results DIR --out FILE.png   (our maps.csv or trials.csv)
+  python paper_figures/fig6_velocity_all.py --source paper --out FILE.png  (the paper's maps)
+"""
 
-from pathlib import Path
+from legrepurpose.figures.paper import fig6 as main
+from legrepurpose.figures.style import map_figure_cli
 
-from legrepurpose.figures import style
-from legrepurpose.figures.panels import all_designs_figure
-
-NAME = "fig6_velocity_all"
-
-
-def main(results_dir: str | Path | None, out_path: str | Path, source: str = "ours") -> Path:
-    """Draw Fig. 6 from `source` ('ours': results_dir/maps.csv or trials.csv; 'paper': the reference maps)."""
-    style.apply_style()
-    pmap = style.load_source(source, results_dir)
-    return style.save(all_designs_figure(pmap, "velocity_reward", source), out_path)
-
+__all__ = ["main"]
 
 if __name__ == "__main__":
-    style.map_figure_cli(__doc__, NAME, main)
+    map_figure_cli(__doc__.splitlines()[0], main)

@@ -1,21 +1,14 @@
-"""Fig. 7: cost of transport of all 15 designs (darker = better)."""
+"""Fig. 7: cost of transport of all 15 designs (darker = better).
 
-from __future__ import annotations
+Thin wrapper: the figure is `legrepurpose.figures.paper.fig7`. Usage:
+  python paper_figures/fig7_cot_all.py --results DIR --out FILE.png   (our maps.csv or trials.csv)
+  python paper_figures/fig7_cot_all.py --source paper --out FILE.png  (the paper's maps)
+"""
 
-from pathlib import Path
+from legrepurpose.figures.paper import fig7 as main
+from legrepurpose.figures.style import map_figure_cli
 
-from legrepurpose.figures import style
-from legrepurpose.figures.panels import all_designs_figure
-
-NAME = "fig7_cot_all"
-
-
-def main(results_dir: str | Path | None, out_path: str | Path, source: str = "ours") -> Path:
-    """Draw Fig. 7 from `source` ('ours': results_dir/maps.csv or trials.csv; 'paper': the reference maps)."""
-    style.apply_style()
-    pmap = style.load_source(source, results_dir)
-    return style.save(all_designs_figure(pmap, "cot", source), out_path)
-
+__all__ = ["main"]
 
 if __name__ == "__main__":
-    style.map_figure_cli(__doc__, NAME, main)
+    map_figure_cli(__doc__.splitlines()[0], main)

@@ -20,11 +20,6 @@ from legrepurpose.map_analysis import design_label
 LINESTYLES = ("-", "--", ":", "-.")
 
 
-def default_results_dir() -> Path:
-    """results/hardware of the checkout."""
-    return style.default_results_dir() / "hardware"
-
-
 def load_rows(results_dir: str | Path) -> list[dict]:
     """All trials under `results_dir`; FileNotFoundError naming the folder if there are none."""
     rows = load_trials(results_dir)

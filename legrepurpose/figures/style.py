@@ -26,8 +26,11 @@ VELOCITY_CMAP = "viridis"
 """Lighter colour = higher velocity reward = better (Fig. 6)."""
 COT_CMAP = "viridis"
 """Darker colour = lower COT = better (Fig. 7)."""
-MISSING_COLOUR = "white"
-"""Cells a design's curriculum never unlocked are left blank."""
+NOT_EVALUATED = {"facecolor": "0.82", "edgecolor": "0.55", "hatch": "////"}
+"""Patch style of cells a design was never evaluated in (its curriculum never unlocked them): hatched grey,
+a colour viridis never takes, so it cannot be read as a low or a high value."""
+NO_VALUE_COLOUR = "white"
+"""Cells evaluated without a value (no trial's COT counted)."""
 DPI = 150
 
 
@@ -47,8 +50,8 @@ def apply_style() -> None:
 
 
 def cmap(name: str) -> matplotlib.colors.Colormap:
-    """A copy of colour map `name` that paints NaN (missing cells) blank."""
-    return matplotlib.colormaps[name].with_extremes(bad=MISSING_COLOUR)
+    """A copy of colour map `name` that paints NaN transparent, so the layers beneath (`panels.backdrop`) show."""
+    return matplotlib.colormaps[name].with_extremes(bad=(0.0, 0.0, 0.0, 0.0))
 
 
 def source_label(source: str) -> str:
@@ -63,22 +66,20 @@ def titled(title: str, source: str) -> str:
     return f"{title} [{source_label(source)}]"
 
 
-def default_results_dir() -> Path:
-    """The checkout's results/ folder (never the current directory)."""
-    return Path(__file__).resolve().parents[2] / "results"
-
-
-def default_out_path(name: str, source: str) -> Path:
-    """results/figures/NAME.png for ours, NAME_paper.png for the reference data."""
-    return default_results_dir() / "figures" / f"{name}{'_paper' if source == 'paper' else ''}.png"
-
-
 def load_source(source: str, results_dir: str | Path | None) -> PerformanceMap:
-    """The maps a figure draws: the paper's reference maps, or ours from results_dir (maps.csv or trials.csv)."""
+    """The maps a figure draws: the paper's reference maps (results_dir unused), or ours from results_dir
+    (maps.csv or trials.csv), which source 'ours' requires."""
     source_label(source)
     if source == "paper":
         return load_paper_maps()
-    return load_maps_dir(default_results_dir() if results_dir is None else results_dir)
+    return load_maps_dir(require_results(results_dir))
+
+
+def require_results(results_dir: str | Path | None) -> Path:
+    """`results_dir` as a Path; ValueError when it is None (figures of our data have no default folder)."""
+    if results_dir is None:
+        raise ValueError("figure: our data need a results folder (--results DIR)")
+    return Path(results_dir)
 
 
 def velocity_limits(pmap: PerformanceMap) -> tuple[float, float]:
@@ -107,12 +108,27 @@ def save(fig: matplotlib.figure.Figure, out_path: str | Path) -> Path:
     return out
 
 
-def map_figure_cli(doc: str, name: str, main: Callable[[Path | None, Path, str], Path]) -> None:
-    """The command line every map figure script shares: `--results DIR --out FILE --source ours|paper`; prints the
-    file written (results/figures/NAME[_paper].png unless --out is given)."""
+def map_figure_cli(doc: str, main: Callable[[Path | None, Path, str], Path]) -> None:
+    """The command line every map figure script shares: `--results DIR --out FILE --source ours|paper`.
+
+    --out is required, and so is --results with source ours (the paper's maps are package data); prints the
+    file written.
+    """
     p = argparse.ArgumentParser(description=doc)
     p.add_argument("--results", type=Path, default=None, help="folder with maps.csv or trials.csv (source ours)")
-    p.add_argument("--out", type=Path, default=None, help="output PNG")
-    p.add_argument("--source", choices=SOURCES, default="ours")
+    p.add_argument("--out", type=Path, required=True, help="output PNG")
+    p.add_argument("--source", choices=SOURCES, default="ours",
+                   help="'paper': the paper's published maps (reference data), no --results needed")
     a = p.parse_args()
-    print(main(a.results, a.out or default_out_path(name, a.source), a.source))
+    if a.source == "ours" and a.results is None:
+        p.error("--results DIR is required with --source ours")
+    print(f"wrote {main(a.results, a.out, a.source)}")
+
+
+def results_figure_cli(doc: str, main: Callable[[Path, Path], Path], what: str) -> None:
+    """The command line of a figure of one results folder: `--results DIR --out FILE`, both required."""
+    p = argparse.ArgumentParser(description=doc)
+    p.add_argument("--results", type=Path, required=True, help=what)
+    p.add_argument("--out", type=Path, required=True, help="output PNG")
+    a = p.parse_args()
+    print(f"wrote {main(a.results, a.out)}")

@@ -1,0 +1,60 @@
+"""Training curve of a run (`training_curve`): mean r_v and unlocked curriculum cells per design against updates."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from legrepurpose.design import DESIGNS, design_label
+from legrepurpose.figures.style import apply_style, require_results, save
+
+UNLOCK_THRESHOLD = 1.21
+"""The curriculum's unlock threshold on mean r_v, drawn as a reference line."""
+
+
+def read_log(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a run's log.csv as float arrays."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{path}: no rows")
+    return {k: np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows]) for k in rows[0]}
+
+
+def smooth(x: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average (NaN-aware) over `window` updates."""
+    out = np.full_like(x, np.nan)
+    for i in range(len(x)):
+        seg = x[max(0, i - window + 1):i + 1]
+        if np.isfinite(seg).any():
+            out[i] = np.nanmean(seg)
+    return out
+
+
+def training_curve(results_dir: str | Path, out_path: str | Path, window: int = 20) -> Path:
+    """Draw the curve from results_dir/log.csv (a run folder or results/policy) into out_path; returns the path."""
+    import matplotlib.pyplot as plt
+
+    apply_style()
+    results_dir = require_results(results_dir)
+    log = read_log(results_dir / "log.csv")
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    upd = log["update"]
+    ax1.plot(upd, log["r_v"], color="0.8", lw=0.8, label="per update (stochastic policy)")
+    ax1.plot(upd, smooth(log["r_v"], window), color="C0", label=f"moving mean ({window} updates)")
+    if "episode_rv_mean" in log:
+        ax1.plot(upd, smooth(log["episode_rv_mean"], window), color="C1", label="finished episodes' mean r_v")
+    ax1.axhline(UNLOCK_THRESHOLD, ls="--", color="k", lw=0.8, label=f"unlock threshold {UNLOCK_THRESHOLD}")
+    ax1.set_xlabel("PPO update")
+    ax1.set_ylabel("mean r_v per step")
+    ax1.legend(fontsize=7)
+    for i in range(len(DESIGNS)):
+        ax2.plot(upd, log[f"unlocked_{i}"], label=design_label(i), lw=1)
+    ax2.set_xlabel("PPO update")
+    ax2.set_ylabel("unlocked cells (of 576)")
+    ax2.legend(fontsize=6, ncol=3)
+    frames = int(log["frames"][-1])
+    fig.suptitle(f"ours: training run {results_dir.resolve().name} ({int(upd[-1])} updates, {frames:,} samples)")
+    return save(fig, out_path)
