@@ -107,13 +107,17 @@ def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | 
     """
     import torch
 
+    from .design import design_label
     from .render import Recorder
 
     act = make_policy(policy, seed)
     env, td = make_rollout_env(design, inputs, seed, randomization, visuals=gif is not None,
                                gait_clock_hz=float(getattr(act, "gait_clock_hz", 0.0)))
     force = [inputs.px, inputs.pz, inputs.fx, inputs.fz]
-    recorder = Recorder(*env.robot(0), *size, every=every) if gif is not None else None
+    recorder = None
+    if gif is not None:
+        label = f"{design_label(design)}, v_cmd = {inputs.vx:+.2f} m/s"
+        recorder = Recorder(*env.robot(0), *size, every=every, label=label, control_dt_s=env.cfg.sim.control_dt_s)
     rv, vx, power, ended = [], [], [], None
     for t in range(env.cfg.episode_steps):
         if recorder is not None:

@@ -2,9 +2,14 @@
 
 The simulation loads its URDFs without visual shapes for speed; pictures
 need a world built with `visuals=True` (`RobotGroup(..., visuals=True)`,
-`make_env(..., visuals=True)`), whose physics is the same. `Recorder` renders
-one robot of a group with a camera that follows it, and can draw the
-external force as an arrow over each frame (TinyRenderer draws no debug lines).
+`make_env(..., visuals=True)`), whose physics is the same.
+
+`robot_frame` is the one picture of a robot that `render` (standing) and
+`rollout --gif` (`Recorder`, every k-th step) both draw: a camera aimed at
+the robot's base, close enough that its legs fill the picture (`Camera`), the
+external force as a red arrow (TinyRenderer draws no debug lines) and a
+caption naming the design (`design.design_label`) and the force
+(`force_caption`).
 """
 
 from __future__ import annotations
@@ -14,20 +19,24 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as pb
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from . import laws
 
 
 @dataclass(frozen=True)
 class Camera:
-    """A camera aimed at a robot's body centre, at a fixed angle relative to a reference heading."""
+    """A camera aimed at a robot's body centre, at a fixed angle relative to a reference heading.
 
-    distance_m: float = 0.7
-    yaw_offset_deg: float = 30.0
+    At the default 0.45 m and 45 degrees the picture is about 0.37 m high, so
+    the 0.2 m robot and its legs fill about half of it.
+    """
+
+    distance_m: float = 0.45
+    yaw_offset_deg: float = 35.0
     """Camera yaw relative to the heading: 0 looks at the robot's right side (heading to the right), 90 at its front."""
     pitch_deg: float = -20.0
-    fov_deg: float = 50.0
+    fov_deg: float = 45.0
     near_m: float = 0.01
     far_m: float = 10.0
 
@@ -69,21 +78,78 @@ def draw_force(image: Image.Image, start_world, force_world, view, proj, metres_
                       (x1 - d[0] + right[0], y1 - d[1] + right[1])], fill=(220, 30, 30))
 
 
+def force_caption(force_application=None) -> str:
+    """'f = [fx, fz] N at p = [px, pz] m' of a force application [px, pz, fx, fz] (heading frame), or none."""
+    if force_application is None:
+        return "no external force"
+    px, pz, fx, fz = (float(v) for v in np.asarray(force_application, float).reshape(4))
+    return f"f = [{fx:+.2f}, {fz:+.2f}] N at p = [{px:+.3f}, {pz:+.3f}] m"
+
+
+def _font(size: int) -> ImageFont.ImageFont:
+    """DejaVu Sans (shipped with matplotlib, has the δ of the labels) at `size` px, else PIL's default font."""
+    import matplotlib
+
+    try:
+        return ImageFont.truetype(str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"), size)
+    except OSError:
+        return ImageFont.load_default()
+
+
+def annotate(image: Image.Image, lines: list[str]) -> None:
+    """Write `lines` in black on a white box at the picture's top left, in place."""
+    if not lines:
+        return
+    font = _font(max(9, image.size[1] // 22))
+    draw = ImageDraw.Draw(image)
+    text = "\n".join(lines)
+    x0, y0, x1, y1 = draw.multiline_textbbox((6, 5), text, font=font, spacing=2)
+    draw.rectangle((x0 - 3, y0 - 2, x1 + 3, y1 + 2), fill=(255, 255, 255), outline=(120, 120, 120))
+    draw.multiline_text((6, 5), text, fill=(0, 0, 0), font=font, spacing=2)
+
+
+def robot_frame(group, index: int, width: int, height: int, camera: Camera = Camera(), heading_rad: float = 0.0,
+                caption: list[str] | None = None, force_application=None) -> tuple[Image.Image, list, list]:
+    """One picture of robot `index` of a RobotGroup (built with visuals), aimed at its base; returns
+    (image, view, projection).
+
+    `heading_rad` sets the camera's yaw reference; `force_application` [4]
+    (px, pz, fx, fz in the robot's heading frame) draws the force arrow;
+    `caption` lines are written on the picture.
+    """
+    if not getattr(group, "visuals", False):
+        raise ValueError("render: the robot group was built without visual shapes (use visuals=True)")
+    g, i = group, index
+    view, proj = camera.matrices(g.base_pos[i], heading_rad, width, height)
+    frame = snapshot(g.cid, view, proj, width, height)
+    if force_application is not None:
+        fa = np.asarray(force_application, float).reshape(1, 4)
+        yaw = float(laws.heading_yaw(laws.quat_to_matrix(g.base_quat[i:i + 1]))[0])
+        force, _ = laws.heading_wrench(fa, np.array([yaw]))
+        p = laws.yaw_rotation(np.array([yaw]))[0] @ np.array([fa[0, 0], 0.0, fa[0, 1]])
+        draw_force(frame, g.base_pos[i] + p, force[0], view, proj)
+    annotate(frame, caption or [])
+    return frame, view, proj
+
+
 class Recorder:
-    """Frames of robot `index` of a RobotGroup (built with visuals), the camera following its body centre.
+    """Frames of robot `index` of a RobotGroup (built with visuals), the camera following its base (`robot_frame`).
 
     The camera keeps the heading the robot had at the first frame, so turning
     and drifting stay visible. Call `capture(step)` after every control step;
-    it renders every `every`-th one.
+    it renders every `every`-th one, captioned with `label` (the design), the
+    force and the time.
     """
 
     def __init__(self, group, index: int, width: int = 320, height: int = 240, every: int = 4,
-                 camera: Camera = Camera()):
+                 camera: Camera = Camera(), label: str | None = None, control_dt_s: float = 0.01):
         if not getattr(group, "visuals", False):
             raise ValueError("render: the robot group was built without visual shapes (use visuals=True)")
         self.group, self.index, self.width, self.height = group, index, width, height
-        self.every, self.camera = every, camera
+        self.every, self.camera, self.label, self.control_dt_s = every, camera, label, control_dt_s
         self.frames: list[Image.Image] = []
+        self.views: list[tuple[list, list]] = []
+        """(view, projection) of each frame, for checks of what the camera saw."""
         self._heading: float | None = None
 
     def capture(self, step: int, force_application=None) -> None:
@@ -91,18 +157,14 @@ class Recorder:
         if step % self.every:
             return
         g, i = self.group, self.index
-        rot = laws.quat_to_matrix(g.base_quat[i:i + 1])
-        yaw = float(laws.heading_yaw(rot)[0])
         if self._heading is None:
-            self._heading = yaw
-        view, proj = self.camera.matrices(g.base_pos[i], self._heading, self.width, self.height)
-        frame = snapshot(g.cid, view, proj, self.width, self.height)
-        if force_application is not None:
-            fa = np.asarray(force_application, float).reshape(1, 4)
-            force, _ = laws.heading_wrench(fa, np.array([yaw]))
-            p = laws.yaw_rotation(np.array([yaw]))[0] @ np.array([fa[0, 0], 0.0, fa[0, 1]])
-            draw_force(frame, g.base_pos[i] + p, force[0], view, proj)
+            self._heading = float(laws.heading_yaw(laws.quat_to_matrix(g.base_quat[i:i + 1]))[0])
+        caption = [self.label] if self.label else []
+        caption += [force_caption(force_application), f"t = {step * self.control_dt_s:.2f} s"]
+        frame, view, proj = robot_frame(g, i, self.width, self.height, self.camera, self._heading, caption,
+                                        force_application)
         self.frames.append(frame)
+        self.views.append((view, proj))
 
     def save_gif(self, path: str | Path, control_dt_s: float = 0.01) -> Path:
         """Write the frames as a looping GIF that plays in real time; returns the path."""
@@ -120,7 +182,7 @@ def render_design(design, out_path: str | Path, width: int = 640, height: int = 
     """Render design (index or name) standing at its nominal pose on a level floor, to a PNG; returns the path."""
     from pybullet_utils import bullet_client
 
-    from .design import get_design
+    from .design import design_label, get_design
     from .sim import RobotGroup
 
     if not (16 <= width <= 4096 and 16 <= height <= 4096):
@@ -130,8 +192,8 @@ def render_design(design, out_path: str | Path, width: int = 640, height: int = 
     try:
         group = RobotGroup(client, [d], visuals=True)
         group.reset([0])
-        view, proj = Camera(distance_m=0.6, yaw_offset_deg=40.0).matrices(group.base_pos[0], 0.0, width, height)
-        image = snapshot(group.cid, view, proj, width, height)
+        image, _, _ = robot_frame(group, 0, width, height, Camera(yaw_offset_deg=40.0), 0.0,
+                                  [design_label(d), "standing, " + force_caption(None)])
     finally:
         client.disconnect()
     out = Path(out_path)

@@ -67,3 +67,194 @@ def test_paper_label():
     assert source_label("ours") == "ours" and "reference" not in titled("Fig", "ours")
     with pytest.raises(ValueError):
         source_label("mine")
+
+
+# --- the figures as package functions, and their scripts from anywhere ---
+
+PACKAGE_FIGURES = ["fig5", "fig6", "fig7", "fig8"]
+
+
+@pytest.mark.parametrize("name", PACKAGE_FIGURES)
+def test_package_figure_draws_ours_and_paper(name, results_dir, tmp_path):
+    """legrepurpose.figures.paper.figN draws from our trials.csv and, with source 'paper' and no results folder at
+    all, from the package's reference maps; our data without a folder is refused (there is no default)."""
+    from legrepurpose.figures import paper
+
+    fig = getattr(paper, name)
+    for source, folder in (("ours", results_dir), ("paper", None)):
+        out = fig(folder, tmp_path / f"{name}_{source}.png", source=source)
+        assert out.read_bytes()[:8] == PNG_MAGIC and out.stat().st_size > 5000
+    with pytest.raises(ValueError, match="--results"):
+        fig(None, tmp_path / "x.png", source="ours")
+
+
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_script_wrapper_runs_from_another_directory(name, tmp_path):
+    """`python paper_figures/NAME.py --source paper --out X.png` works with the current directory elsewhere (the
+    package found on the path, not next to the script), and without --results our data are refused by argparse."""
+    import os
+    import subprocess
+    import sys
+
+    repo = SCRIPTS_DIR.parent
+    env = {**os.environ, "PYTHONPATH": str(repo), "MPLBACKEND": "Agg"}
+    done = subprocess.run([sys.executable, str(SCRIPTS_DIR / f"{name}.py"), "--source", "paper", "--out", "X.png"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (tmp_path / "X.png").read_bytes()[:8] == PNG_MAGIC and "X.png" in done.stdout
+    done = subprocess.run([sys.executable, str(SCRIPTS_DIR / f"{name}.py"), "--out", "Y.png"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "--results" in done.stderr and not (tmp_path / "Y.png").exists()
+
+
+def test_wrappers_hold_no_figure_logic():
+    """Each paper_figures script only imports its figure from legrepurpose.figures and parses arguments: it
+    builds no path from its own location and draws nothing itself."""
+    for path in SCRIPTS_DIR.glob("*.py"):
+        text = path.read_text()
+        assert "from legrepurpose.figures" in text, path.name
+        assert "__file__" not in text and "plt." not in text and "def " not in text, path.name
+
+
+def test_training_curve_draws_a_log(tmp_path):
+    """figures.training.training_curve draws a run's log.csv (update, frames, r_v, unlocked_i per design) and
+    labels each design's line with design_label."""
+    import matplotlib.pyplot as plt
+
+    from legrepurpose.design import DESIGNS, design_label
+    from legrepurpose.figures import training
+
+    cols = ["update", "frames", "r_v", *(f"unlocked_{i}" for i in range(len(DESIGNS)))]
+    with open(tmp_path / "log.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for u in range(1, 31):
+            w.writerow([u, 1000 * u, 0.5 + u / 60, *[4 + u // 5] * len(DESIGNS)])
+    seen = {}
+    real_save = training.save
+
+    def spy(fig, out):
+        seen["labels"] = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+        return real_save(fig, out)
+
+    training.save = spy
+    try:
+        out = training.training_curve(tmp_path, tmp_path / "curve.png")
+    finally:
+        training.save = real_save
+    assert out.read_bytes()[:8] == PNG_MAGIC
+    assert seen["labels"] == [design_label(i) for i in range(len(DESIGNS))]
+    plt.close("all")
+
+
+# --- cells a design was never evaluated in ---
+
+
+def _pixel(fig, ax, x: float, y: float) -> np.ndarray:
+    """RGB (0-1) of the rendered figure at data point (x, y) of `ax`."""
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3] / 255.0
+    px, py = ax.transData.transform((x, y))
+    return img[int(round(img.shape[0] - py)), int(round(px))]
+
+
+def _one_design_map(values: dict, cot: dict | None = None):
+    """A PerformanceMap of design 0 with r_v `values` {(ix, iz, ifx, ifz): r_v} (COT `cot`, default 1)."""
+    from legrepurpose.maps import PerformanceMap
+
+    cells = list(values)
+    n = len(cells)
+    cot = cot or {}
+    return PerformanceMap(design=np.zeros(n, int), cell=np.array(cells),
+                          velocity_reward=np.array(list(values.values())),
+                          cot=np.array([cot.get(c, 1.0) for c in cells]), mean_abs_torque_nm=np.zeros((n, 8)),
+                          n_trials=np.ones(n, int), n_cot_trials=np.ones(n, int),
+                          velocity_reward_std=np.full(n, np.nan), velocity_reward_ci95=np.full(n, np.nan))
+
+
+def test_unevaluated_cells_are_drawn_apart_from_low_and_high_values():
+    """In a grid (Figs. 5-7) and a zoomed cell (Fig. 5 b), a cell the design was never evaluated in is painted
+    grey (the hatched 'not evaluated' fill), far from the colour of the lowest and of the highest value, and an
+    evaluated cell without a COT is white: three kinds of pixel that cannot be confused."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import Normalize
+
+    from legrepurpose.figures import style
+    from legrepurpose.figures.panels import N_F, draw_cell, draw_grid
+
+    low, high = (1, 1, 3, 3), (1, 1, 4, 4)
+    pmap = _one_design_map({low: 0.1, high: 1.9, (1, 1, 3, 4): 1.0}, cot={(1, 1, 3, 4): np.nan})
+    norm = Normalize(0.1, 1.9)
+    colours = style.cmap(style.VELOCITY_CMAP)
+    c_low, c_high = np.array(colours(norm(0.1))[:3]), np.array(colours(norm(1.9))[:3])
+
+    def grid_xy(ix, iz, ifx, ifz):  # data coordinates of a cell in draw_grid's 24 x 24 image
+        return ix * N_F + ifx, (2 - iz) * N_F + (N_F - 1 - ifz)
+
+    fig, (ax_g, ax_c) = plt.subplots(1, 2, figsize=(6, 3), dpi=100)
+    draw_grid(ax_g, pmap, 0, "velocity_reward", norm, style.VELOCITY_CMAP)
+    draw_cell(ax_c, pmap, 0, 1, 1, "velocity_reward", norm, style.VELOCITY_CMAP)
+    assert np.allclose(_pixel(fig, ax_g, *grid_xy(*low)), c_low, atol=0.05)
+    assert np.allclose(_pixel(fig, ax_g, *grid_xy(*high)), c_high, atol=0.05)
+    for missing in (_pixel(fig, ax_g, *grid_xy(1, 1, 0, 0)), _pixel(fig, ax_g, *grid_xy(2, 0, 6, 1)),
+                    _pixel(fig, ax_c, -3.5, 3.5)):
+        assert np.linalg.norm(missing - c_low) > 0.3 and np.linalg.norm(missing - c_high) > 0.3
+        assert np.ptp(missing) < 0.05 and 0.4 < missing.mean() < 0.95  # grey, neither white nor a viridis hue
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(3, 3), dpi=100)
+    draw_grid(ax, pmap, 0, "cot", Normalize(0.5, 1.5), style.COT_CMAP)
+    assert np.allclose(_pixel(fig, ax, *grid_xy(1, 1, 3, 4)), 1.0, atol=0.02)  # evaluated, no COT: white
+    assert _pixel(fig, ax, *grid_xy(0, 0, 0, 0)).mean() < 0.95  # not evaluated: grey
+    plt.close(fig)
+
+
+@pytest.mark.parametrize("metric", ["velocity_reward", "cot"])
+def test_all_designs_figure_has_a_not_evaluated_legend_and_axes(metric):
+    """Figs. 6 and 7 carry a 'not evaluated' legend entry (Fig. 7 also 'no COT'), p_x and p_z tick labels on the
+    outer panels only, and a key panel with f_x and f_z in N."""
+    import matplotlib.pyplot as plt
+
+    from legrepurpose.figures.panels import all_designs_figure
+
+    pmap = _one_design_map({(1, 1, 3, 3): 1.0})
+    fig = all_designs_figure(pmap, metric, "ours")
+    legends = [t.get_text() for a in fig.get_axes() if a.get_legend() for t in a.get_legend().get_texts()]
+    assert any("not evaluated" in t for t in legends)
+    assert any("no COT" in t for t in legends) == (metric == "cot")
+    panels = [a for a in fig.get_axes() if a.get_title().startswith("δ")]
+    assert len(panels) == 15
+    labelled_x = [i for i, a in enumerate(panels) if any(t.get_text() for t in a.get_xticklabels())]
+    labelled_y = [i for i, a in enumerate(panels) if any(t.get_text() for t in a.get_yticklabels())]
+    assert labelled_x == [10, 11, 12, 13, 14] and labelled_y == [0, 5, 10]
+    assert [t.get_text() for t in panels[10].get_xticklabels()] == ["-0.1", "0", "0.1"]
+    key = next(a for a in fig.get_axes() if a.get_title().startswith("key"))
+    assert "f_x" in key.get_xlabel() and "(N)" in key.get_xlabel() and "f_z" in key.get_ylabel()
+    assert [t.get_text() for t in key.get_xticklabels()] == ["-4", "-2", "0", "2", "4"]
+    plt.close(fig)
+
+
+def test_leg_pair_matrix_marks_excluded_and_unevaluated_pairs():
+    """Fig. 8: a pair no design uses gets the paper's X; a pair whose design was not evaluated gets the hatched
+    'not evaluated' fill (and text); an evaluated pair gets its value; no square is left silently blank."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    from legrepurpose.figures import style
+    from legrepurpose.figures.panels import draw_leg_pair_matrix
+
+    m = np.full((6, 6), np.nan)
+    m[0, 0] = 5.0
+    excluded = np.zeros((6, 6), bool)
+    excluded[0, 1] = True
+    evaluated = np.zeros((6, 6), bool)
+    evaluated[0, 0] = True
+    fig, ax = plt.subplots()
+    draw_leg_pair_matrix(ax, m, [f"d_{k}" for k in "abcdef"], style.VELOCITY_CMAP, ".0f", "t", excluded, evaluated)
+    texts = {(round(t.get_position()[0]), round(t.get_position()[1])): t.get_text() for t in ax.texts}
+    assert texts[(0, 0)] == "5" and (1, 0) not in texts and "not evaluated" in texts[(2, 0)].replace("\n", " ")
+    hatched = {(round(p.get_x() + 0.5), round(p.get_y() + 0.5)) for p in ax.patches
+               if isinstance(p, Rectangle) and p.get_hatch()}
+    assert (2, 0) in hatched and (1, 0) not in hatched and (0, 0) not in hatched and len(hatched) == 34
+    assert len(ax.lines) == 2  # the X of the one excluded pair
+    plt.close(fig)
