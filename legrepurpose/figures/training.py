@@ -50,11 +50,11 @@ def training_curve(results_dir: str | Path, out_path: str | Path, window: int = 
     ax1.set_xlabel("PPO update")
     ax1.set_ylabel("mean r_v per step")
     ax1.legend(fontsize=7)
-    for i in range(len(DESIGNS)):
-        ax2.plot(upd, log[f"unlocked_{i}"], label=design_label(i), lw=1)
+    for i in range(len(DESIGNS)):  # ten colours, then dashed: no two designs look alike
+        ax2.plot(upd, log[f"unlocked_{i}"], label=design_label(i), lw=1, color=f"C{i % 10}", ls="-" if i < 10 else "--")
     ax2.set_xlabel("PPO update")
     ax2.set_ylabel("unlocked cells (of 576)")
-    ax2.legend(fontsize=6, ncol=3)
+    ax2.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     frames = int(log["frames"][-1])
     fig.suptitle(f"ours: training run {results_dir.resolve().name} ({int(upd[-1])} updates, {frames:,} samples)")
     return save(fig, out_path)
