@@ -198,11 +198,14 @@ def all_designs_figure(pmap: PerformanceMap, metric: str, source: str):
         row, col = divmod(i, 5)
         im = draw_grid(ax, pmap, i, metric, norm, cmap_name, xticks=row == 2, yticks=col == 0)
         ax.set_title(design_label(i), fontsize=6.5, pad=2)
+        if not (pmap.design == i).any():
+            ax.text(3 * N_F / 2 - 0.5, 3 * N_F / 2 - 0.5, "design not\nevaluated", ha="center", va="center",
+                    fontsize=7, bbox={"facecolor": "white", "edgecolor": "0.5", "lw": 0.5})
     left.colorbar(im, ax=axes, location="top", shrink=0.5, aspect=40, label=f"{label} ({note})")
     key_ax, legend_ax = right.subplots(2, 1, height_ratios=[1, 1.1])
     draw_key(key_ax)
     legend_ax.axis("off")
-    handles = [not_evaluated_handle("not evaluated\n(cell not unlocked)")]
+    handles = [not_evaluated_handle("not evaluated")]
     if metric == "cot":
         handles.append(no_value_handle("evaluated, no COT\ncounted"))
     legend_ax.legend(handles=handles, loc="upper center", fontsize=6.5, frameon=False)

@@ -52,7 +52,7 @@ def fig5(results_dir: str | Path | None, out_path: str | Path, source: str = "ou
     ax_b.text(3.9, 3.6, "backward", va="top", ha="right", fontsize=7)
     ax_b.set_title(r"(b) top-left cell, $\hat p = [-0.1, 0.05]$ m")
     fig.colorbar(im, ax=[ax_a, ax_b], label="velocity reward (lighter = better)", shrink=0.8)
-    fig.legend(handles=[not_evaluated_handle("not evaluated (cell not unlocked)")], loc="outside lower center",
+    fig.legend(handles=[not_evaluated_handle("not evaluated")], loc="outside lower center",
                fontsize=7, frameon=False)
     if (pmap.design == design).sum() == 0:
         fig.text(0.4, 0.5, f"no cells for design {design}", ha="center", color="r")
