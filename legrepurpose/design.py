@@ -327,17 +327,16 @@ def design_table_rows(designs: list[Design] | None = None) -> list[dict]:
 
 
 def format_design_table(designs: list[Design] | None = None) -> str:
-    """The design table as fixed-width text."""
+    """The design table as fixed-width text; each row ends with the design's label (`design_label`)."""
     designs = DESIGNS if designs is None else designs
-    width = max(len(design_label(i, designs)) for i in range(len(designs)))
-    header = (f"{'design':<{width}}  {'front':<6} {'rear':<6} {'mass kg':>8} {'L_mid F m':>9} {'L_mid R m':>9} "
-              f"{'k_s F N/m':>9} {'k_s R N/m':>9}")
-    lines = [header, "-" * len(header)]
+    header = (f"{'#':>2}  {'front':<6} {'rear':<6} {'mass kg':>8} {'L_mid F m':>9} {'L_mid R m':>9} "
+              f"{'k_s F N/m':>9} {'k_s R N/m':>9}  design")
+    lines = [header, "-" * (len(header) + 20)]
     for i, d in enumerate(designs):
         lines.append(
-            f"{design_label(i, designs):<{width}}  {d.front.name:<6} {d.rear.name:<6} {d.total_mass_kg:>8.4f} "
-            f"{d.front.mid_length_m:>9.3f} {d.rear.mid_length_m:>9.3f} {d.front.series_stiffness_n_per_m:>9.0f} "
-            f"{d.rear.series_stiffness_n_per_m:>9.0f}"
+            f"{i:>2}  {d.front.name:<6} {d.rear.name:<6} {d.total_mass_kg:>8.4f} {d.front.mid_length_m:>9.3f} "
+            f"{d.rear.mid_length_m:>9.3f} {d.front.series_stiffness_n_per_m:>9.0f} "
+            f"{d.rear.series_stiffness_n_per_m:>9.0f}  {design_label(i, designs)}"
         )
     return "\n".join(lines)
 

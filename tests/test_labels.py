@@ -32,11 +32,11 @@ def test_every_caller_uses_the_one_label_function():
 
 
 def test_design_table_says_front_and_rear_per_design():
-    """`legrepurpose designs` (format_design_table) starts every row with the design's label."""
+    """`legrepurpose designs` (format_design_table) ends every row with the design's label."""
     rows = format_design_table().splitlines()[2:]
     assert len(rows) == len(DESIGNS)
     for i, row in enumerate(rows):
-        assert row.startswith(design_label(i)) and "front" in row and "rear" in row
+        assert row.endswith(design_label(i)) and "front" in row and "rear" in row
 
 
 @pytest.mark.parametrize("source", ["paper"])
