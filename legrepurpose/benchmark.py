@@ -5,23 +5,20 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pybullet as pb
 
 from .design import DESIGNS
-from .sim import N_JOINTS, RobotGroup, SimConfig
+from .sim import N_JOINTS, RobotGroup, SimConfig, new_client, pb
 
 ROBOTS_PER_CLIENT = 16
 
 
 def make_groups(n_robots: int, cfg: SimConfig = SimConfig()) -> list[RobotGroup]:
     """n robots over designs 0..14 in turn, at most ROBOTS_PER_CLIENT per BulletClient."""
-    from pybullet_utils import bullet_client
-
     groups, start = [], 0
     while start < n_robots:
         k = min(ROBOTS_PER_CLIENT, n_robots - start)
         designs = [DESIGNS[(start + j) % len(DESIGNS)] for j in range(k)]
-        groups.append(RobotGroup(bullet_client.BulletClient(pb.DIRECT), designs, cfg))
+        groups.append(RobotGroup(new_client(), designs, cfg))
         start += k
     for g in groups:
         g.reset(np.arange(g.n))

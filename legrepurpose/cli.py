@@ -10,6 +10,11 @@ import argparse
 import sys
 from pathlib import Path
 
+from .argcheck import existing_dir, existing_file, finite_in_range, integer_in_range, output_dir, output_file
+
+PHYSICS_CHECK_S = (0.1, 60.0)
+"""Allowed `physics-check --seconds` (each check simulates this long; the default is 2 s)."""
+
 
 def _design_arg(value: str):
     from .design import DesignError, get_design
@@ -67,31 +72,42 @@ def _add(sub, name, fn, help_text):
     return p
 
 
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line, `legrepurpose CMD: error: ...`, and exit code 2 (no usage
+    block); subcommand parsers made by `add_subparsers` are of this class too."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser (subcommands register here)."""
-    parser = argparse.ArgumentParser(prog="legrepurpose", description=__doc__.splitlines()[0])
+    parser = Parser(prog="legrepurpose", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = _add(sub, "designs", cmd_designs, "print the 15 designs with derived properties")
-    p.add_argument("--extra", help="YAML/JSON file with extra legs and designs")
+    p.add_argument("--extra", type=existing_file, help="YAML/JSON file with extra legs and designs")
 
     p = _add(sub, "urdf", cmd_urdf, "write URDF files")
     p.add_argument("--design", type=_design_arg, default="all", help="index 0-14, name, or 'all'")
-    p.add_argument("--out", required=True, help="folder for the URDF files")
+    p.add_argument("--out", type=output_dir, required=True, help="folder for the URDF files")
 
     p = _add(sub, "render", cmd_render, "render one design standing, offscreen (TinyRenderer), to PNG")
     p.add_argument("--design", type=_design_arg, default=0)
-    p.add_argument("--out", required=True, help="PNG file to write")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--out", type=output_file, required=True, help="PNG file to write")
+    p.add_argument("--width", type=integer_in_range(16, 4096), default=640)
+    p.add_argument("--height", type=integer_in_range(16, 4096), default=480)
 
     p = _add(sub, "physics-check", cmd_physics_check, "run the closed-form physics checks on one design")
     p.add_argument("--design", type=_design_arg, default=0)
-    p.add_argument("--seconds", type=float, default=2.0)
+    p.add_argument("--seconds", type=finite_in_range(*PHYSICS_CHECK_S, "s"), default=2.0,
+                   help="simulated time of each check, s, in [{:g}, {:g}]".format(*PHYSICS_CHECK_S))
 
     p = _add(sub, "demo", cmd_demo, "the main job on its embedded defaults (what `make demo` runs)")
-    p.add_argument("--out", required=True, help="folder for everything the demo writes (make demo: results/demo)")
-    p.add_argument("--urdf-reference", help="folder of checked-in URDFs to compare the generated ones with")
+    p.add_argument("--out", type=output_dir, required=True,
+                   help="folder for everything the demo writes (make demo: results/demo)")
+    p.add_argument("--urdf-reference", type=existing_dir,
+                   help="folder of checked-in URDFs to compare the generated ones with")
 
     for register in _extensions():
         register(sub, _add)
@@ -122,14 +138,33 @@ def _extensions():
         yield module.register
 
 
+USER_ERRORS = (ValueError, OSError)
+"""What a subcommand raises for bad input or an unusable file, folder or port (FileNotFoundError, IsADirectoryError,
+PermissionError, serial.SerialException are OSErrors; DesignError, JSON errors and the checks of
+`legrepurpose.argcheck` are ValueErrors): answered with one line naming it, exit code 2, no traceback."""
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    if isinstance(e, OSError) and e.filename is not None and str(e.filename) not in text:
+        text += f": {e.filename}"
+    return text or type(e).__name__
+
+
 def run(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse argv and run the chosen subcommand; bad input becomes a one-line error and exit code 2."""
+    """Parse argv and run the chosen subcommand, for every subcommand alike: bad input (USER_ERRORS) becomes a
+    one-line error and exit code 2; Ctrl-C a one-line notice (the KeyboardInterrupt's message, if it has one:
+    what was kept) and exit code 130."""
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"legrepurpose {args.command}: error: {e}", file=sys.stderr)
+    except USER_ERRORS as e:
+        print(f"legrepurpose {args.command}: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as e:
+        print(f"legrepurpose {args.command}: interrupted" + (f"; {_one_line(e)}" if str(e) else ""),
+              file=sys.stderr)
+        return 130
 
 
 def main(argv: list[str] | None = None) -> int:

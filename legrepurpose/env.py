@@ -21,16 +21,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as pb
 import torch
-from pybullet_utils import bullet_client
 from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from . import laws, observation, task
 from .design import DESIGNS, Design
-from .sim import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig, Terrain
+from .sim import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig, Terrain, new_client
 
 ACTION_SCALE_RAD = 0.5
 """Desired joint angle = nominal + ACTION_SCALE_RAD x action."""
@@ -80,7 +78,7 @@ class LegEnv(EnvBase):
         for start in range(0, self.n, per):
             stop = min(start + per, self.n)
             initial = [self.designs[i % len(self.designs)] for i in range(start, stop)]
-            client = bullet_client.BulletClient(pb.DIRECT)
+            client = new_client()
             self.groups.append(RobotGroup(client, initial, self.cfg.sim, visuals=self.visuals))
             self.slices.append(slice(start, stop))
 

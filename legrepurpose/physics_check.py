@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
-import pybullet as pb
-from pybullet_utils import bullet_client
 
 from . import laws
 from .design import GRAVITY_M_PER_S2, get_design
-from .sim import FOOT, N_JOINTS, RobotGroup
+from .sim import FOOT, N_JOINTS, RobotGroup, new_client
 
 
 def standing_checks(design, seconds: float) -> dict:
     """Settle a robot on a level floor; report height spread, spring deflection vs F/k, penetration."""
-    g = RobotGroup(bullet_client.BulletClient(pb.DIRECT), [design])
+    g = RobotGroup(new_client(), [design])
     g.reset([0])
     steps = int(round(seconds / g.cfg.control_dt_s))
     heights = []
@@ -39,7 +37,7 @@ def standing_checks(design, seconds: float) -> dict:
 def random_target_check(design, seconds: float, seed: int = 0) -> dict:
     """Random servo targets for `seconds`: the state stays finite and feet do not sink into the floor."""
     rng = np.random.default_rng(seed)
-    g = RobotGroup(bullet_client.BulletClient(pb.DIRECT), [design])
+    g = RobotGroup(new_client(), [design])
     g.reset([0])
     worst = 0.0
     for k in range(int(round(seconds / g.cfg.control_dt_s))):

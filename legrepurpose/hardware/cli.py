@@ -16,57 +16,26 @@ checkpoint.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
 
-
-def _design(text: str) -> int:
-    from legrepurpose.design import DesignError, get_design
-
-    try:
-        if not text.strip().lstrip("-").isdigit():
-            raise DesignError(f"design must be an integer index; got {text!r}")
-        get_design(int(text))
-    except DesignError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return int(text)
-
-
-def _float(name: str):
-    """An argparse type: a finite float, with an error naming the option (ranges are checked by the library)."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            value = math.nan
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{name} must be a finite number; got {text!r}")
-        return value
-
-    return parse
-
-
-def _count(name: str, lo: int, hi: int):
-    """An argparse type: an integer in [lo, hi]."""
-
-    def parse(text: str) -> int:
-        if not text.strip().isdigit() or not lo <= int(text) <= hi:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer in [{lo}, {hi}]; got {text!r}")
-        return int(text)
-
-    return parse
+from legrepurpose.argcheck import checkpoint_file, design_index, existing_file, finite, integer_in_range, output_dir
 
 
 def _add_task_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--design", type=_design, required=True, help="design index 0-14")
+    p.add_argument("--design", type=design_index, required=True, help="design index 0-14")
     p.add_argument("--policy", required=True, help="checkpoint file, or 'zero' (nominal pose, no torch)")
-    p.add_argument("--duration", type=_float("--duration"), default=5.0, help="trial length, s (robot clock), > 0")
+    p.add_argument("--duration", type=finite, default=5.0, help="trial length, s (robot clock), > 0")
 
 
 # --- handlers ---
+
+
+def _check_policy(policy: str) -> None:
+    """'zero', or a checkpoint that reads whole (before the robot is touched or torch loads)."""
+    if policy != "zero":
+        checkpoint_file(policy, "--policy", ("zero",))
 
 
 def cmd_virtual_robot(args) -> int:
@@ -109,6 +78,7 @@ def cmd_log(args) -> int:
     from legrepurpose.hardware.deploy import TrialAborted, check_trial_inputs, run_trial
 
     check_trial_inputs(args.design, args.vx, args.wz, args.fx, args.fz, args.duration, args.telemetry_hz)
+    _check_policy(args.policy)
     try:
         r = run_trial(args.port, args.design, args.policy, args.vx, args.wz, args.fx, args.fz, args.duration,
                       Path(args.out), telemetry_hz=args.telemetry_hz)
@@ -133,6 +103,7 @@ def cmd_experiment(args) -> int:
         raise ValueError("give exactly one of --port URL and --virtual")
     if not 0 < args.duration <= MAX_DURATION_S:
         raise ValueError(f"duration must be in (0, {MAX_DURATION_S:g}] s; got {args.duration!r}")
+    _check_policy(args.policy)
     robot = None
     if args.virtual:
         from legrepurpose.hardware.virtual_config import VirtualRobotConfig
@@ -163,18 +134,18 @@ def register(sub, add) -> None:
     """Add virtual-robot, log and experiment to the `legrepurpose` subparsers `sub` (add: legrepurpose.cli._add)."""
     p = add(sub, "virtual-robot", cmd_virtual_robot,
             "run a simulated robot behind the serial protocol (a pty it creates, or --port)")
-    p.add_argument("--design", type=_design, default=2, help="design index 0-14")
-    p.add_argument("--fx", type=_float("--fx"), default=0.0,
+    p.add_argument("--design", type=design_index, default=2, help="design index 0-14")
+    p.add_argument("--fx", type=finite, default=0.0,
                    help="horizontal load at the body centre, heading frame, N, |fx| <= 4 (negative pulls backward)")
-    p.add_argument("--fz", type=_float("--fz"), default=0.0, help="vertical load, N, |fz| <= 4 (negative: payload)")
+    p.add_argument("--fz", type=finite, default=0.0, help="vertical load, N, |fz| <= 4 (negative: payload)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="create a pseudo-terminal and print its path (default)")
     where.add_argument("--port", help="serial URL to serve on instead (e.g. one end of a socat pty pair)")
-    p.add_argument("--corrupt", type=_float("--corrupt"), default=0.0, help="fraction of outgoing bytes, [0, 1)")
-    p.add_argument("--drop", type=_float("--drop"), default=0.0, help="fraction of telemetry frames, [0, 1)")
-    p.add_argument("--disconnect-after", type=_float("--disconnect-after"), default=None,
+    p.add_argument("--corrupt", type=finite, default=0.0, help="fraction of outgoing bytes, [0, 1)")
+    p.add_argument("--drop", type=finite, default=0.0, help="fraction of telemetry frames, [0, 1)")
+    p.add_argument("--disconnect-after", type=finite, default=None,
                    help="close the port after this many seconds (> 0)")
-    p.add_argument("--seconds", type=_float("--seconds"), default=None,
+    p.add_argument("--seconds", type=finite, default=None,
                    help="stop after this many seconds (default: until Ctrl-C)")
     p.add_argument("--lockstep", action="store_true", help="one physics step per TARGETS frame, not real time")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
@@ -182,12 +153,12 @@ def register(sub, add) -> None:
     p = add(sub, "log", cmd_log, "run and log one trial of a policy on the robot (raw bytes, telemetry, commands)")
     p.add_argument("--port", required=True, help="serial URL: /dev/ttyACM0, a pty path, socket://host:port")
     _add_task_args(p)
-    p.add_argument("--vx", type=_float("--vx"), default=0.2, help="velocity command, m/s, |vx| <= 0.3")
-    p.add_argument("--wz", type=_float("--wz"), default=0.0, help="yaw-rate command, rad/s, |wz| <= 0.3")
-    p.add_argument("--fx", type=_float("--fx"), default=0.0, help="load the policy is told, heading frame, N")
-    p.add_argument("--fz", type=_float("--fz"), default=0.0, help="vertical load the policy is told, N")
-    p.add_argument("--telemetry-hz", type=_count("--telemetry-hz", 100, 500), default=100)
-    p.add_argument("--out", required=True, help="trial folder to write")
+    p.add_argument("--vx", type=finite, default=0.2, help="velocity command, m/s, |vx| <= 0.3")
+    p.add_argument("--wz", type=finite, default=0.0, help="yaw-rate command, rad/s, |wz| <= 0.3")
+    p.add_argument("--fx", type=finite, default=0.0, help="load the policy is told, heading frame, N")
+    p.add_argument("--fz", type=finite, default=0.0, help="vertical load the policy is told, N")
+    p.add_argument("--telemetry-hz", type=integer_in_range(100, 500), default=100)
+    p.add_argument("--out", type=output_dir, required=True, help="trial folder to write")
 
     p = add(sub, "experiment", cmd_experiment,
             "the paper's real-world series (16 loading conditions x 3 trials), operator-guided and resumable")
@@ -196,16 +167,17 @@ def register(sub, add) -> None:
                    help="run against a virtual robot in this process, measured from its true motion")
     p.add_argument("--lockstep", action="store_true", help="with --virtual: faster than real time")
     _add_task_args(p)
-    p.add_argument("--out", required=True, help="series folder (trials.csv and one folder per trial)")
-    p.add_argument("--answers", default=None, help="JSON or CSV of distance_m/time_s per trial (scripted run)")
-    p.add_argument("--trials", type=_count("--trials", 1, 100), default=3, help="trials per condition")
+    p.add_argument("--out", type=output_dir, required=True, help="series folder (trials.csv and one folder per trial)")
+    p.add_argument("--answers", type=existing_file, default=None,
+                   help="JSON or CSV of distance_m/time_s per trial (scripted run)")
+    p.add_argument("--trials", type=integer_in_range(1, 100), default=3, help="trials per condition")
 
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m legrepurpose.hardware.cli ...`: the hardware subcommands alone (no training-stack imports)."""
     from legrepurpose import cli
 
-    parser = argparse.ArgumentParser(prog="legrepurpose", description=__doc__.splitlines()[0])
+    parser = cli.Parser(prog="legrepurpose", description=__doc__.splitlines()[0])
     register(parser.add_subparsers(dest="command", required=True), cli._add)
     return cli.run(parser, argv)
 

@@ -89,14 +89,11 @@ class SimulatedBody:
     """The PyBullet model of one robot, seen as the firmware sees its servos."""
 
     def __init__(self, design) -> None:
-        import pybullet as pb
-        from pybullet_utils import bullet_client
-
         from legrepurpose import laws
-        from legrepurpose.sim import RobotGroup, SimConfig
+        from legrepurpose.sim import RobotGroup, SimConfig, new_client
 
         self._laws = laws
-        self.client = bullet_client.BulletClient(pb.DIRECT)
+        self.client = new_client()
         self.group = RobotGroup(self.client, [design], SimConfig())
         self.group.reset([0])
         self._gain = self.group.servo.gain.copy()

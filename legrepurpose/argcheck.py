@@ -1,0 +1,163 @@
+"""The command line's input checks, one per kind, shared by every subcommand (no torch, no PyBullet).
+
+Two forms:
+
+- argparse types (`finite_in_range`, `finite`, `integer_in_range`, `existing_file`, `existing_dir`, `output_dir`,
+  `output_file`, `design_index`): a bad value makes the parser print one line,
+  `legrepurpose CMD: error: argument --NAME: ...`, and exit 2 (`legrepurpose.cli.Parser`).
+- plain checks (`checkpoint_file`, `distinct`) for what a handler checks itself, raising ValueError or
+  FileNotFoundError, which `legrepurpose.cli.run` turns into the same one line (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import zipfile
+from pathlib import Path
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+def finite_in_range(lo: float, hi: float, unit: str = "", lo_open: bool = False, hi_open: bool = False):
+    """An argparse type: a finite float in [lo, hi] (open ends where asked); the error states the range."""
+    interval = f"{'(' if lo_open else '['}{_fmt(lo)}, {_fmt(hi)}{')' if hi_open else ']'}"
+    interval += f" {unit}" if unit else ""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        inside = (lo < value if lo_open else lo <= value) and (value < hi if hi_open else value <= hi)
+        if not (math.isfinite(value) and inside):
+            raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range {interval}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def finite(text: str) -> float:
+    """An argparse type: any finite float (a range the library checks itself)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
+def integer_in_range(lo: int, hi: int):
+    """An argparse type: an integer in [lo, hi]."""
+
+    def parse(text: str) -> int:
+        t = text.strip()
+        if not t.lstrip("-").isdigit() or not lo <= int(t) <= hi:
+            raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [{lo}, {hi}] (an integer)")
+        return int(t)
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def existing_file(text: str) -> str:
+    """An argparse type: a file that exists (not a folder)."""
+    p = Path(text)
+    if p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; a file is expected")
+    if not p.is_file():
+        raise argparse.ArgumentTypeError(f"no file {text}")
+    return text
+
+
+def existing_dir(text: str) -> str:
+    """An argparse type: a folder that exists (not a file)."""
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file; a folder is expected")
+    if not p.is_dir():
+        raise argparse.ArgumentTypeError(f"no folder {text}")
+    return text
+
+
+def output_dir(text: str) -> str:
+    """An argparse type: a folder to write into: it may not exist yet, but it must not be a file (nor lie under
+    one)."""
+    p = Path(text)
+    for q in (p, *p.parents):
+        if q.exists():
+            if not q.is_dir():
+                what = "is a file" if q == p else f"lies under the file {q}"
+                raise argparse.ArgumentTypeError(f"{text} {what}; a folder is expected")
+            break
+    return text
+
+
+def output_file(text: str) -> str:
+    """An argparse type: a file to write: it must not be a folder, and its folder must not be a file."""
+    p = Path(text)
+    if p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; a file is expected")
+    try:
+        output_dir(str(p.parent))
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"{text}: its folder {p.parent} is not a folder") from None
+    return text
+
+
+def design_index(text: str) -> int:
+    """An argparse type: a design index 0-14 (the study's designs)."""
+    from .design import DESIGNS
+
+    if not text.strip().lstrip("-").isdigit() or not 0 <= int(text) < len(DESIGNS):
+        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [0, {len(DESIGNS) - 1}] "
+                                         "(a design index)")
+    return int(text)
+
+
+def distinct(option: str, values) -> list:
+    """`values` as a list, or ValueError naming `option` when a value repeats."""
+    values = list(values)
+    seen, repeated = set(), []
+    for v in values:
+        if v in seen and v not in repeated:
+            repeated.append(v)
+        seen.add(v)
+    if repeated:
+        raise ValueError(f"{option} lists {', '.join(map(str, repeated))} more than once; give each value once")
+    return values
+
+
+def checkpoint_file(path, option: str, keywords: tuple[str, ...] = ()) -> Path:
+    """A torch checkpoint file that reads whole, or FileNotFoundError/ValueError naming `option` and the file.
+
+    `keywords` are other values the option takes ('zero', 'random'); a path is checked without torch:
+    torch.save writes a zip archive (with a data.pkl), so a truncated or foreign file fails its directory or its
+    CRCs here, before torch would raise a bare unpickling error.
+    """
+    p = Path(path)
+    alternatives = "".join(f"'{k}', " for k in keywords)
+    if p.is_dir():
+        raise ValueError(f"{option}: {p} is a folder; expected {alternatives}a checkpoint file")
+    if not p.is_file():
+        raise FileNotFoundError(f"{option}: no file {p} (expected {alternatives}a checkpoint file)")
+    problem = _zip_problem(p)
+    if problem:
+        raise ValueError(f"{option}: {p} is not a readable checkpoint ({problem})")
+    return p
+
+
+def _zip_problem(p: Path) -> str:
+    """Why `p` is not a whole torch zip archive ('' if it is)."""
+    try:
+        with zipfile.ZipFile(p) as z:
+            if not any(n.endswith("data.pkl") for n in z.namelist()):
+                return "a zip archive without torch's data.pkl"
+            bad = z.testzip()
+            return f"damaged entry {bad}" if bad else ""
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as e:
+        return f"truncated or not a torch file: {e}"
