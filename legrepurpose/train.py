@@ -18,9 +18,14 @@ import csv
 import functools
 import json
 import math
+import multiprocessing
 import os
+import pickle
 import shutil
+import signal
+import sys
 import time
+import zipfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -56,6 +61,10 @@ from .train_config import (  # noqa: F401  (re-exported: the configs are part of
 def make_training_env(curriculum: ForceCurriculum, num_robots: int, seed: int, env_config: EnvConfig,
                       robots_per_client: int, gait_noise_steps: int = 0):
     """A LegEnv whose resets are drawn from the curriculum (and, with gait_noise_steps > 0, carrying gait noise)."""
+    if multiprocessing.parent_process() is not None:
+        # A collector worker: Ctrl-C in a terminal reaches the whole process group, but the trainer alone decides
+        # how to stop (a checkpoint, then shutting the workers down); a worker that died first would leave no batch.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     cfg = replace(env_config, robots_per_client=robots_per_client)
     env = make_env(num_robots, seed=seed, config=cfg)
     if gait_noise_steps <= 0:
@@ -201,6 +210,9 @@ class Trainer:
         torch.set_num_threads(cfg.trainer_threads)
         self.cfg, self.run_dir = cfg.validate(), Path(run_dir)
         self.ckpt_dir = self.run_dir / "checkpoints"
+        self.resumed = resume
+        if not resume:
+            refuse_existing_run(self.run_dir)
         self.curriculum = ForceCurriculum(len(DESIGNS))
         probe = make_env(1, config=replace(cfg.env, robots_per_client=1))
         with torch.random.fork_rng(devices=[]):
@@ -214,8 +226,11 @@ class Trainer:
         self.lr, self.update, self.frames = cfg.lr, 0, 0
         self.normalizer = ReturnNormalizer(cfg.gamma, cfg.n_envs)
         self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.log_rows_dropped = 0
         if resume:
-            self.load(latest_checkpoint(self.run_dir))
+            self.load_state(*read_latest_intact_checkpoint(self.run_dir))
+            # Updates logged after the checkpoint (a kill between checkpoints) are redone: each once in the log.
+            self.log_rows_dropped = truncate_log(self.run_dir / "log.csv", self.update)
         else:
             if cfg.init_actor:
                 load_actor_mean(self.actor, cfg.init_actor)
@@ -247,9 +262,16 @@ class Trainer:
         return path
 
     def load(self, path: Path) -> None:
-        s = torch.load(path, map_location="cpu", weights_only=False)
-        self.actor.load_state_dict(s["actor"])
-        self.critic.load_state_dict(s["critic"])
+        self.load_state(path, read_checkpoint(path))
+
+    def load_state(self, path: Path, s: dict) -> None:
+        """Take over a checkpoint's state `s` (read from `path`, which errors name)."""
+        try:
+            self.actor.load_state_dict(s["actor"])
+            self.critic.load_state_dict(s["critic"])
+        except RuntimeError as e:
+            detail = " ".join(str(e).split())[:300]
+            raise ValueError(f"checkpoint {path} does not fit this run's networks: {detail}") from None
         self.optim.load_state_dict(s["optimizer"])
         self.update, self.frames, self.lr = s["update"], s["frames"], s["lr"]
         self._set_lr(self.lr)
@@ -323,7 +345,9 @@ class Trainer:
         start, last = time.time(), None
         bar = tqdm(total=cfg.total_updates, initial=self.update, disable=not progress, unit="upd",
                    dynamic_ncols=True)
+        interrupt = _DeferredInterrupt()
         try:
+            interrupt.install()
             if cfg.backend == "ray":
                 collector.update_policy_weights_()
             self._boundary(collector)
@@ -350,17 +374,48 @@ class Trainer:
                 bar.set_postfix(fps=f"{row['fps']:.0f}", r_v=f"{stats['r_v']:.2f}",
                                 cells=int(self.curriculum.n_unlocked().sum()))
                 timed_out = cfg.max_minutes > 0 and time.time() - start > 60 * cfg.max_minutes
-                if self.update % cfg.checkpoint_every == 0 or timed_out or self.update >= cfg.total_updates:
+                stop = timed_out or interrupt.requested
+                if self.update % cfg.checkpoint_every == 0 or stop or self.update >= cfg.total_updates:
                     last = self.save()
-                    if timed_out:
+                    if stop:
                         break
                     if self.update < cfg.total_updates and self.update % cfg.checkpoint_every == 0:
                         self._boundary(collector)
         finally:
+            interrupt.uninstall()
             bar.close()
             logger.close()
             collector.shutdown()
+        if interrupt.requested:
+            raise KeyboardInterrupt(f"wrote {last} (update {self.update}); continue with "
+                                    f"legrepurpose train --resume {self.run_dir}")
         return last
+
+
+class _DeferredInterrupt:
+    """Ctrl-C (SIGINT) during training asks the loop to stop after the update under way, with a checkpoint (as at
+    the time limit), instead of raising inside collection or the PPO epochs, where the state is half updated. A
+    second Ctrl-C raises KeyboardInterrupt at once (the previous checkpoint stays the newest). Only the main thread
+    can take signals; elsewhere Ctrl-C keeps its usual effect."""
+
+    def __init__(self):
+        self.requested, self._previous = False, None
+
+    def install(self) -> None:
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def uninstall(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
 
 
 def batch_statistics(batch: TensorDict) -> dict:
@@ -418,7 +473,12 @@ def load_actor_mean(actor, path: str | Path) -> None:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"train config: field 'init_actor' = '{path}' is not a file")
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        state = _torch_load(path)
+        if not isinstance(state, dict) or not isinstance(state.get("actor"), dict):
+            raise UnreadableCheckpoint(f"{path} holds no actor")
+    except UnreadableCheckpoint as e:
+        raise ValueError(f"train config: field 'init_actor' = '{path}': {e}") from None
     mean = {k: v for k, v in head_state_dict(state["actor"]).items() if k.startswith("mlp.")}
     head = actor.module[0].module
     want = head.mlp[0].in_features
@@ -438,9 +498,116 @@ def latest_checkpoint(run_dir: str | Path) -> Path:
     return ckpts[-1]
 
 
+class UnreadableCheckpoint(ValueError):
+    """A checkpoint file that torch cannot read (truncated, damaged, not a torch file) or that lacks what a
+    training checkpoint holds; the message names the file."""
 
 
-def _record_resume(run_dir: Path, update: int, changed: dict) -> None:
+CHECKPOINT_KEYS = ("update", "frames", "lr", "actor", "critic", "optimizer", "reward_normalizer", "curriculum",
+                   "generator")
+"""What a training checkpoint must hold for an exact resume (`Trainer.state`)."""
+
+
+def _torch_load(path: Path):
+    """torch.load on the CPU; UnreadableCheckpoint naming `path` for a file torch cannot read."""
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, TypeError,
+            AttributeError, ImportError, IndexError, KeyError) as e:
+        detail = " ".join(str(e).split())[:160]
+        raise UnreadableCheckpoint(f"{path} is not a readable checkpoint (truncated, damaged or not a torch file: "
+                                   f"{type(e).__name__}: {detail})") from None
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """A training checkpoint's state; UnreadableCheckpoint naming the file if it is unreadable or incomplete."""
+    path = Path(path)
+    state = _torch_load(path)
+    missing = [k for k in CHECKPOINT_KEYS if not isinstance(state, dict) or k not in state]
+    if missing:
+        raise UnreadableCheckpoint(f"{path} is not a training checkpoint (missing {', '.join(missing)})")
+    return state
+
+
+UNREADABLE_SUFFIX = ".unreadable"
+"""An unreadable checkpoint a resume skipped is renamed to ckpt_<update>.pt.unreadable: kept, but no longer the
+newest checkpoint, nor counted among the kept ones."""
+
+
+def read_latest_intact_checkpoint(run_dir: str | Path) -> tuple[Path, dict]:
+    """(path, state) of the newest checkpoint of a run that reads whole.
+
+    Newer ones that do not read are set aside (UNREADABLE_SUFFIX) and named in one line on stderr. With no
+    checkpoint: FileNotFoundError; with none that reads: ValueError naming them (nothing is renamed then).
+    """
+    ckpts = sorted((Path(run_dir) / "checkpoints").glob("ckpt_*.pt"))
+    if not ckpts:
+        raise FileNotFoundError(f"no checkpoint under {Path(run_dir) / 'checkpoints'} to resume from")
+    bad = []
+    for path in reversed(ckpts):
+        try:
+            state = read_checkpoint(path)
+        except UnreadableCheckpoint:
+            bad.append(path)
+            continue
+        for b in bad:
+            os.replace(b, b.with_name(b.name + UNREADABLE_SUFFIX))
+        if bad:
+            print(f"legrepurpose train: warning: {', '.join(b.name for b in bad)} in {path.parent} does not read "
+                  f"(truncated or damaged; kept as *{UNREADABLE_SUFFIX}); resuming from the newest intact checkpoint, "
+                  f"{path.name} (update {state['update']})", file=sys.stderr)
+        return path, state
+    raise ValueError(f"no intact checkpoint under {ckpts[0].parent}: {', '.join(b.name for b in bad)} do not read "
+                     "(truncated or damaged)")
+
+
+def refuse_existing_run(run_dir: Path) -> None:
+    """ValueError unless `run_dir` can start a new run: a new run in a folder with another run's checkpoints or log
+    would mix the two (config overwritten, old checkpoints kept, log.csv restarted). A folder with only the run
+    information of a start that never logged an update may be started over."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ValueError(f"train: --run-dir {run_dir} is a file; a folder is expected")
+    ckpts = sorted((run_dir / "checkpoints").glob("ckpt_*.pt"))
+    if ckpts:
+        raise ValueError(f"train: --run-dir {run_dir} already holds a run (checkpoints up to {ckpts[-1].name}); "
+                         f"continue it with --resume {run_dir}, or choose a new --run-dir")
+    log = run_dir / "log.csv"
+    if log.is_file() and log.stat().st_size > 0:
+        raise ValueError(f"train: --run-dir {run_dir} already holds a run (log.csv, no checkpoint yet); delete it "
+                         "or choose a new --run-dir")
+
+
+def truncate_log(path: Path, update: int) -> int:
+    """Drop the rows of log.csv logged after `update` (the checkpoint a resume starts from: those updates are
+    redone) and a last row cut short by a kill; returns how many rows went. Kept rows stay byte for byte; the file
+    is replaced atomically."""
+    if not path.is_file():
+        return 0
+    with open(path, newline="") as f:
+        lines = f.read().splitlines(keepends=True)
+    if not lines:
+        return 0
+    header = next(csv.reader([lines[0]]))
+    if "update" not in header:
+        raise ValueError(f"{path}: no 'update' column; not a training log")
+    col, keep = header.index("update"), [lines[0]]
+    for line in lines[1:]:
+        fields = next(csv.reader([line]), [])
+        whole = line.endswith("\n") and len(fields) == len(header) and fields[col].strip().isdigit()
+        if whole and int(fields[col]) <= update:
+            keep.append(line)
+    dropped = len(lines) - len(keep)
+    if dropped:
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w", newline="") as f:
+            f.write("".join(keep))
+        os.replace(tmp, path)
+    return dropped
+
+
+
+
+def _record_resume(run_dir: Path, update: int, changed: dict, log_rows_dropped: int = 0) -> None:
     """Append one line to the run's `resumes.jsonl`: the update it resumes from, when, each field the resume
     changed as [before, after], and the code's git commit (git.json is the run's start). config.json holds only
     the latest values, so this is how a run that changed `entropy_coef` or `steps_per_update` part way still
@@ -448,6 +615,8 @@ def _record_resume(run_dir: Path, update: int, changed: dict) -> None:
     git = git_state()
     line = {"from_update": update, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "changed": changed,
             "git_commit": git["commit"], "git_dirty": git["dirty"]}
+    if log_rows_dropped:
+        line["log_rows_dropped"] = log_rows_dropped  # rows logged after the checkpoint, redone from it
     with open(run_dir / "resumes.jsonl", "a") as f:
         f.write(json.dumps(line) + "\n")
 
@@ -472,8 +641,8 @@ def train(cfg: TrainConfig, run_dir, resume: bool = False, overrides: dict | Non
             cfg = replace(cfg, env=replace(cfg.env, sim=sim))
             keys = ("floor", *SimConfig.FLOOR_CONTACTS[floor])
             changed["env.sim"] = [{k: getattr(before.env.sim, k) for k in keys}, {k: getattr(sim, k) for k in keys}]
-        (Path(run_dir) / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
     trainer = Trainer(cfg, run_dir, resume=resume)
-    if resume:  # recorded once the checkpoint has loaded, from the update it holds
-        _record_resume(Path(run_dir), trainer.update, changed)
+    if resume:  # written once the config is valid and a checkpoint has loaded, recorded from the update it holds
+        (Path(run_dir) / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
+        _record_resume(Path(run_dir), trainer.update, changed, trainer.log_rows_dropped)
     return trainer.run(progress=progress)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from .argcheck import existing_dir, existing_file, finite, output_dir
+
 PRESET_NAMES = ("smoke", "laptop", "paper")
 """Named presets of legrepurpose.train.PRESETS (kept here so the parser starts without torch)."""
 
@@ -28,6 +30,8 @@ def cmd_train(args) -> int:
 
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, sim=SimConfig.for_floor(args.floor)))
         overrides["floor"] = args.floor
+    if args.resume and args.run_dir:
+        raise ValueError("train: give --run-dir DIR for a new run or --resume DIR to continue one, not both")
     if args.resume:
         last = train(cfg, args.resume, resume=True, overrides=overrides, progress=not args.quiet)
     else:
@@ -52,13 +56,14 @@ def register(sub, add) -> None:
     """Add the `train` subcommand."""
     p = add(sub, "train", cmd_train, "train the shared policy with PPO and the force curriculum")
     p.add_argument("--preset", choices=PRESET_NAMES, default="laptop")
-    p.add_argument("--run-dir", help="new run folder")
-    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR exactly where its last checkpoint left")
+    p.add_argument("--run-dir", type=output_dir, help="new run folder (one that holds a run is refused: --resume)")
+    p.add_argument("--resume", metavar="DIR", type=existing_dir,
+                   help="continue the run in DIR exactly where its last checkpoint left")
     p.add_argument("--num-workers", type=int)
     p.add_argument("--robots-per-worker", type=int)
     p.add_argument("--steps-per-update", type=int)
     p.add_argument("--total-updates", type=int)
-    p.add_argument("--max-minutes", type=float, help="stop after this wall time, with a checkpoint")
+    p.add_argument("--max-minutes", type=finite, help="stop after this wall time, with a checkpoint")
     p.add_argument("--checkpoint-every", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--backend", choices=["local", "ray"])
@@ -82,8 +87,9 @@ def register(sub, add) -> None:
 
     w = add(sub, "warmstart", cmd_warmstart,
             "calibrate a scripted trot per design and clone it into an actor that PPO can start from")
-    w.add_argument("--out", required=True, help="folder for calibration.npz, actor.pt, warmstart.json")
-    w.add_argument("--calibration", metavar="FILE", help="reuse this calibration.npz instead of sweeping")
+    w.add_argument("--out", type=output_dir, required=True, help="folder for calibration.npz, actor.pt, warmstart.json")
+    w.add_argument("--calibration", metavar="FILE", type=existing_file,
+                   help="reuse this calibration.npz instead of sweeping")
     # The fields of prior.WarmStartConfig (listed here so the parser starts without torch; tests/test_prior.py
     # passes every field through these flags).
     for name, kind in (("gait-clock-hz", float), ("grid-points", int), ("calibration-repeats", int),

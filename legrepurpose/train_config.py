@@ -9,6 +9,9 @@ from . import task
 from .design import check_range
 from .env import EnvConfig
 
+MAX_MINUTES = 1e6
+"""Largest `max_minutes` (about two years; 0 means no limit)."""
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -83,7 +86,7 @@ class TrainConfig:
             "gait_noise_std": (self.gait_noise_std, 0.0, 2.7), "gait_noise_steps": (self.gait_noise_steps, 1, 10**6),
             "gait_noise_min": (self.gait_noise_min, 0.0, 2.7),
             "critic_warmup_updates": (self.critic_warmup_updates, 0, 10**6),
-            "entropy_coef": (self.entropy_coef, 0.0, 1.0),
+            "entropy_coef": (self.entropy_coef, 0.0, 1.0), "max_minutes": (self.max_minutes, 0.0, MAX_MINUTES),
         }
         for name, (value, low, high) in checks.items():
             check_range("train config", name, value, low, high, error=ValueError)

@@ -242,7 +242,8 @@ def _cli(*args: str) -> list[str]:
 
 def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
     """`legrepurpose train` killed with SIGKILL after its first checkpoint resumes from its last checkpoint and
-    finishes at update 6; the log covers updates 1-6 with no gap (updates after the checkpoint are redone)."""
+    finishes at update 6; the log covers updates 1-6 with no gap, each once (updates after the checkpoint are redone,
+    and their first rows dropped)."""
     run_dir = tmp_path / "run"
     log = open(tmp_path / "first.err", "w")
     proc = subprocess.Popen(_cli("train", "--preset", "smoke", "--total-updates", "6", "--checkpoint-every", "2",
@@ -272,11 +273,10 @@ def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
     assert latest_checkpoint(run_dir).name == "ckpt_0000006.pt"
     rows = read_log(run_dir)
     updates = [int(r["update"]) for r in rows]
-    assert updates[:len(logged_before)] == logged_before
-    assert updates[len(logged_before):] == list(range(resumed_from + 1, 7)), updates
-    assert sorted(set(updates)) == list(range(1, 7))
-    assert [int(r["frames"]) for r in rows[len(logged_before):]] == [SMOKE_FRAMES * u
-                                                                     for u in range(resumed_from + 1, 7)]
+    assert updates[:resumed_from] == logged_before[:resumed_from]
+    assert updates[resumed_from:] == list(range(resumed_from + 1, 7)), updates
+    assert sorted(set(updates)) == list(range(1, 7)) and len(updates) == 6
+    assert [int(r["frames"]) for r in rows[resumed_from:]] == [SMOKE_FRAMES * u for u in range(resumed_from + 1, 7)]
 
 
 # ---------------------------------------------------------------- command-line smoke runs
