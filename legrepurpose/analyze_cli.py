@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from .argcheck import existing_path, output_dir
+
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
     if not rows:
@@ -18,6 +20,8 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
 def cmd_analyze(args) -> int:
     from . import map_analysis, maps
 
+    if (args.maps is None) == (args.source != "paper"):
+        raise ValueError("analyze: give exactly one of --maps DIR (our maps) and --source paper (the paper's)")
     pmap = maps.load_paper_maps() if args.source == "paper" else maps.load_maps_dir(args.maps)
     report = map_analysis.format_report(pmap)
     if args.source != "paper":
@@ -39,6 +43,6 @@ def register(sub, add) -> None:
     """Add the `analyze` subcommand."""
     p = add(sub, "analyze", cmd_analyze, "totals, heading differences, friction cones, parent predictions, "
                                          "agreement with the paper")
-    p.add_argument("--maps", help="our results folder (maps.csv or trials.csv)")
+    p.add_argument("--maps", type=existing_path, help="our results folder (maps.csv or trials.csv)")
     p.add_argument("--source", choices=["ours", "paper"], default="ours")
-    p.add_argument("--out", help="folder for analysis.txt and the tables")
+    p.add_argument("--out", type=output_dir, help="folder for analysis.txt and the tables")

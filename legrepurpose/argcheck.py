@@ -2,8 +2,8 @@
 
 Two forms:
 
-- argparse types (`finite_in_range`, `finite`, `integer_in_range`, `existing_file`, `existing_dir`, `output_dir`,
-  `output_file`, `design_index`): a bad value makes the parser print one line,
+- argparse types (`finite_in_range`, `finite`, `integer_in_range`, `existing_file`, `existing_path`,
+  `existing_dir`, `output_dir`, `output_file`, `design_index`): a bad value makes the parser print one line,
   `legrepurpose CMD: error: argument --NAME: ...`, and exit 2 (`legrepurpose.cli.Parser`).
 - plain checks (`checkpoint_file`, `distinct`) for what a handler checks itself, raising ValueError or
   FileNotFoundError, which `legrepurpose.cli.run` turns into the same one line (exit 2).
@@ -74,6 +74,13 @@ def existing_file(text: str) -> str:
     return text
 
 
+def existing_path(text: str) -> str:
+    """An argparse type: a file or folder that exists."""
+    if not Path(text).exists():
+        raise argparse.ArgumentTypeError(f"no file or folder {text}")
+    return text
+
+
 def existing_dir(text: str) -> str:
     """An argparse type: a folder that exists (not a file)."""
     p = Path(text)
@@ -140,7 +147,7 @@ def checkpoint_file(path, option: str, keywords: tuple[str, ...] = ()) -> Path:
     CRCs here, before torch would raise a bare unpickling error.
     """
     p = Path(path)
-    alternatives = "".join(f"'{k}', " for k in keywords)
+    alternatives = ", ".join(f"'{k}'" for k in keywords) + " or " if keywords else ""
     if p.is_dir():
         raise ValueError(f"{option}: {p} is a folder; expected {alternatives}a checkpoint file")
     if not p.is_file():

@@ -144,10 +144,12 @@ PermissionError, serial.SerialException are OSErrors; DesignError, JSON errors a
 `legrepurpose.argcheck` are ValueErrors): answered with one line naming it, exit code 2, no traceback."""
 
 
-def _one_line(e: BaseException) -> str:
+def _one_line(e: BaseException, command: str) -> str:
+    """The exception's message on one line, without a leading 'command: ' (the line starts with it already)."""
     text = " ".join(str(e).split())
     if isinstance(e, OSError) and e.filename is not None and str(e.filename) not in text:
         text += f": {e.filename}"
+    text = text.removeprefix(f"{command}: ")
     return text or type(e).__name__
 
 
@@ -159,10 +161,10 @@ def run(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except USER_ERRORS as e:
-        print(f"legrepurpose {args.command}: error: {_one_line(e)}", file=sys.stderr)
+        print(f"legrepurpose {args.command}: error: {_one_line(e, args.command)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:
-        print(f"legrepurpose {args.command}: interrupted" + (f"; {_one_line(e)}" if str(e) else ""),
+        print(f"legrepurpose {args.command}: interrupted" + (f"; {_one_line(e, args.command)}" if str(e) else ""),
               file=sys.stderr)
         return 130
 

@@ -339,20 +339,51 @@ def load_user_designs(path: str | Path, base_legs=SIX_LEGS, body: Body = BODY) -
     user's). Raises DesignError naming the offending field.
     """
     path = Path(path)
+    if path.is_dir():
+        raise DesignError(f"{path} is a folder; expected a YAML or JSON file of extra legs and designs")
     text = path.read_text()
     if path.suffix.lower() in (".yaml", ".yml"):
         import yaml
 
-        data = yaml.safe_load(text) or {}
+        try:
+            data = yaml.safe_load(text) or {}
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+            problem = getattr(e, "problem", None) or type(e).__name__
+            raise DesignError(f"{path}: not valid YAML{where}: {problem}") from None
     else:
-        data = json.loads(text)
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise DesignError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}): {e.msg}") from None
     if not isinstance(data, dict):
         raise DesignError(f"{path}: top level must be a mapping with keys 'legs' and/or 'designs'")
+    unknown = set(data) - {"legs", "designs"}
+    if unknown:
+        raise DesignError(f"{path}: unknown top-level key(s) {sorted(map(str, unknown))}; allowed: 'legs', 'designs'")
+    for key in ("legs", "designs"):
+        entries = data.get(key) or []
+        if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+            raise DesignError(f"{path}: field '{key}' must be a list of mappings (one per {key[:-1]})")
+    try:
+        return _user_legs_and_designs(data, base_legs, body)
+    except DesignError as e:
+        raise DesignError(f"{path}: {e}") from None
+
+
+_DESIGN_FIELDS = {"name", "front", "rear"}
+
+
+def _user_legs_and_designs(data: dict, base_legs, body: Body) -> tuple[list[Leg], list[Design]]:
+    """`load_user_designs` on the file's parsed content (a mapping whose 'legs' and 'designs' are lists of
+    mappings)."""
     legs = {leg.name: leg for leg in base_legs}
     for i, raw in enumerate(data.get("legs", []) or []):
         unknown = set(raw) - _LEG_FIELDS
         if unknown:
-            raise DesignError(f"legs[{i}]: unknown field(s) {sorted(unknown)}; allowed: {sorted(_LEG_FIELDS)}")
+            raise DesignError(f"legs[{i}]: unknown field(s) {sorted(map(str, unknown))}; "
+                              f"allowed: {sorted(_LEG_FIELDS)}")
         missing = {"name", "offset_m", "travel_m", "input_range_rad", "parallel_stiffness_nm_per_rad",
                    "series_stiffness_nm_per_rad"} - set(raw)
         if missing:
@@ -364,12 +395,18 @@ def load_user_designs(path: str | Path, base_legs=SIX_LEGS, body: Body = BODY) -
     designs = build_designs(base_legs, body)
     names = {d.name for d in designs}
     for i, raw in enumerate(data.get("designs", []) or []):
+        unknown = set(raw) - _DESIGN_FIELDS
+        if unknown:
+            raise DesignError(f"designs[{i}]: unknown field(s) {sorted(map(str, unknown))}; "
+                              f"allowed: {sorted(_DESIGN_FIELDS)}")
         for key in ("front", "rear"):
-            if raw.get(key) not in legs:
+            if not isinstance(raw.get(key), str) or raw.get(key) not in legs:
                 raise DesignError(
                     f"designs[{i}]: field '{key}' = {raw.get(key)!r} is not a known leg; allowed: {sorted(legs)}"
                 )
         name = raw.get("name") or f"{raw['front']}__{raw['rear']}"
+        if not isinstance(name, str):
+            raise DesignError(f"designs[{i}]: field 'name' = {name!r} must be a string")
         if name in names:
             raise DesignError(f"designs[{i}]: field 'name' = {name!r} duplicates an existing design name")
         names.add(name)

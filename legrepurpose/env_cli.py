@@ -146,9 +146,13 @@ def summarise(rv, vx, power, mass_kg: float, vx_cmd: float, dt_s: float = 0.01) 
 
 
 def cmd_rollout(args) -> int:
+    from .argcheck import checkpoint_file
+
     inputs = RolloutInputs(args.vx, args.wz, args.px, args.pz, args.fx, args.fz, args.seconds).validate()
     if args.every < 1:
         raise ValueError(f"rollout: --every = {args.every} must be >= 1")
+    if args.policy not in ("zero", "random"):
+        checkpoint_file(args.policy, "rollout: --policy", ("zero", "random"))  # before torch reads it
     out = run_rollout(args.design, inputs, policy=args.policy, gif=args.gif, seed=args.seed,
                       randomization=not args.no_randomization, every=args.every)
     t = len(out["r_v"]) / 100
@@ -172,6 +176,7 @@ def cmd_rollout(args) -> int:
 
 def register(sub, add) -> None:
     """Add the `rollout` subcommand."""
+    from .argcheck import output_file
     from .cli import _design_arg
 
     p = add(sub, "rollout", cmd_rollout, "run one robot under a force and command; GIF, mean r_v and COT")
@@ -185,7 +190,7 @@ def register(sub, add) -> None:
     p.add_argument("--policy", default="zero", help="'zero', 'random' or a checkpoint file")
     p.add_argument("--seconds", type=float, default=5.0, help="duration, s (> 0; episodes beyond 5 s are longer "
                    "than in training)")
-    p.add_argument("--gif", help="write the animation to this GIF file")
+    p.add_argument("--gif", type=output_file, help="write the animation to this GIF file")
     p.add_argument("--every", type=int, default=4, help="render every k-th control step")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-randomization", action="store_true", help="no domain randomisation (level floor, no noise)")

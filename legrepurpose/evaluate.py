@@ -218,6 +218,18 @@ def _read_rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def check_designs(designs) -> list[int]:
+    """The design indices of a sweep (None: all 15) as a list, or ValueError naming them: each in [0, 14], each
+    once (a repeated design would double its trials and narrow its intervals)."""
+    from .argcheck import distinct
+
+    designs = list(range(len(DESIGNS))) if designs is None else distinct("evaluate: --designs", designs)
+    for d in designs:
+        if not (isinstance(d, (int, np.integer)) and 0 <= d < len(DESIGNS)):
+            raise ValueError(f"evaluate: design {d} is outside the allowed range [0, {len(DESIGNS) - 1}]")
+    return [int(d) for d in designs]
+
+
 def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list[int] | None = None,
              progress: bool = True, env_config=None) -> Path:
     """Run the sweep (resumable) and write trials.csv, maps.csv and meta.json; returns trials.csv."""
@@ -234,11 +246,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     torch.set_num_threads(1)
     out = Path(out_dir)
     parts = out / "parts"
-    parts.mkdir(parents=True, exist_ok=True)
-    designs = list(range(len(DESIGNS))) if designs is None else list(designs)
-    for d in designs:
-        if not 0 <= d < len(DESIGNS):
-            raise ValueError(f"evaluate: design {d} is outside the allowed range [0, {len(DESIGNS) - 1}]")
+    designs = check_designs(designs)
     state = {} if policy == "zero" else torch.load(policy, map_location="cpu", weights_only=False)
     if cfg.cells == "unlocked" and policy == "zero":
         raise ValueError("evaluate: --cells unlocked needs a checkpoint's curriculum; use --cells start|all")
@@ -254,23 +262,32 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
         if (old.get("config"), old.get("policy_sha256"), old.get("designs"), old_sim) != (
                 meta["config"], meta["policy_sha256"], meta["designs"], meta["sim"]):
             raise ValueError(f"evaluate: {out} holds a sweep with other arguments; use another --out")
-    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     policy_fn = load_policy_fn(policy)
     # The policy's own observation contract (gait clock or not) decides the env's observation.
     env_config = replace(env_config, gait_clock_hz=gait_clock_hz(policy_fn))
     env = make_env(cfg.batch_robots, seed=cfg.seed, config=env_config)
+    # Written once the inputs are checked and the policy has loaded: a failed start leaves no meta.json that would
+    # refuse the corrected rerun.
+    parts.mkdir(parents=True, exist_ok=True)
+    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     total = sum(len(cells[d]) for d in designs)
     bar = tqdm(total=total, unit="cell", disable=not progress, dynamic_ncols=True)
     t0 = time.time()
-    for d in designs:
-        part = parts / f"design_{d:02d}.csv"
-        if part.exists():
-            bar.update(len(cells[d]))
-            continue
-        rows = design_trials(env, policy_fn, d, cells[d], cfg, on_batch=bar.update)
-        _write_rows(part, rows)
-    bar.close()
-    env.close()
+    try:
+        for d in designs:
+            part = parts / f"design_{d:02d}.csv"
+            if part.exists():
+                bar.update(len(cells[d]))
+                continue
+            rows = design_trials(env, policy_fn, d, cells[d], cfg, on_batch=bar.update)
+            _write_rows(part, rows)
+    except KeyboardInterrupt:
+        finished = sum((parts / f"design_{d:02d}.csv").exists() for d in designs)
+        raise KeyboardInterrupt(f"{finished} of {len(designs)} designs finished, kept in {parts}; rerun the same "
+                                "command to go on from there") from None
+    finally:
+        bar.close()
+        env.close()
     rows = [r for d in designs for r in _read_rows(parts / f"design_{d:02d}.csv")]
     trials = out / "trials.csv"
     _write_rows(trials, rows)

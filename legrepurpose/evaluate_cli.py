@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+from .argcheck import checkpoint_file, design_index, finite, output_dir
+
 
 def cmd_evaluate(args) -> int:
     from dataclasses import replace
+
+    from .evaluate import check_designs
+
+    # Checked before torch or the policy load.
+    check_designs(args.designs)
+    if args.policy != "zero":
+        checkpoint_file(args.policy, "evaluate: --policy", ("zero",))
 
     from .env import EnvConfig
     from .evaluate import EvalConfig, evaluate
@@ -29,12 +38,12 @@ def register(sub, add) -> None:
     p = add(sub, "evaluate", cmd_evaluate, "evaluate a policy over designs and force cells (performance maps)")
     p.add_argument("--policy", required=True, help="checkpoint path, or 'zero' for the zero-action baseline")
     p.add_argument("--trials", type=int, default=20, help="trials per cell (paper: 200)")
-    p.add_argument("--out", required=True, help="results folder (resumable)")
-    p.add_argument("--designs", type=int, nargs="+", help="design indices (default: all 15)")
+    p.add_argument("--out", type=output_dir, required=True, help="results folder (resumable)")
+    p.add_argument("--designs", type=design_index, nargs="+", help="design indices, each once (default: all 15)")
     p.add_argument("--cells", choices=["unlocked", "all", "start"], default="unlocked")
     p.add_argument("--cot-gate", choices=["command", "measured"], default="command",
                    help="count COT where the commanded (paper) or measured (study code) |vx| > 0.1 m/s")
-    p.add_argument("--seconds", type=float, default=2.0)
+    p.add_argument("--seconds", type=finite, default=2.0)
     p.add_argument("--batch-robots", type=int, default=64)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--backend", choices=["local", "ray"], default="local")

@@ -28,9 +28,9 @@ def evaluate_ray(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: 
 
     import ray
 
-    from .design import DESIGNS
+    from .evaluate import check_designs
 
-    designs = list(range(len(DESIGNS))) if designs is None else list(designs)
+    designs = check_designs(designs)
     out = Path(out_dir)
     (out / "parts").mkdir(parents=True, exist_ok=True)
     if not ray.is_initialized():

@@ -28,6 +28,7 @@ the side of the direction of travel.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -196,7 +197,7 @@ def select_cli(args) -> int:
     try:
         pmap, label = _load(getattr(args, "source", None) or "ours", getattr(args, "maps", None))
     except FileNotFoundError as e:
-        print(f"select: {e}")
+        print(f"legrepurpose select: error: {e}", file=sys.stderr)
         return 2
     print(format_selection(query, rank_designs(pmap, query), label))
     return 0

@@ -97,13 +97,14 @@ def cmd_log(args) -> int:
 
 def cmd_experiment(args) -> int:
     from legrepurpose.hardware.deploy import MAX_DURATION_S, TrialAborted
-    from legrepurpose.hardware.experiment import run_experiment
+    from legrepurpose.hardware.experiment import check_series, run_experiment
 
     if (args.port is None) == (not args.virtual):
         raise ValueError("give exactly one of --port URL and --virtual")
     if not 0 < args.duration <= MAX_DURATION_S:
         raise ValueError(f"duration must be in (0, {MAX_DURATION_S:g}] s; got {args.duration!r}")
     _check_policy(args.policy)
+    check_series(args.out, args.design, args.duration)
     robot = None
     if args.virtual:
         from legrepurpose.hardware.virtual_config import VirtualRobotConfig

@@ -228,6 +228,29 @@ def _record_session(path: Path, session: dict, print_fn) -> None:
     os.replace(tmp, path)
 
 
+def check_series(out_dir: str | Path, design: int, duration_s: float) -> None:
+    """ValueError unless `out_dir` is new or a series of this design and trial length: resuming a series of another
+    design or duration into it would mix two experiments in one trials.csv."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"experiment: --out {out} is a file; a series folder is expected")
+    path = out / "experiment.json"
+    try:
+        sessions = json.loads(path.read_text())["sessions"] if path.exists() else []
+        earlier = {(int(s["design"]), float(s["duration_s"])) for s in sessions}
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"experiment: {path} is not a series record ({type(e).__name__}: {e})") from None
+    earlier |= {(int(r["design"]), None) for r in read_trials(out / "trials.csv")}
+    designs = sorted({d for d, _ in earlier})
+    durations = sorted({t for _, t in earlier if t is not None})
+    if designs and designs != [design]:
+        raise ValueError(f"experiment: {out} holds a series of design {', '.join(map(str, designs))}; design {design} "
+                         "needs another --out")
+    if durations and durations != [float(duration_s)]:
+        raise ValueError(f"experiment: {out} holds a series of {', '.join(f'{t:g}' for t in durations)} s trials; "
+                         f"--duration {duration_s:g} needs another --out (or the series' own duration)")
+
+
 def _fresh_dir(base: Path) -> Path:
     """`base`, or base_retryN when an aborted attempt already used it."""
     if not base.exists():
@@ -266,6 +289,7 @@ def run_experiment(port_url: str, design: int, policy, out_dir: str | Path, answ
     if not (isinstance(trials, int) and trials >= 1):
         raise ValueError(f"trials must be an integer >= 1; got {trials!r}")
     get_design(design)  # DesignError names the allowed range
+    check_series(out_dir, design, duration_s)
     answers = load_answers(answers) if isinstance(answers, (str, Path)) else answers
     policy_fn = resolve_policy(policy)
     out = Path(out_dir)
