@@ -47,6 +47,7 @@ def cmd_urdf(args) -> int:
 
 
 def cmd_render(args) -> int:
+    from . import sim  # noqa: F401  (imports PyBullet quietly, before render.py imports it)
     from .render import render_design
 
     path = render_design(args.design, args.out, width=args.width, height=args.height)
@@ -157,7 +158,9 @@ def run(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
     """Parse argv and run the chosen subcommand, for every subcommand alike: bad input (USER_ERRORS) becomes a
     one-line error and exit code 2; Ctrl-C a one-line notice (the KeyboardInterrupt's message, if it has one:
     what was kept) and exit code 130."""
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # what parse_args would say, but naming the subcommand whose arguments they are not
+        parser.exit(2, f"legrepurpose {args.command}: error: unrecognized arguments: {' '.join(unknown)}\n")
     try:
         return int(args.func(args) or 0)
     except USER_ERRORS as e:

@@ -107,6 +107,7 @@ def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | 
     """
     import torch
 
+    from . import sim  # noqa: F401  (imports PyBullet quietly, before render.py imports it)
     from .render import Recorder
 
     act = make_policy(policy, seed)

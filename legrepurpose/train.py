@@ -512,8 +512,10 @@ def _torch_load(path: Path):
     """torch.load on the CPU; UnreadableCheckpoint naming `path` for a file torch cannot read."""
     try:
         return torch.load(path, map_location="cpu", weights_only=False)
-    except (RuntimeError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, TypeError,
-            AttributeError, ImportError, IndexError, KeyError) as e:
+    except (PermissionError, FileNotFoundError, IsADirectoryError):
+        raise  # the file is there or not, readable or not: not a damaged checkpoint
+    except (RuntimeError, OSError, pickle.UnpicklingError, EOFError, zipfile.BadZipFile, ValueError, TypeError,
+            AttributeError, ImportError, IndexError, KeyError) as e:  # torch's reader fails on a cut file with EINVAL
         detail = " ".join(str(e).split())[:160]
         raise UnreadableCheckpoint(f"{path} is not a readable checkpoint (truncated, damaged or not a torch file: "
                                    f"{type(e).__name__}: {detail})") from None
