@@ -52,7 +52,10 @@ def cmd_virtual_robot(args) -> int:
     config = VirtualRobotConfig(design_index=args.design, fx_n=args.fx, fz_n=args.fz, realtime=not args.lockstep,
                                 faults=faults, seed=args.seed)
     robot = VirtualRobot(config, port_url=args.port)
-    robot.start()
+    try:
+        robot.start()
+    except OSError as e:  # serial.SerialException: no such device, busy, no permission
+        raise ValueError(f"--port {args.port}: cannot serve on it ({' '.join(str(e).split())})") from None
     print(f"virtual robot (simulation), design {args.design}, load fx={args.fx:g} N fz={args.fz:g} N, "
           f"{'lockstep' if args.lockstep else 'real time'}: port {robot.path}", flush=True)
     start = time.monotonic()
@@ -83,8 +86,9 @@ def cmd_log(args) -> int:
         r = run_trial(args.port, args.design, args.policy, args.vx, args.wz, args.fx, args.fz, args.duration,
                       Path(args.out), telemetry_hz=args.telemetry_hz)
     except TrialAborted as e:
-        print(f"legrepurpose log: trial aborted, robot stopped: {e.__cause__ or e}", file=sys.stderr)
-        print(f"partial log (meta.json completed=false): {e.result.out_dir}", file=sys.stderr)
+        cause = " ".join(str(e.__cause__ or e).split())
+        print(f"legrepurpose log: trial aborted, robot stopped: {cause}; partial log (meta.json completed=false) in "
+              f"{e.result.out_dir}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f"interrupted; robot stopped; partial log in {args.out}", file=sys.stderr)
