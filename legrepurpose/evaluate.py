@@ -250,6 +250,9 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     state = {} if policy == "zero" else torch.load(policy, map_location="cpu", weights_only=False)
     if cfg.cells == "unlocked" and policy == "zero":
         raise ValueError("evaluate: --cells unlocked needs a checkpoint's curriculum; use --cells start|all")
+    if cfg.cells == "unlocked" and "curriculum" not in state:
+        raise ValueError(f"evaluate: --cells unlocked needs a training checkpoint's curriculum, and {policy} has none "
+                         "(an actor file?); use --cells start|all")
     cells = checkpoint_cells(state, cfg.cells, len(DESIGNS))
     env_config = env_config or EnvConfig()
     meta = {"policy": str(policy), "policy_sha256": None if policy == "zero" else file_sha256(policy),

@@ -85,6 +85,18 @@ def test_a_file_that_is_not_a_checkpoint_is_refused_naming_it(tmp_path, capsys):
     assert_one_line(*answer(["rollout", "--policy", str(wrong)], capsys), "notes.pt")
 
 
+def test_evaluate_of_an_actor_file_over_unlocked_cells_is_refused_naming_it(tmp_path, capsys):
+    """A whole torch file without a curriculum (a warmstart actor.pt) given to `evaluate --cells unlocked` is refused
+    in one line naming the file, and no results folder is made."""
+    import torch
+
+    actor = tmp_path / "actor.pt"
+    torch.save({"actor": {}, "obs_dim": 46, "act_dim": 8}, actor)
+    code, lines = answer(["evaluate", "--policy", str(actor), "--designs", "0", "--out", str(tmp_path / "ev")], capsys)
+    assert_one_line(code, lines, "actor.pt", "--cells")
+    assert not (tmp_path / "ev").exists()
+
+
 def test_init_actor_truncated_is_refused_naming_the_field_and_file(bad_pt, tmp_path, capsys):
     """`train --init-actor` with a truncated file answers with one line naming init_actor and the file; no run
     folder is made."""
