@@ -79,10 +79,20 @@ with quiet_fd(2):
     from pybullet_utils import bullet_client
 
 
+class _Client(bullet_client.BulletClient):
+    """A BulletClient that a Ctrl-C during its connect leaves safe to collect: BulletClient.__del__ reads
+    `_client`, which its __init__ sets only once connected (else 'Exception ignored in __del__' and a traceback
+    are printed at exit)."""
+
+    def __init__(self, connection_mode):
+        self._client = -1
+        super().__init__(connection_mode)
+
+
 def new_client():
     """A headless PyBullet world (a DIRECT `BulletClient`): every client of the package is made here, quietly."""
     with quiet_fd(1):
-        return bullet_client.BulletClient(pb.DIRECT)
+        return _Client(pb.DIRECT)
 
 N_JOINTS = 8
 HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)

@@ -210,7 +210,6 @@ class Trainer:
         torch.set_num_threads(cfg.trainer_threads)
         self.cfg, self.run_dir = cfg.validate(), Path(run_dir)
         self.ckpt_dir = self.run_dir / "checkpoints"
-        self.resumed = resume
         if not resume:
             refuse_existing_run(self.run_dir)
         self.curriculum = ForceCurriculum(len(DESIGNS))
@@ -386,7 +385,7 @@ class Trainer:
             bar.close()
             logger.close()
             collector.shutdown()
-        if interrupt.requested:
+        if interrupt.requested and self.update < cfg.total_updates:
             raise KeyboardInterrupt(f"wrote {last} (update {self.update}); continue with "
                                     f"legrepurpose train --resume {self.run_dir}")
         return last
@@ -409,7 +408,7 @@ class _DeferredInterrupt:
 
     def _handle(self, signum, frame) -> None:
         if self.requested:
-            raise KeyboardInterrupt
+            raise KeyboardInterrupt("stopped at once, inside an update; the newest checkpoint is the last one written")
         self.requested = True
 
     def uninstall(self) -> None:
