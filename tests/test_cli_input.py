@@ -166,6 +166,22 @@ def test_train_refuses_a_bad_max_minutes(value, tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.parametrize("extra, name", [(["--max-minutes", "-1"], "max_minutes"),
+                                         (["--entropy-coef", "-0.5"], "entropy_coef")])
+def test_resume_with_a_bad_override_leaves_the_run_as_it_was(extra, name, tmp_path, capsys):
+    """`train --resume DIR` with an out-of-range override answers with one line naming the field and rewrites
+    neither config.json nor anything else of the run."""
+    from legrepurpose.train import config_to_dict
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps(config_to_dict(_smoke())))
+    (run / "checkpoints" / "ckpt_0000002.pt").write_bytes(b"not read: the override is refused first")
+    before = _snapshot(run)
+    assert_one_line(*answer(["train", "--resume", str(run), *extra, "--quiet"], capsys), name)
+    assert _snapshot(run) == before
+
+
 def test_resume_falls_back_to_the_newest_intact_checkpoint(tmp_path, capsys):
     """`train --resume` whose newest checkpoint is truncated says so in one stderr line, resumes from the one
     before (kept as it was), sets the bad one aside as *.unreadable (not deleted), and logs each update once."""
