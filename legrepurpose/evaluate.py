@@ -100,7 +100,7 @@ def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot
 
 
 # ----- cells and policy --------------------------------------------------------------------------
-def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int) -> list[np.ndarray]:
+def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int, path=None) -> list[np.ndarray]:
     """Per design, the [k, 4] cell indices to evaluate; 'unlocked' reads them from a policy file's contents
     (a deployable policy or a training checkpoint: `policy.unlocked_cells`)."""
     from .curriculum import CurriculumConfig
@@ -113,7 +113,7 @@ def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int) -> list[np.nda
         return [grid for _ in range(n_designs)]
     from .policy import unlocked_cells
 
-    return unlocked_cells(ckpt_state, n_designs)
+    return unlocked_cells(ckpt_state, n_designs, path or "policy")
 
 
 def load_policy_fn(policy: str):
@@ -221,6 +221,18 @@ def _read_rows(path: Path) -> list[dict]:
     return read_table(path)
 
 
+def check_designs(designs) -> list[int]:
+    """The design indices of a sweep (None: all 15) as a list, or ValueError naming them: each in [0, 14], each
+    once (a repeated design would double its trials and narrow its intervals)."""
+    from .argcheck import distinct
+
+    designs = list(range(len(DESIGNS))) if designs is None else distinct("evaluate: --designs", designs)
+    for d in designs:
+        if not (isinstance(d, (int, np.integer)) and 0 <= d < len(DESIGNS)):
+            raise ValueError(f"evaluate: design {d} is outside the allowed range [0, {len(DESIGNS) - 1}]")
+    return [int(d) for d in designs]
+
+
 def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list[int] | None = None,
              progress: bool = True, env_config=None) -> Path:
     """Run the sweep (resumable) and write trials.csv, maps.csv and meta.json; returns trials.csv."""
@@ -237,15 +249,11 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     torch.set_num_threads(1)
     out = Path(out_dir)
     parts = out / "parts"
-    designs = list(range(len(DESIGNS))) if designs is None else list(designs)
-    for d in designs:
-        if not 0 <= d < len(DESIGNS):
-            raise ValueError(f"evaluate: design {d} is outside the allowed range [0, {len(DESIGNS) - 1}]")
+    designs = check_designs(designs)
     if cfg.cells == "unlocked" and policy == "zero":
         raise ValueError("evaluate: --cells unlocked needs a checkpoint's curriculum; use --cells start|all")
     policy_file, state = (None, {}) if policy == "zero" else read_policy_file(policy)
-    cells = checkpoint_cells(state, cfg.cells, len(DESIGNS))
-    parts.mkdir(parents=True, exist_ok=True)  # only once the arguments and the policy file have been checked
+    cells = checkpoint_cells(state, cfg.cells, len(DESIGNS), policy_file)
     env_config = env_config or EnvConfig()
     meta = {"policy": str(policy), "policy_sha256": None if policy == "zero" else file_sha256(policy_file),
             "config": asdict(cfg), "designs": designs, "sim": asdict(env_config.sim), "versions": package_versions(),
@@ -257,23 +265,32 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
         if (old.get("config"), old.get("policy_sha256"), old.get("designs"), old_sim) != (
                 meta["config"], meta["policy_sha256"], meta["designs"], meta["sim"]):
             raise ValueError(f"evaluate: {out} holds a sweep with other arguments; use another --out")
-    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     policy_fn = load_policy_fn(policy) if policy == "zero" else policy_from_state(policy_file, state)
     # The policy's own observation contract (gait clock or not) decides the env's observation.
     env_config = replace(env_config, gait_clock_hz=gait_clock_hz(policy_fn))
     env = make_env(cfg.batch_robots, seed=cfg.seed, config=env_config)
+    # Written once the inputs are checked and the policy has loaded: a failed start leaves no meta.json that would
+    # refuse the corrected rerun.
+    parts.mkdir(parents=True, exist_ok=True)
+    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     total = sum(len(cells[d]) for d in designs)
     bar = tqdm(total=total, unit="cell", disable=not progress, dynamic_ncols=True)
     t0 = time.time()
-    for d in designs:
-        part = parts / f"design_{d:02d}.csv"
-        if part.exists():
-            bar.update(len(cells[d]))
-            continue
-        rows = design_trials(env, policy_fn, d, cells[d], cfg, on_batch=bar.update)
-        _write_rows(part, rows)
-    bar.close()
-    env.close()
+    try:
+        for d in designs:
+            part = parts / f"design_{d:02d}.csv"
+            if part.exists():
+                bar.update(len(cells[d]))
+                continue
+            rows = design_trials(env, policy_fn, d, cells[d], cfg, on_batch=bar.update)
+            _write_rows(part, rows)
+    except KeyboardInterrupt:
+        finished = sum((parts / f"design_{d:02d}.csv").exists() for d in designs)
+        raise KeyboardInterrupt(f"{finished} of {len(designs)} designs finished, kept in {parts}; rerun the same "
+                                "command to go on from there") from None
+    finally:
+        bar.close()
+        env.close()
     rows = [r for d in designs for r in _read_rows(parts / f"design_{d:02d}.csv")]
     trials = out / "trials.csv"
     _write_rows(trials, rows)

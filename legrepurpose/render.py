@@ -180,15 +180,13 @@ class Recorder:
 
 def render_design(design, out_path: str | Path, width: int = 640, height: int = 480) -> Path:
     """Render design (index or name) standing at its nominal pose on a level floor, to a PNG; returns the path."""
-    from pybullet_utils import bullet_client
-
     from .design import design_label, get_design
-    from .sim import RobotGroup
+    from .sim import RobotGroup, new_client
 
     if not (16 <= width <= 4096 and 16 <= height <= 4096):
         raise ValueError(f"render: width and height must be in [16, 4096], got {width} x {height}")
     d = get_design(design)
-    client = bullet_client.BulletClient(pb.DIRECT)
+    client = new_client()
     try:
         group = RobotGroup(client, [d], visuals=True)
         group.reset([0])
