@@ -6,8 +6,9 @@ import time
 
 import numpy as np
 
+from .bullet import new_client, pb
 from .design import DESIGNS
-from .sim import N_JOINTS, RobotGroup, SimConfig, new_client, pb
+from .sim import N_JOINTS, RobotGroup, SimConfig
 
 ROBOTS_PER_CLIENT = 16
 

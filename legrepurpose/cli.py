@@ -47,7 +47,6 @@ def cmd_urdf(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from . import sim  # noqa: F401  (imports PyBullet quietly, before render.py imports it)
     from .render import render_design
 
     path = render_design(args.design, args.out, width=args.width, height=args.height)

@@ -27,9 +27,10 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from . import laws, observation, task
+from .bullet import new_client
 from .design import DESIGNS, Design
 from .floors import Terrain
-from .sim import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig, new_client
+from .sim import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig
 
 ACTION_SCALE_RAD = 0.5
 """Desired joint angle = nominal + ACTION_SCALE_RAD x action."""

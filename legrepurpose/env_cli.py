@@ -108,7 +108,6 @@ def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | 
     """
     import torch
 
-    from . import sim  # noqa: F401  (imports PyBullet quietly, before render.py imports it)
     from .design import design_label
     from .render import Recorder
 

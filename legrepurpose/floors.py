@@ -34,7 +34,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-import pybullet as pb
+
+from .bullet import pb
 
 if TYPE_CHECKING:
     from collections.abc import Callable

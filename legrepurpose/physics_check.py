@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from . import laws
+from .bullet import new_client
 from .design import GRAVITY_M_PER_S2, get_design
-from .sim import FOOT, N_JOINTS, RobotGroup, new_client
+from .sim import FOOT, N_JOINTS, RobotGroup
 
 
 def standing_checks(design, seconds: float) -> dict:

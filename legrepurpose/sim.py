@@ -21,10 +21,6 @@ Bullet joint limits, which we keep engaged under load (`_hold_foot_stops`).
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import os
-import sys
 import time
 from dataclasses import dataclass
 from operator import itemgetter
@@ -33,69 +29,10 @@ from typing import ClassVar
 import numpy as np
 
 from . import laws
+from .bullet import pb
 from .design import GRAVITY_M_PER_S2, Design, check_range
 from .floors import FLOOR_MODELS
 from .urdf import design_to_urdf
-
-try:
-    _LIBC = ctypes.CDLL(None)
-except (OSError, TypeError):  # no C library to load this way (Windows)
-    _LIBC = None
-
-
-def _flush_c_stdio() -> None:
-    if _LIBC is not None:
-        _LIBC.fflush(None)
-
-
-@contextlib.contextmanager
-def quiet_fd(fd: int):
-    """Send what C code writes to file descriptor `fd` (1: stdout, 2: stderr) to the null device meanwhile.
-
-    PyBullet's C code prints `argv[0]=` on stdout when a client connects and its build time on stderr when it is
-    imported; neither is for the user. C stdio buffers are flushed before the descriptor is put back, so nothing
-    buffered meanwhile comes out later.
-    """
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(Exception):
-            stream.flush()
-    try:
-        saved = os.dup(fd)
-    except OSError:  # no such descriptor (a detached process): nothing to keep quiet
-        yield
-        return
-    null = os.open(os.devnull, os.O_WRONLY)
-    _flush_c_stdio()
-    os.dup2(null, fd)
-    try:
-        yield
-    finally:
-        _flush_c_stdio()
-        os.dup2(saved, fd)
-        os.close(saved)
-        os.close(null)
-
-
-with quiet_fd(2):
-    import pybullet as pb
-    from pybullet_utils import bullet_client
-
-
-class _Client(bullet_client.BulletClient):
-    """A BulletClient that a Ctrl-C during its connect leaves safe to collect: BulletClient.__del__ reads
-    `_client`, which its __init__ sets only once connected (else 'Exception ignored in __del__' and a traceback
-    are printed at exit)."""
-
-    def __init__(self, connection_mode):
-        self._client = -1
-        super().__init__(connection_mode)
-
-
-def new_client():
-    """A headless PyBullet world (a DIRECT `BulletClient`): every client of the package is made here, quietly."""
-    with quiet_fd(1):
-        return _Client(pb.DIRECT)
-
 
 N_JOINTS = 8
 HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)

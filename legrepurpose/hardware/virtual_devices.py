@@ -90,7 +90,8 @@ class SimulatedBody:
 
     def __init__(self, design) -> None:
         from legrepurpose import laws
-        from legrepurpose.sim import RobotGroup, SimConfig, new_client
+        from legrepurpose.bullet import new_client
+        from legrepurpose.sim import RobotGroup, SimConfig
 
         self._laws = laws
         self.client = new_client()
