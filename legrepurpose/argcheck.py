@@ -142,12 +142,14 @@ def distinct(option: str, values) -> list:
 def checkpoint_file(path, option: str, keywords: tuple[str, ...] = ()) -> Path:
     """A torch checkpoint file that reads whole, or FileNotFoundError/ValueError naming `option` and the file.
 
-    `keywords` are other values the option takes ('zero', 'random'); a path is checked without torch:
-    torch.save writes a zip archive (with a data.pkl), so a truncated or foreign file fails its directory or its
-    CRCs here, before torch would raise a bare unpickling error.
+    `keywords` are other values the option takes ('zero', 'random'); 'shipped' names the package's deployable
+    policy. A path is checked without torch: torch.save writes a zip archive (with a data.pkl), so a truncated or
+    foreign file fails its directory or its CRCs here, before torch would raise a bare unpickling error.
     """
-    p = Path(path)
-    alternatives = ", ".join(f"'{k}'" for k in keywords) + " or " if keywords else ""
+    from .resources import SHIPPED, shipped_policy_path
+
+    p = shipped_policy_path() if str(path) == SHIPPED else Path(path)
+    alternatives = ", ".join(f"'{k}'" for k in (*keywords, SHIPPED)) + " or "
     if p.is_dir():
         raise ValueError(f"{option}: {p} is a folder; expected {alternatives}a checkpoint file")
     if not p.is_file():

@@ -192,7 +192,8 @@ def register(sub, add) -> None:
     p.add_argument("--pz", type=float, default=0.0, help="force point z from the body centre, m (|pz| <= 0.075)")
     p.add_argument("--fx", type=float, default=-1.0, help="horizontal force, N, heading frame (|fx| <= 4)")
     p.add_argument("--fz", type=float, default=0.0, help="vertical force, N (|fz| <= 4)")
-    p.add_argument("--policy", default="zero", help="'zero', 'random' or a checkpoint file")
+    p.add_argument("--policy", default="zero",
+                   help="'zero', 'random', 'shipped' (the package's policy) or a policy file")
     p.add_argument("--seconds", type=float, default=5.0, help="duration, s (> 0; episodes beyond 5 s are longer "
                    "than in training)")
     p.add_argument("--gif", type=output_file, help="write the animation to this GIF file")

@@ -36,7 +36,8 @@ def cmd_evaluate(args) -> int:
 def register(sub, add) -> None:
     """Add the `evaluate` subcommand."""
     p = add(sub, "evaluate", cmd_evaluate, "evaluate a policy over designs and force cells (performance maps)")
-    p.add_argument("--policy", required=True, help="checkpoint path, or 'zero' for the zero-action baseline")
+    p.add_argument("--policy", required=True,
+                   help="'shipped' (the package's policy), a policy file, or 'zero' for the zero-action baseline")
     p.add_argument("--trials", type=int, default=20, help="trials per cell (paper: 200)")
     p.add_argument("--out", type=output_dir, required=True, help="results folder (resumable)")
     p.add_argument("--designs", type=design_index, nargs="+", help="design indices, each once (default: all 15)")

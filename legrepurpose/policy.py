@@ -188,8 +188,6 @@ def head_state_dict(actor_state: dict) -> dict:
 
 
 # ----- policy files ------------------------------------------------------------------------------
-SHIPPED = "shipped"
-"""The word that names the package's own deployable policy wherever a policy file is asked for."""
 DEPLOYABLE_FORMAT = "legrepurpose.deployable_policy"
 DEPLOYABLE_VERSION = 1
 """The deployable policy file: the actor's head only, with what it takes to run it (see `deployable_policy`)."""
@@ -204,9 +202,9 @@ class PolicyFileError(ValueError):
 
 def policy_path(spec: str | Path) -> Path:
     """The file a policy argument names: 'shipped' is the package's deployable policy, anything else a path."""
-    if str(spec) == SHIPPED:
-        from .resources import shipped_policy_path
+    from .resources import SHIPPED, shipped_policy_path
 
+    if str(spec) == SHIPPED:
         path = shipped_policy_path()
         if not path.is_file():
             raise PolicyFileError(f"policy file {path}: the package's shipped policy is missing "

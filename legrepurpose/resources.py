@@ -10,6 +10,8 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
+SHIPPED = "shipped"
+"""The word that names the package's own deployable policy wherever a policy file is asked for."""
 REFERENCE_FILES = ("legs.csv", "designs.csv", "paper_maps.csv", "paper_table2.csv",
                    "authors_leg_model.json", "authors_leg_curves.csv")
 """The study's published numbers (data/reference/README.md says whose and from where)."""

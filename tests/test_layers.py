@@ -6,7 +6,8 @@ import sys
 import pytest
 
 NUMPY_ONLY = ["legrepurpose.design", "legrepurpose.urdf", "legrepurpose.laws", "legrepurpose.task",
-              "legrepurpose.observation", "legrepurpose.bullet", "legrepurpose.floors", "legrepurpose.sim", "legrepurpose.maps", "legrepurpose.map_analysis",
+              "legrepurpose.observation", "legrepurpose.bullet", "legrepurpose.floors", "legrepurpose.sim",
+              "legrepurpose.maps", "legrepurpose.map_analysis",
               "legrepurpose.select", "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing",
               "legrepurpose.hardware.link"]
 

@@ -187,3 +187,10 @@ def test_a_warm_start_takes_the_deployable_file_as_it_takes_the_checkpoint(small
     sa, sb = a.state_dict(), b.state_dict()
     means = [k for k in sa if ".mlp." in k]
     assert means and all(torch.equal(sa[k], sb[k]) for k in means)
+
+
+def test_the_cli_takes_the_word_shipped_where_it_checks_a_policy_file():
+    """`rollout --policy shipped` passes the CLI's policy-file check (made before torch loads) and runs."""
+    from legrepurpose import cli
+
+    assert cli.main(["rollout", "--design", "2", "--policy", "shipped", "--seconds", "0.2", "--vx", "0.2"]) == 0

@@ -53,7 +53,8 @@ def resolve_policy(policy) -> NamedPolicy:
     if isinstance(policy, (str, os.PathLike)):
         import torch
 
-        from legrepurpose.policy import SHIPPED, policy_from_state, read_policy_file
+        from legrepurpose.policy import policy_from_state, read_policy_file
+        from legrepurpose.resources import SHIPPED
 
         # One small MLP every 10 ms: a single thread is fastest and leaves the other cores to the link's reader
         # (on a 2-core laptop two torch threads took 34 ms a step against 0.4 ms for one).
