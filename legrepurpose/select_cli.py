@@ -28,5 +28,6 @@ def register(sub, add) -> None:
                    help="extra downward load, N, in [{:g}, {:g}]".format(*FORCE_RANGE_N))
     p.add_argument("--point", choices=["center", "rear", "front"], default=None,
                    help="where the load acts (default: the task's own)")
-    p.add_argument("--maps", type=existing_path, help="results folder with maps.csv or trials.csv (default: results/)")
+    p.add_argument("--maps", type=existing_path,
+                   help="folder with maps.csv or trials.csv (default: the shipped policy's maps)")
     p.add_argument("--source", choices=["ours", "paper"], default="ours")
