@@ -255,23 +255,29 @@ def _wait_for(predicate, proc, seconds: float = 240) -> None:
         time.sleep(0.05)
 
 
-def test_ctrl_c_in_train_writes_a_checkpoint_and_exits_130(tmp_path):
-    """SIGINT during `train` stops after the update under way, writes its checkpoint, exits 130 with one stderr line
-    naming it and --resume, and no traceback; the checkpoint holds the last logged update."""
-    import torch
-
-    run = tmp_path / "run"
-    proc = subprocess.Popen(_cli("train", "--preset", "smoke", "--total-updates", "500", "--checkpoint-every", "400",
-                                 "--run-dir", str(run), "--quiet"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env())
+def _interrupt(cmd: list[str], ready) -> tuple[subprocess.Popen, str]:
+    """Run `cmd`, send it SIGINT once `ready()` holds, and return the finished process and its stderr."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
     try:
-        _wait_for(lambda: (run / "log.csv").is_file() and len((run / "log.csv").read_text().splitlines()) >= 3, proc)
+        _wait_for(ready, proc)
         assert proc.poll() is None, proc.communicate()[1][-2000:]
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
+    return proc, err
+
+
+def test_ctrl_c_in_train_writes_a_checkpoint_and_exits_130(tmp_path):
+    """SIGINT during `train` stops after the update under way, writes its checkpoint, exits 130 with one stderr line
+    naming it and --resume, and no traceback; the checkpoint holds the last logged update."""
+    import torch
+
+    run = tmp_path / "run"
+    proc, err = _interrupt(_cli("train", "--preset", "smoke", "--total-updates", "500", "--checkpoint-every", "400",
+                                "--run-dir", str(run), "--quiet"),
+                           lambda: (run / "log.csv").is_file() and len((run / "log.csv").read_text().splitlines()) >= 3)
     assert proc.returncode == 130, err
     lines = err.splitlines()
     assert_one_line(proc.returncode, lines, "interrupted", "--resume")
@@ -287,15 +293,7 @@ def test_ctrl_c_in_evaluate_keeps_finished_designs_and_exits_130(tmp_path):
     out = tmp_path / "ev"
     args = ("evaluate", "--policy", "zero", "--cells", "start", "--trials", "2", "--seconds", "1", "--batch-robots",
             "8", "--designs", *map(str, range(15)), "--out", str(out), "--quiet")
-    proc = subprocess.Popen(_cli(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
-    try:
-        _wait_for(lambda: (out / "parts" / "design_00.csv").exists(), proc)
-        assert proc.poll() is None, proc.communicate()[1][-2000:]
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    proc, err = _interrupt(_cli(*args), lambda: (out / "parts" / "design_00.csv").exists())
     assert proc.returncode == 130, err
     assert_one_line(proc.returncode, err.splitlines(), "interrupted", "kept")
     first = (out / "parts" / "design_00.csv").read_bytes()
