@@ -256,8 +256,12 @@ def _wait_for(predicate, proc, seconds: float = 240) -> None:
 
 
 def _interrupt(cmd: list[str], ready) -> tuple[subprocess.Popen, str]:
-    """Run `cmd`, send it SIGINT once `ready()` holds, and return the finished process and its stderr."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    """Run `cmd`, send it SIGINT once `ready()` holds, and return the finished process and its stderr.
+
+    The child starts with SIGINT's default action, as under a terminal: a shell without job control (a script's
+    background job) starts its children ignoring SIGINT, and Python then installs no KeyboardInterrupt handler."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         _wait_for(ready, proc)
         assert proc.poll() is None, proc.communicate()[1][-2000:]
