@@ -11,14 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .design import GRAVITY_M_PER_S2
+from .metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S, settle_steps, trial_metrics
 
 INPUT_LIMITS = {"vx": 0.3, "wz": 0.3, "px": 0.15, "pz": 0.075, "fx": 4.0, "fz": 4.0}
 """Largest magnitude of each task input (m/s, rad/s, m, m, N, N): the env's default sampling box."""
-COT_MIN_COMMAND_M_PER_S = 0.1
-"""COT is reported only for commands faster than this (slow walking makes it meaningless)."""
-COT_SKIP_S = 1.0
-"""COT and the settled r_v are averaged over t >= this (the start-up transient is left out)."""
 
 
 @dataclass(frozen=True)
@@ -49,13 +45,6 @@ class RolloutInputs:
         if not (np.isfinite(self.seconds) and 0 < self.seconds <= 600):
             raise ValueError(f"rollout: --seconds = {self.seconds} must be in (0, 600]")
         return self
-
-
-def cost_of_transport(power_w: np.ndarray, vx_m_per_s: np.ndarray, mass_kg: float,
-                      g_m_per_s2: float = GRAVITY_M_PER_S2) -> float:
-    """COT = mean positive mechanical power / (m g |mean vx|), over the samples given (power [T] W, vx [T] m/s)."""
-    speed = abs(float(np.mean(vx_m_per_s)))
-    return float(np.mean(power_w)) / (mass_kg * g_m_per_s2 * speed) if speed > 0 else float("inf")
 
 
 def make_policy(spec: str, seed: int = 0):
@@ -140,14 +129,18 @@ def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | 
 
 
 def summarise(rv, vx, power, mass_kg: float, vx_cmd: float, dt_s: float = 0.01) -> dict:
-    """Mean r_v (all steps and t >= COT_SKIP_S) and COT over t >= COT_SKIP_S (None if slow command or too short)."""
-    settled = slice(int(round(COT_SKIP_S / dt_s)), None)
-    has_window = len(rv) > settled.start
-    cot = None
-    if abs(vx_cmd) > COT_MIN_COMMAND_M_PER_S and has_window:
-        cot = cost_of_transport(power[settled], vx[settled], mass_kg)
+    """Mean r_v over all steps, and the settled-window scores of `metrics.trial_metrics` (t >= SETTLE_S): mean r_v,
+    mean vx and COT. The settled values are None where the run is shorter than SETTLE_S; COT is also None for a
+    command of |vx| <= COT_MIN_SPEED_M_PER_S and for a robot that did not move (`metrics.cost_of_transport`)."""
+    rv, vx, power = (np.asarray(a, dtype=float) for a in (rv, vx, power))
+    settle = settle_steps(SETTLE_S, dt_s)
+    m = trial_metrics(rv[None], vx[None], power[None], np.ones((1, len(rv))), settle, np.array([vx_cmd]), mass_kg)
+
+    def value(key):
+        return float(m[key][0]) if np.isfinite(m[key][0]) else None
+
     return {"r_v": rv, "vx": vx, "power": power, "mass_kg": mass_kg, "mean_r_v": float(np.mean(rv)),
-            "mean_r_v_settled": float(np.mean(rv[settled])) if has_window else None, "cot": cot}
+            "mean_r_v_settled": value("r_v"), "mean_vx_settled": value("mean_vx"), "cot": value("cot")}
 
 
 def cmd_rollout(args) -> int:
@@ -164,16 +157,19 @@ def cmd_rollout(args) -> int:
     status = f"terminated at {t:.2f} s" if out["terminated_step"] else f"ran {t:.2f} s"
     print(f"design {args.design}, policy {args.policy}: {status}")
     settled = out["mean_r_v_settled"]
-    print(f"mean r_v {out['mean_r_v']:.3f} (of 2)" + (f", over t >= {COT_SKIP_S:g} s {settled:.3f}"
+    print(f"mean r_v {out['mean_r_v']:.3f} (of 2)" + (f", over t >= {SETTLE_S:g} s {settled:.3f}"
                                                     if settled is not None else ""))
+    mean_vx = out["mean_vx_settled"]
     if out["cot"] is not None:
-        mean_vx = float(np.mean(out["vx"][int(COT_SKIP_S * 100):]))
-        slow = " (|mean vx| <= 0.1 m/s: the study leaves such trials out)" if abs(mean_vx) <= 0.1 else ""
-        print(f"cost of transport {out['cot']:.3f} (t >= {COT_SKIP_S:g} s, mean vx {mean_vx:.3f} m/s){slow}")
-    elif abs(inputs.vx) <= COT_MIN_COMMAND_M_PER_S:
-        print(f"cost of transport: n/a (|vx_cmd| <= {COT_MIN_COMMAND_M_PER_S} m/s)")
+        slow = (f" (|mean vx| <= {COT_MIN_SPEED_M_PER_S} m/s: the study leaves such trials out)"
+                if abs(mean_vx) <= COT_MIN_SPEED_M_PER_S else "")
+        print(f"cost of transport {out['cot']:.3f} (t >= {SETTLE_S:g} s, mean vx {mean_vx:.3f} m/s){slow}")
+    elif abs(inputs.vx) <= COT_MIN_SPEED_M_PER_S:
+        print(f"cost of transport: n/a (|vx_cmd| <= {COT_MIN_SPEED_M_PER_S} m/s)")
+    elif mean_vx is None:
+        print(f"cost of transport: n/a (the run ended before t = {SETTLE_S:g} s)")
     else:
-        print(f"cost of transport: n/a (the run ended before t = {COT_SKIP_S:g} s)")
+        print(f"cost of transport: n/a (the robot did not move: mean vx {mean_vx:.3g} m/s over t >= {SETTLE_S:g} s)")
     if out["gif"] is not None:
         print(f"wrote {out['gif']}")
     return 0

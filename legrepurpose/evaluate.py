@@ -4,7 +4,7 @@ Method (paper II-C.1): per design and force cell, N trials of 2 s in the same
 randomised env as training, the force drawn uniformly within the cell and the
 velocity command as in training (vx opposite to fx, |vx| <= 0.3 m/s, |wz| <=
 0.3 rad/s). Per trial: mean r_v and cost of transport over t >= 1 s,
-COT = mean positive mechanical power / (m g |mean vx|). COT is counted only
+COT = mean positive mechanical power / (m g |mean vx|) (`legrepurpose.metrics`). COT is counted only
 where the commanded |vx| > 0.1 m/s (the paper's rule, our default,
 `cot_gate="command"`); the study's code gated on the measured speed instead
 (`cot_gate="measured"`). A robot that fails (terminates) in a trial scores
@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .design import DESIGNS, GRAVITY_M_PER_S2, JOINT_NAMES
+from .design import DESIGNS, JOINT_NAMES
+from .metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S, settle_steps, trial_metrics
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
                  "cot", "mean_vx", "mean_wz", "mean_power_w", "terminated"] + [
@@ -43,13 +44,13 @@ class EvalConfig:
     """Trials per cell (the paper used 200)."""
     seconds: float = 2.0
     """Trial length."""
-    settle_seconds: float = 1.0
+    settle_seconds: float = SETTLE_S
     """Metrics are averaged from this time on (steady state)."""
     cells: str = "unlocked"
     """'unlocked' (the policy's curriculum), 'all' (the whole 3x3x8x8 grid) or 'start' (four start cells)."""
     cot_gate: str = "command"
     """'command': COT where |vx_cmd| > 0.1 m/s (paper); 'measured': where |mean vx| > 0.1 m/s (study code)."""
-    cot_min_speed_m_per_s: float = 0.1
+    cot_min_speed_m_per_s: float = COT_MIN_SPEED_M_PER_S
     batch_robots: int = 64
     """Robots simulated at once."""
     seed: int = 0
@@ -67,36 +68,6 @@ class EvalConfig:
         if not 1 <= self.batch_robots <= 4096:
             raise ValueError(f"evaluate: field 'batch_robots' = {self.batch_robots} is outside [1, 4096]")
         return self
-
-
-# ----- pure metrics ------------------------------------------------------------------------------
-def cost_of_transport(mean_power_w, mass_kg, mean_vx_m_per_s):
-    """COT = P / (m g |v|) (dimensionless); arrays broadcast."""
-    return np.asarray(mean_power_w) / (np.asarray(mass_kg) * GRAVITY_M_PER_S2 * np.abs(mean_vx_m_per_s))
-
-
-def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot_gate="command", min_speed=0.1,
-                  wz=None):
-    """Per-trial mean r_v and COT from step series [n, T] (r_v, heading-frame vx, positive power W, alive mask;
-    optionally the yaw rate wz).
-
-    Averages run over steps >= settle_steps. Dead steps count r_v = 0; a trial
-    with any dead step has no COT. Returns dict of [n] arrays: r_v, mean_vx,
-    mean_power_w, cot (NaN where not counted), terminated, and mean_wz (NaN
-    without wz).
-    """
-    r_v, vx, power, alive = (np.asarray(a, float) for a in (r_v, vx, power, alive))
-    sl = slice(settle_steps, None)
-    rv = (r_v[:, sl] * alive[:, sl]).mean(1)
-    mean_vx, mean_p = vx[:, sl].mean(1), power[:, sl].mean(1)
-    terminated = alive.min(1) < 1
-    speed = np.abs(np.asarray(vx_cmd, float)) if cot_gate == "command" else np.abs(mean_vx)
-    counted = (speed > min_speed) & ~terminated & (np.abs(mean_vx) > 1e-6)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cot = np.where(counted, cost_of_transport(mean_p, mass_kg, mean_vx), np.nan)
-    mean_wz = np.asarray(wz, float)[:, sl].mean(1) if wz is not None else np.full(len(rv), np.nan)
-    return {"r_v": rv, "mean_vx": mean_vx, "mean_wz": mean_wz, "mean_power_w": mean_p, "cot": cot,
-            "terminated": terminated}
 
 
 # ----- cells and policy --------------------------------------------------------------------------
@@ -156,7 +127,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
     series = {key: np.zeros((n_env, steps)) for key in ("r_v", "vx", "wz", "power", "alive")}
     torque = np.zeros((n_env, 8))
     alive = np.ones(n_env, bool)
-    settle = int(round(cfg.settle_seconds / env.cfg.sim.control_dt_s))
+    settle = settle_steps(cfg.settle_seconds, env.cfg.sim.control_dt_s)
     for t in range(steps):
         td["action"] = torch.as_tensor(policy_fn(td["observation"].numpy()), dtype=torch.float32)
         out = env.step(td)

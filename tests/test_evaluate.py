@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from legrepurpose.design import DESIGNS, GRAVITY_M_PER_S2
-from legrepurpose.evaluate import TRIAL_COLUMNS, EvalConfig, cost_of_transport, evaluate, trial_metrics
+from legrepurpose.evaluate import TRIAL_COLUMNS, EvalConfig, evaluate
+from legrepurpose.metrics import cost_of_transport, trial_metrics
 
 TINY = EvalConfig(trials=2, cells="start", batch_robots=8, seconds=0.3, settle_seconds=0.1, seed=3)
 

@@ -7,7 +7,7 @@ import pytest
 
 NUMPY_ONLY = ["legrepurpose.design", "legrepurpose.urdf", "legrepurpose.laws", "legrepurpose.task",
               "legrepurpose.observation", "legrepurpose.bullet", "legrepurpose.floors", "legrepurpose.sim",
-              "legrepurpose.maps", "legrepurpose.map_analysis",
+              "legrepurpose.maps", "legrepurpose.map_analysis", "legrepurpose.metrics",
               "legrepurpose.select", "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing",
               "legrepurpose.hardware.link"]
 

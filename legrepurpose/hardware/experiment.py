@@ -41,6 +41,7 @@ from legrepurpose.design import GRAVITY_M_PER_S2, get_design
 from legrepurpose.hardware.deploy import TrialAborted, run_trial
 from legrepurpose.hardware.host_policy import resolve_policy
 from legrepurpose.hardware.trial_log import trial_power_w
+from legrepurpose.metrics import cost_of_transport
 
 COMMAND_SPEED_M_PER_S = 0.2
 """|v_x| commanded in every trial."""
@@ -59,7 +60,8 @@ TIME_RANGE_S = (0.0, 60.0)
 TRIALS_COLUMNS = ("design", "condition", "direction", "vx_cmd_m_per_s", "fx_n", "fz_n", "trial", "distance_m",
                   "time_s", "speed_m_per_s", "power_w", "cot", "log_dir", "virtual", "measured_by")
 """Columns of trials.csv (power_w: mean positive mechanical power over the torque-on telemetry, W;
-cot = power / (m g speed) with m the robot's mass, payload excluded, as in the simulation's COT)."""
+cot = power / (m g speed) with m the robot's mass, payload excluded: `metrics.cost_of_transport`, the simulation's
+COT, empty where the robot did not move or the power is unknown)."""
 
 
 @dataclass(frozen=True)
@@ -203,13 +205,6 @@ def _append_row(path: Path, row: dict) -> None:
             w.writeheader()
         w.writerow(row)
         f.flush()
-
-
-def cost_of_transport(power_w: float, mass_kg: float, speed_m_per_s: float) -> float:
-    """COT = mean positive power / (m g speed); NaN when the speed is 0 or the power unknown."""
-    if not speed_m_per_s > 0 or not math.isfinite(power_w):
-        return math.nan
-    return power_w / (mass_kg * GRAVITY_M_PER_S2 * speed_m_per_s)
 
 
 def _fmt(x: float) -> str:
