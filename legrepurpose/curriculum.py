@@ -51,6 +51,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
+from .task import INPUT_LIMITS, UNLOCK_THRESHOLD_RV
+
 # Keys of the contract with the env (legrepurpose.env) and the trainer.
 DESIGN_KEY = "design"
 FORCE_KEY = "force_application"
@@ -81,9 +83,8 @@ class CurriculumConfig:
     """Centre of the first cell along fx (index 0)."""
     lowest_fz_n: float = -3.5
     """Centre of the first cell along fz (index 0)."""
-    threshold_rv: float = 1.21
-    """EMA of episode-mean r_v (max 2) above which a cell unlocks its neighbours.
-    The paper prints 1.21; the study's code uses 2 exp(-25 (0.1^2 + 0.1^2)) = 1.2131."""
+    threshold_rv: float = UNLOCK_THRESHOLD_RV
+    """EMA of episode-mean r_v (max 2) above which a cell unlocks its neighbours (`task.UNLOCK_THRESHOLD_RV`)."""
     smoothing: float = 0.1
     """EMA smoothing factor alpha: ema <- ema + alpha (x - ema)."""
     initial_ema: float = 0.0
@@ -91,9 +92,9 @@ class CurriculumConfig:
     start_cells: tuple[tuple[int, int, int, int], ...] = (
         (1, 1, 3, 3), (1, 1, 3, 4), (1, 1, 4, 3), (1, 1, 4, 4))
     """Cells unlocked at the start for every design: p = 0, fx and fz centres at +-0.5 N."""
-    vx_max_m_per_s: float = 0.3
+    vx_max_m_per_s: float = INPUT_LIMITS["vx"]
     """Commanded |vx| is uniform in [0, vx_max]; its sign is opposite to fx."""
-    wz_max_rad_per_s: float = 0.3
+    wz_max_rad_per_s: float = INPUT_LIMITS["wz"]
     """Commanded wz is uniform in [-wz_max, wz_max]."""
     zero_score_if_terminated: bool = True
     """Score a terminated (not truncated) episode as 0 instead of its mean r_v, as the study's code does."""

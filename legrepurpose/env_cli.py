@@ -12,9 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S, settle_steps, trial_metrics
-
-INPUT_LIMITS = {"vx": 0.3, "wz": 0.3, "px": 0.15, "pz": 0.075, "fx": 4.0, "fz": 4.0}
-"""Largest magnitude of each task input (m/s, rad/s, m, m, N, N): the env's default sampling box."""
+from .task import INPUT_LIMITS
 
 
 @dataclass(frozen=True)

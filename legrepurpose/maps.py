@@ -37,6 +37,8 @@ PZ_CENTRES_M = np.array([-0.05, 0.0, 0.05])
 F_CENTRES_N = np.arange(8) - 3.5
 """Force component at cell ifx or ifz = 0..7: -3.5 ... 3.5 N in 1 N steps; cell edges at the integers."""
 F_STEP_N = 1.0
+F_LIMIT_N = float(F_CENTRES_N[-1] + F_STEP_N / 2)
+"""Outer edge of the force grid (N): fx and fz cells run from -F_LIMIT_N to +F_LIMIT_N."""
 N_FORWARD_FX_CELLS = 4
 """ifx < 4 (fx < 0) is forward locomotion, ifx >= 4 backward."""
 TORQUE_COLUMNS = tuple(f"mean_abs_torque_{j}" for j in JOINT_NAMES)

@@ -11,10 +11,9 @@ import numpy as np
 
 from .design import DESIGNS
 from .tables import read_table
-from .task import velocity_reward
+from .task import UNLOCK_THRESHOLD_RV, velocity_reward
 from .train import latest_checkpoint
 
-UNLOCK_THRESHOLD = 1.21
 RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "init_actor.pt", "resumes.jsonl")
 """Files of a run folder that describe it (init_actor.pt: the warm start, when the run had one)."""
 SHIPPED_POLICY_LABEL = "legrepurpose/data/shipped/policy.pt"
@@ -85,7 +84,8 @@ def start_cell_comparison(policy_trials, zero_trials) -> list[dict]:
     for d in sorted(pol):
         rows.append({"design": d, "front": DESIGNS[d].front.name, "rear": DESIGNS[d].rear.name,
                      "policy_r_v": pol[d][0], "policy_ci95": pol[d][1], "zero_r_v": zero[d][0],
-                     "zero_ci95": zero[d][1], "trials": pol[d][2], "reaches_threshold": pol[d][0] >= UNLOCK_THRESHOLD})
+                     "zero_ci95": zero[d][1], "trials": pol[d][2],
+                     "reaches_threshold": pol[d][0] >= UNLOCK_THRESHOLD_RV})
     return rows
 
 
@@ -166,7 +166,7 @@ def format_comparison(rows: list[dict]) -> str:
                      f"| {r['zero_r_v']:.3f} +- {r['zero_ci95']:.3f} | {r['trials']} |")
     hits = sum(r["reaches_threshold"] for r in rows)
     lines.append("")
-    lines.append(f"Designs whose policy r_v on the start cells reaches {UNLOCK_THRESHOLD}: {hits} of {len(rows)}; "
+    lines.append(f"Designs whose policy r_v on the start cells reaches {UNLOCK_THRESHOLD_RV}: {hits} of {len(rows)}; "
                  f"mean policy r_v {np.mean([r['policy_r_v'] for r in rows]):.3f}, "
                  f"zero-action {np.mean([r['zero_r_v'] for r in rows]):.3f}.")
     return "\n".join(lines)

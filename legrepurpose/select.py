@@ -36,18 +36,16 @@ import numpy as np
 
 from legrepurpose.design import DESIGNS
 from legrepurpose.map_analysis import design_label, format_table
-from legrepurpose.maps import PX_CENTRES_M, PerformanceMap, load_maps_dir, load_paper_maps
+from legrepurpose.maps import F_LIMIT_N, PX_CENTRES_M, PerformanceMap, load_maps_dir, load_paper_maps
+from legrepurpose.metrics import COT_MIN_SPEED_M_PER_S
 from legrepurpose.resources import shipped_maps_path
+from legrepurpose.task import INPUT_LIMITS
 
 TASKS = ("pull", "push", "carry")
 POINTS = ("rear", "center", "front")
 DEFAULT_POINT = {"pull": "center", "push": "front", "carry": "center"}
-MAX_TRAINED_SPEED_M_PER_S = 0.3
+MAX_TRAINED_SPEED_M_PER_S = INPUT_LIMITS["vx"]
 """Velocity commands were sampled up to this magnitude (paper II-B.2); maps say nothing about faster walking."""
-MIN_COT_SPEED_M_PER_S = 0.1
-"""COT was only counted above this speed (paper II-C.1)."""
-F_LIMIT_N = 4.0
-"""Outer edge of the force grid: forces beyond +-4 N have no cell."""
 
 
 @dataclass(frozen=True)
@@ -160,8 +158,8 @@ def format_selection(query: TaskQuery, rows: list[dict], source_label: str) -> s
     if abs(query.speed_m_per_s) > MAX_TRAINED_SPEED_M_PER_S:
         head.append(f"  note: the maps were made with speed commands up to {MAX_TRAINED_SPEED_M_PER_S} m/s; "
                     "this speed is beyond them")
-    if abs(query.speed_m_per_s) <= MIN_COT_SPEED_M_PER_S:
-        head.append(f"  note: COT was only counted above {MIN_COT_SPEED_M_PER_S} m/s")
+    if abs(query.speed_m_per_s) <= COT_MIN_SPEED_M_PER_S:
+        head.append(f"  note: COT was only counted above {COT_MIN_SPEED_M_PER_S} m/s")
     cols = ["rank", "label", "coverage", "cells_covered", "velocity_reward", "velocity_reward_ci95",
             "speed_error_m_per_s", "cot", "mass_kg"]
     covered = [r for r in rows if r["coverage"] == "covered"]

@@ -59,19 +59,32 @@ def reward_terms(*, vx, wz, vz, vel_cmd, action, last_action, dt_s, floor_normal
     }
 
 
+UNLOCK_THRESHOLD_RV = 1.21
+"""EMA of episode-mean r_v (max 2) above which a curriculum cell unlocks its neighbours (paper II-B.2); the
+reports and the training figure read it from here. The paper prints 1.21; the study's code uses
+2 exp(-25 (0.1^2 + 0.1^2)) = 1.2131, `velocity_reward` at a 0.1 m/s and 0.1 rad/s tracking error."""
+
+
 def weighted_terms(terms: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Each term times its weight, clipped to +-TERM_CLIP."""
     return {k: np.clip(REWARD_WEIGHTS[k] * v, -TERM_CLIP, TERM_CLIP) for k, v in terms.items()}
+
+
+INPUT_LIMITS: dict[str, float] = {"vx": 0.3, "wz": 0.3, "px": 0.15, "pz": 0.075, "fx": 4.0, "fz": 4.0}
+"""Largest magnitude of each task input (m/s, rad/s, m, m, N, N): the box a reset samples from, the curriculum's
+command range, and so what the policy was trained on. The rollout and hardware input checks read it."""
+INPUT_UNITS: dict[str, str] = {"vx": "m/s", "wz": "rad/s", "px": "m", "pz": "m", "fx": "N", "fz": "N"}
+"""Unit of each task input in INPUT_LIMITS."""
 
 
 @dataclass(frozen=True)
 class TaskRanges:
     """Ranges of the task inputs a reset samples when none are given."""
 
-    force_box: tuple[float, float, float, float] = (0.15, 0.075, 4.0, 4.0)
+    force_box: tuple[float, float, float, float] = tuple(INPUT_LIMITS[k] for k in ("px", "pz", "fx", "fz"))
     """Half-widths of the uniform box of [px, pz, fx, fz] (m, m, N, N)."""
-    vx_max_m_per_s: float = 0.3
-    wz_max_rad_per_s: float = 0.3
+    vx_max_m_per_s: float = INPUT_LIMITS["vx"]
+    wz_max_rad_per_s: float = INPUT_LIMITS["wz"]
 
 
 def velocity_command_for(fx: np.ndarray, rng: np.random.Generator, ranges: TaskRanges = TaskRanges()) -> np.ndarray:

@@ -22,12 +22,10 @@ from matplotlib.patches import Patch, Rectangle
 from legrepurpose.design import design_label
 from legrepurpose.figures import style
 from legrepurpose.figures.style import cmap
-from legrepurpose.maps import F_CENTRES_N, F_STEP_N, PX_CENTRES_M, PZ_CENTRES_M, PerformanceMap
+from legrepurpose.maps import F_CENTRES_N, F_LIMIT_N, F_STEP_N, PX_CENTRES_M, PZ_CENTRES_M, PerformanceMap
 
 N_F = 8
 """Pixels per force axis in one cell."""
-F_LIMIT_N = float(F_CENTRES_N[-1] + F_STEP_N / 2)
-"""Half-width of a cell's force range (N): fx and fz run from -F_LIMIT_N to +F_LIMIT_N."""
 
 
 def not_evaluated_handle(label: str = "not evaluated") -> Patch:

@@ -9,9 +9,7 @@ import numpy as np
 from legrepurpose.design import DESIGNS, design_label
 from legrepurpose.figures.style import apply_style, require_results, save
 from legrepurpose.tables import read_table
-
-UNLOCK_THRESHOLD = 1.21
-"""The curriculum's unlock threshold on mean r_v, drawn as a reference line."""
+from legrepurpose.task import UNLOCK_THRESHOLD_RV
 
 
 def read_log(path: str | Path) -> dict[str, np.ndarray]:
@@ -45,7 +43,7 @@ def training_curve(results_dir: str | Path, out_path: str | Path, window: int = 
     ax1.plot(upd, smooth(log["r_v"], window), color="C0", label=f"moving mean ({window} updates)")
     if "episode_rv_mean" in log:
         ax1.plot(upd, smooth(log["episode_rv_mean"], window), color="C1", label="finished episodes' mean r_v")
-    ax1.axhline(UNLOCK_THRESHOLD, ls="--", color="k", lw=0.8, label=f"unlock threshold {UNLOCK_THRESHOLD}")
+    ax1.axhline(UNLOCK_THRESHOLD_RV, ls="--", color="k", lw=0.8, label=f"unlock threshold {UNLOCK_THRESHOLD_RV}")
     ax1.set_xlabel("PPO update")
     ax1.set_ylabel("mean r_v per step")
     ax1.legend(fontsize=7)

@@ -21,10 +21,11 @@ import time
 from pathlib import Path
 
 from legrepurpose.argcheck import checkpoint_file, design_index, existing_file, finite, integer_in_range, output_dir
+from legrepurpose.task import INPUT_LIMITS
 
 
 def _add_task_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--design", type=design_index, required=True, help="design index 0-14")
+    p.add_argument("--design", type=design_index, required=True, help="design, index 0-14 or name")
     p.add_argument("--policy", required=True, help="policy file: 'shipped' (the package's deployable policy), a "
                    "deployable policy or a training checkpoint; or 'zero' (nominal pose, no torch)")
     p.add_argument("--duration", type=finite, default=5.0, help="trial length, s (robot clock), > 0")
@@ -40,13 +41,12 @@ def _check_policy(policy: str) -> None:
 
 
 def cmd_virtual_robot(args) -> int:
-    from legrepurpose.hardware.deploy import MAX_FORCE_N
+    from legrepurpose.hardware.deploy import check_task_input
     from legrepurpose.hardware.virtual_config import Faults, VirtualRobotConfig
     from legrepurpose.hardware.virtual_robot import VirtualRobot
 
     for name, value in (("fx", args.fx), ("fz", args.fz)):
-        if abs(value) > MAX_FORCE_N:
-            raise ValueError(f"{name} must be in [{-MAX_FORCE_N:g}, {MAX_FORCE_N:g}] N; got {value!r}")
+        check_task_input(name, value)
     if args.seconds is not None and args.seconds <= 0:
         raise ValueError(f"seconds must be > 0; got {args.seconds!r}")
     faults = Faults(args.corrupt, args.drop, args.disconnect_after)
@@ -140,10 +140,11 @@ def register(sub, add) -> None:
     """Add virtual-robot, log and experiment to the `legrepurpose` subparsers `sub` (add: legrepurpose.cli._add)."""
     p = add(sub, "virtual-robot", cmd_virtual_robot,
             "run a simulated robot behind the serial protocol (a pty it creates, or --port)")
-    p.add_argument("--design", type=design_index, default=2, help="design index 0-14")
-    p.add_argument("--fx", type=finite, default=0.0,
-                   help="horizontal load at the body centre, heading frame, N, |fx| <= 4 (negative pulls backward)")
-    p.add_argument("--fz", type=finite, default=0.0, help="vertical load, N, |fz| <= 4 (negative: payload)")
+    p.add_argument("--design", type=design_index, default=2, help="design, index 0-14 or name")
+    p.add_argument("--fx", type=finite, default=0.0, help="horizontal load at the body centre, heading frame, N, "
+                   f"|fx| <= {INPUT_LIMITS['fx']:g} (negative pulls backward)")
+    p.add_argument("--fz", type=finite, default=0.0,
+                   help=f"vertical load, N, |fz| <= {INPUT_LIMITS['fz']:g} (negative: payload)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="create a pseudo-terminal and print its path (default)")
     where.add_argument("--port", help="serial URL to serve on instead (e.g. one end of a socat pty pair)")
@@ -159,8 +160,8 @@ def register(sub, add) -> None:
     p = add(sub, "log", cmd_log, "run and log one trial of a policy on the robot (raw bytes, telemetry, commands)")
     p.add_argument("--port", required=True, help="serial URL: /dev/ttyACM0, a pty path, socket://host:port")
     _add_task_args(p)
-    p.add_argument("--vx", type=finite, default=0.2, help="velocity command, m/s, |vx| <= 0.3")
-    p.add_argument("--wz", type=finite, default=0.0, help="yaw-rate command, rad/s, |wz| <= 0.3")
+    p.add_argument("--vx", type=finite, default=0.2, help=f"velocity command, m/s, |vx| <= {INPUT_LIMITS['vx']:g}")
+    p.add_argument("--wz", type=finite, default=0.0, help=f"yaw-rate command, rad/s, |wz| <= {INPUT_LIMITS['wz']:g}")
     p.add_argument("--fx", type=finite, default=0.0, help="load the policy is told, heading frame, N")
     p.add_argument("--fz", type=finite, default=0.0, help="vertical load the policy is told, N")
     p.add_argument("--telemetry-hz", type=integer_in_range(100, 500), default=100)

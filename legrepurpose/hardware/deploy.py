@@ -47,6 +47,7 @@ from legrepurpose.hardware.link import LinkConfig, LinkTimeout, RobotLink, Robot
 from legrepurpose.hardware.trial_log import TrialLog
 from legrepurpose.hardware.virtual_config import is_virtual_robot_id
 from legrepurpose.observation import advance_clock, build_observation, design_vector, sensor_vector
+from legrepurpose.task import INPUT_LIMITS, INPUT_UNITS
 
 _log = logging.getLogger(__name__)
 
@@ -56,12 +57,6 @@ CONTROL_PERIOD_S = 0.01
 """The policy's step: 100 Hz, as in training."""
 TELEMETRY_HZ = 100
 """Telemetry rate a trial asks for by default."""
-MAX_VX_M_PER_S = 0.3
-"""Largest |vx| command the policy was trained on (task.TaskRanges)."""
-MAX_WZ_RAD_PER_S = 0.3
-"""Largest |wz| command the policy was trained on."""
-MAX_FORCE_N = 4.0
-"""Largest |fx|, |fz| the policy was trained on (the force box's half-width)."""
 MAX_DURATION_S = 600.0
 """Longest trial accepted, s."""
 MAX_POLICY_LATENCY_S = 0.008
@@ -126,6 +121,14 @@ def _as_float(value) -> float:
         return math.nan
 
 
+def check_task_input(name: str, value) -> None:
+    """ValueError naming the field and its range unless |value| <= task.INPUT_LIMITS[name] (what the policy was
+    trained on)."""
+    hi = INPUT_LIMITS[name]
+    if not -hi <= _as_float(value) <= hi:
+        raise ValueError(f"{name} must be in [{-hi:g}, {hi:g}] {INPUT_UNITS[name]}; got {value!r}")
+
+
 def check_trial_inputs(design_index: int, vx: float, wz: float, fx: float, fz: float, duration_s: float,
                        telemetry_hz: int = TELEMETRY_HZ) -> None:
     """ValueError naming the field and its allowed range unless every input is one the policy can take."""
@@ -133,11 +136,8 @@ def check_trial_inputs(design_index: int, vx: float, wz: float, fx: float, fz: f
         get_design(design_index)
     except DesignError as e:
         raise ValueError(str(e)) from None
-    checks = (("vx", vx, -MAX_VX_M_PER_S, MAX_VX_M_PER_S, "m/s"), ("wz", wz, -MAX_WZ_RAD_PER_S, MAX_WZ_RAD_PER_S,
-              "rad/s"), ("fx", fx, -MAX_FORCE_N, MAX_FORCE_N, "N"), ("fz", fz, -MAX_FORCE_N, MAX_FORCE_N, "N"))
-    for name, value, lo, hi, unit in checks:
-        if not lo <= _as_float(value) <= hi:
-            raise ValueError(f"{name} must be in [{lo:g}, {hi:g}] {unit}; got {value!r}")
+    for name, value in (("vx", vx), ("wz", wz), ("fx", fx), ("fz", fz)):
+        check_task_input(name, value)
     if not 0 < _as_float(duration_s) <= MAX_DURATION_S:
         raise ValueError(f"duration must be in (0, {MAX_DURATION_S:g}] s; got {duration_s!r}")
     if not (isinstance(telemetry_hz, int) and CONTROL_PERIOD_S * telemetry_hz >= 1 and
