@@ -3,9 +3,9 @@
 Two forms:
 
 - argparse types (`finite_in_range`, `finite`, `integer_in_range`, `existing_file`, `existing_path`,
-  `existing_dir`, `output_dir`, `output_file`, `design_index`): a bad value makes the parser print one line,
-  `legrepurpose CMD: error: argument --NAME: ...`, and exit 2 (`legrepurpose.cli.Parser`).
-- plain checks (`checkpoint_file`, `distinct`) for what a handler checks itself, raising ValueError or
+  `existing_dir`, `output_dir`, `output_file`, `design_index`, `design_or_all`): a bad value makes the parser
+  print one line, `legrepurpose CMD: error: argument --NAME: ...`, and exit 2 (`legrepurpose.cli.Parser`).
+- plain checks (`checkpoint_file`, `distinct`, `parse_design`) for what a handler checks itself, raising ValueError or
   FileNotFoundError, which `legrepurpose.cli.run` turns into the same one line (exit 2).
 """
 
@@ -116,14 +116,39 @@ def output_file(text: str) -> str:
     return text
 
 
-def design_index(text: str) -> int:
-    """An argparse type: a design index 0-14 (the study's designs)."""
-    from .design import DESIGNS
+def parse_design(text: str, allow_all: bool = False) -> int | str:
+    """A design given on the command line, as its index: an index 0-14 or a name of the study's designs, or 'all'
+    where `allow_all`. ValueError names the allowed range (and the names) otherwise."""
+    from .design import DESIGNS, DesignError, get_design
 
-    if not text.strip().lstrip("-").isdigit() or not 0 <= int(text) < len(DESIGNS):
-        raise argparse.ArgumentTypeError(f"{text!r} is outside the allowed range [0, {len(DESIGNS) - 1}] "
-                                         "(a design index)")
-    return int(text)
+    t = str(text).strip()
+    if allow_all and t == "all":
+        return "all"
+    also = ", or 'all'" if allow_all else ""
+    try:
+        return DESIGNS.index(get_design(t))
+    except DesignError:
+        if t.lstrip("-").isdigit():
+            raise ValueError(f"{text!r} is outside the allowed range [0, {len(DESIGNS) - 1}] (a design index; or a "
+                             f"design name{also})") from None
+        raise ValueError(f"{text!r} is not a design: allowed an index in [0, {len(DESIGNS) - 1}] or a name "
+                         f"({', '.join(d.name for d in DESIGNS)}){also}") from None
+
+
+def design_index(text: str) -> int:
+    """An argparse type: one design, by index 0-14 or name (`parse_design`), as its index."""
+    try:
+        return parse_design(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def design_or_all(text: str) -> int | str:
+    """An argparse type: one design, by index 0-14 or name, as its index; or 'all' (`parse_design`)."""
+    try:
+        return parse_design(text, allow_all=True)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def distinct(option: str, values) -> list:

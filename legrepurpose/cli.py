@@ -10,22 +10,19 @@ import argparse
 import sys
 from pathlib import Path
 
-from .argcheck import existing_dir, existing_file, finite_in_range, integer_in_range, output_dir, output_file
+from .argcheck import (
+    design_index,
+    design_or_all,
+    existing_dir,
+    existing_file,
+    finite_in_range,
+    integer_in_range,
+    output_dir,
+    output_file,
+)
 
 PHYSICS_CHECK_S = (0.1, 60.0)
 """Allowed `physics-check --seconds` (each check simulates this long; the default is 2 s)."""
-
-
-def _design_arg(value: str):
-    from .design import DesignError, get_design
-
-    if value == "all":
-        return "all"
-    try:
-        get_design(value)
-    except DesignError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return int(value) if value.lstrip("-").isdigit() else value
 
 
 def cmd_designs(args) -> int:
@@ -89,17 +86,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--extra", type=existing_file, help="YAML/JSON file with extra legs and designs")
 
     p = _add(sub, "urdf", cmd_urdf, "write URDF files")
-    p.add_argument("--design", type=_design_arg, default="all", help="index 0-14, name, or 'all'")
+    p.add_argument("--design", type=design_or_all, default="all", help="index 0-14, name, or 'all'")
     p.add_argument("--out", type=output_dir, required=True, help="folder for the URDF files")
 
     p = _add(sub, "render", cmd_render, "render one design standing, offscreen (TinyRenderer), to PNG")
-    p.add_argument("--design", type=_design_arg, default=0)
+    p.add_argument("--design", type=design_index, default=0, help="index 0-14 or name")
     p.add_argument("--out", type=output_file, required=True, help="PNG file to write")
     p.add_argument("--width", type=integer_in_range(16, 4096), default=640)
     p.add_argument("--height", type=integer_in_range(16, 4096), default=480)
 
     p = _add(sub, "physics-check", cmd_physics_check, "run the closed-form physics checks on one design")
-    p.add_argument("--design", type=_design_arg, default=0)
+    p.add_argument("--design", type=design_index, default=0, help="index 0-14 or name")
     p.add_argument("--seconds", type=finite_in_range(*PHYSICS_CHECK_S, "s"), default=2.0,
                    help="simulated time of each check, s, in [{:g}, {:g}]".format(*PHYSICS_CHECK_S))
 

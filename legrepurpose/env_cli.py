@@ -175,11 +175,10 @@ def cmd_rollout(args) -> int:
 
 def register(sub, add) -> None:
     """Add the `rollout` subcommand."""
-    from .argcheck import output_file
-    from .cli import _design_arg
+    from .argcheck import design_index, output_file
 
     p = add(sub, "rollout", cmd_rollout, "run one robot under a force and command; GIF, mean r_v and COT")
-    p.add_argument("--design", type=_design_arg, default=0, help="index 0-14 or name")
+    p.add_argument("--design", type=design_index, default=0, help="index 0-14 or name")
     p.add_argument("--vx", type=float, default=0.2, help="commanded forward speed, m/s (|vx| <= 0.3)")
     p.add_argument("--wz", type=float, default=0.0, help="commanded yaw rate, rad/s (|wz| <= 0.3)")
     p.add_argument("--px", type=float, default=0.0, help="force point x from the body centre, m (|px| <= 0.15)")

@@ -40,7 +40,8 @@ def register(sub, add) -> None:
                    help="'shipped' (the package's policy), a policy file, or 'zero' for the zero-action baseline")
     p.add_argument("--trials", type=int, default=20, help="trials per cell (paper: 200)")
     p.add_argument("--out", type=output_dir, required=True, help="results folder (resumable)")
-    p.add_argument("--designs", type=design_index, nargs="+", help="design indices, each once (default: all 15)")
+    p.add_argument("--designs", type=design_index, nargs="+",
+                   help="designs (index 0-14 or name), each once (default: all 15)")
     p.add_argument("--cells", choices=["unlocked", "all", "start"], default="unlocked")
     p.add_argument("--cot-gate", choices=["command", "measured"], default="command",
                    help="count COT where the commanded (paper) or measured (study code) |vx| > 0.1 m/s")

@@ -52,3 +52,55 @@ def test_rollout_and_hardware_checks_take_the_declared_range(name):
     check_task_input(name, hi)
     with pytest.raises(ValueError, match=rf"{name} must be in \[{-hi:g}, {hi:g}\] {task.INPUT_UNITS[name]}"):
         check_task_input(name, -hi * 1.01)
+
+
+def test_design_parser_takes_an_index_or_a_name_and_all_only_where_allowed():
+    """`argcheck.parse_design` turns an index or a name into the index; 'all' only where the command allows it."""
+    from legrepurpose.argcheck import design_index, design_or_all, parse_design
+
+    assert parse_design("3") == 3 and parse_design(" 14 ") == 14
+    assert parse_design(DESIGNS[5].name) == 5 and design_index(DESIGNS[5].name) == 5
+    assert design_or_all("all") == "all" and design_or_all("0") == 0
+    with pytest.raises(ValueError, match="'all'"):
+        parse_design("all")
+    with pytest.raises(argparse.ArgumentTypeError):
+        design_index("all")
+
+
+@pytest.mark.parametrize("text", ["15", "-1", "99"])
+def test_design_parser_refuses_out_of_range_naming_the_range(text):
+    """An index outside [0, 14] is refused with the range named, by the function and both argparse types."""
+    from legrepurpose.argcheck import design_index, design_or_all, parse_design
+
+    with pytest.raises(ValueError, match=r"outside the allowed range \[0, 14\]"):
+        parse_design(text)
+    for parse in (design_index, design_or_all):
+        with pytest.raises(argparse.ArgumentTypeError, match=r"outside the allowed range \[0, 14\]"):
+            parse(text)
+
+
+def test_design_parser_refuses_an_unknown_name_listing_the_names():
+    """An unknown name is refused with the index range and the names."""
+    from legrepurpose.argcheck import parse_design
+
+    with pytest.raises(ValueError, match=r"\[0, 14\].*" + DESIGNS[0].name):
+        parse_design("no_such_design")
+
+
+@pytest.mark.parametrize("command", [["urdf", "--out", "x"], ["render", "--out", "x.png"], ["physics-check"],
+                                     ["rollout"], ["evaluate", "--policy", "zero", "--out", "x", "--designs"],
+                                     ["virtual-robot"], ["log", "--port", "loop://", "--policy", "zero", "--out", "x"],
+                                     ["experiment", "--policy", "zero", "--out", "x"]])
+def test_every_command_parses_designs_with_the_one_parser(command, capsys):
+    """Every command's design option is `argcheck.design_index` (or `design_or_all` for urdf): a name becomes its
+    index and 16 is refused naming [0, 14]."""
+    from legrepurpose import cli
+
+    parser = cli.build_parser()
+    option = "--designs" if "--designs" in command else "--design"
+    base = [c for c in command if c != "--designs"]
+    args = parser.parse_args([*base, option, DESIGNS[7].name])
+    assert (args.designs if option == "--designs" else args.design) in (7, [7])
+    with pytest.raises(SystemExit):
+        parser.parse_args([*base, option, "16"])
+    assert "outside the allowed range [0, 14]" in capsys.readouterr().err
