@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 from .argcheck import existing_path, output_dir
+from .tables import write_table
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:
-    if not rows:
-        return
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    """The rows (columns those of the first) to `path`; nothing when there are none."""
+    if rows:
+        write_table(path, rows, list(rows[0]))
 
 
 def cmd_analyze(args) -> int:

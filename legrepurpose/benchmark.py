@@ -9,6 +9,7 @@ import numpy as np
 from .bullet import new_client, pb
 from .design import DESIGNS
 from .sim import N_JOINTS, RobotGroup, SimConfig
+from .tables import read_table
 
 ROBOTS_PER_CLIENT = 16
 
@@ -165,7 +166,6 @@ def bench_train(updates: int = 6, **overrides) -> dict:
     times after the first update (start-up excluded); collection alone is the
     same collector with the same actor, iterated without updates.
     """
-    import csv
     import tempfile
     from dataclasses import replace
 
@@ -178,8 +178,7 @@ def bench_train(updates: int = 6, **overrides) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, tmp)
         trainer.run(progress=False)
-        with open(f"{tmp}/log.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
+        rows = read_table(f"{tmp}/log.csv")
     t = [float(r["time_s"]) for r in rows]
     frames = [int(r["frames"]) for r in rows]
     end_to_end = (frames[-1] - frames[0]) / (t[-1] - t[0])

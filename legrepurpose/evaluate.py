@@ -19,7 +19,6 @@ seeded from (seed, design) alone).
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import time
@@ -30,6 +29,7 @@ import numpy as np
 
 from .design import DESIGNS, JOINT_NAMES
 from .metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S, settle_steps, trial_metrics
+from .tables import read_table, write_table
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
                  "cot", "mean_vx", "mean_wz", "mean_power_w", "terminated"] + [
@@ -177,19 +177,9 @@ def design_trials(env, policy_fn, design: int, cells: np.ndarray, cfg: EvalConfi
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=TRIAL_COLUMNS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, (float, np.floating)) else v) for k, v in r.items()})
-    tmp.replace(path)
-
-
-def _read_rows(path: Path) -> list[dict]:
-    from .tables import read_table
-
-    return read_table(path)
+    """Rows of TRIAL_COLUMNS to `path`, floats as %.6g."""
+    write_table(path, ({k: (f"{v:.6g}" if isinstance(v, (float, np.floating)) else v) for k, v in r.items()}
+                       for r in rows), TRIAL_COLUMNS)
 
 
 def check_designs(designs) -> list[int]:
@@ -262,7 +252,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     finally:
         bar.close()
         env.close()
-    rows = [r for d in designs for r in _read_rows(parts / f"design_{d:02d}.csv")]
+    rows = [r for d in designs for r in read_table(parts / f"design_{d:02d}.csv")]
     trials = out / "trials.csv"
     _write_rows(trials, rows)
     maps.save_maps(maps.maps_from_trials(trials), out / "maps.csv")

@@ -17,7 +17,6 @@ Numpy, scipy and the csv module only: no torch, no pybullet.
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -28,7 +27,7 @@ from scipy import stats
 
 from legrepurpose.design import DESIGNS, JOINT_NAMES
 from legrepurpose.resources import reference_path
-from legrepurpose.tables import read_table, table_exists, table_path
+from legrepurpose.tables import read_table, table_exists, table_path, write_table
 
 PX_CENTRES_M = np.array([-0.1, 0.0, 0.1])
 """Application-point x of cell ix = 0, 1, 2 (rear, centre, front), body frame."""
@@ -261,15 +260,15 @@ def save_maps(pmap: PerformanceMap, path: str | Path, extra: bool = True) -> Pat
     """Write MAP_COLUMNS (the paper's file layout), then EXTRA_COLUMNS unless extra=False."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(MAP_COLUMNS + (EXTRA_COLUMNS if extra else ()))
-        for i in range(len(pmap)):
-            row = [int(pmap.design[i]), *map(int, pmap.cell[i]),
-                   f"{pmap.px_m[i]:g}", f"{pmap.pz_m[i]:g}", f"{pmap.fx_n[i]:g}", f"{pmap.fz_n[i]:g}",
-                   _fmt(pmap.velocity_reward[i]), _fmt(pmap.cot[i]), *map(_fmt, pmap.mean_abs_torque_nm[i])]
-            if extra:
-                row += [int(pmap.n_trials[i]), int(pmap.n_cot_trials[i]), _fmt(pmap.velocity_reward_std[i]),
-                        _fmt(pmap.velocity_reward_ci95[i])]
-            w.writerow(row)
-    return path
+    columns = MAP_COLUMNS + (EXTRA_COLUMNS if extra else ())
+
+    def row(i: int) -> dict:
+        values = [int(pmap.design[i]), *map(int, pmap.cell[i]),
+                  f"{pmap.px_m[i]:g}", f"{pmap.pz_m[i]:g}", f"{pmap.fx_n[i]:g}", f"{pmap.fz_n[i]:g}",
+                  _fmt(pmap.velocity_reward[i]), _fmt(pmap.cot[i]), *map(_fmt, pmap.mean_abs_torque_nm[i])]
+        if extra:
+            values += [int(pmap.n_trials[i]), int(pmap.n_cot_trials[i]), _fmt(pmap.velocity_reward_std[i]),
+                       _fmt(pmap.velocity_reward_ci95[i])]
+        return dict(zip(columns, values, strict=True))
+
+    return write_table(path, (row(i) for i in range(len(pmap))), columns)

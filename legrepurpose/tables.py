@@ -1,15 +1,17 @@
-"""Reading CSV tables that may be stored gzip-compressed: one home for `NAME.csv` or `NAME.csv.gz`.
+"""CSV tables, plain or gzip-compressed: one home for reading and writing `NAME.csv` or `NAME.csv.gz`.
 
 Bulky result tables (evaluation trials, training logs) are kept in the repository as `.csv.gz`. Every
 reader of a results table opens it through `open_table`, which takes either form: a path ending in `.gz`
 is read through gzip, and a plain `.csv` path that does not exist is read from `PATH.gz` when that does.
-Standard library only.
+Tables written whole go through `write_table`; logs that grow row by row while a run goes on keep their
+own writer. Standard library only.
 """
 
 from __future__ import annotations
 
 import csv
 import gzip
+import os
 from pathlib import Path
 from typing import TextIO
 
@@ -43,3 +45,25 @@ def read_table(path: str | Path) -> list[dict]:
     """The rows of a CSV table (plain or compressed) as dicts of strings."""
     with open_table(path) as f:
         return list(csv.DictReader(f))
+
+
+def write_table(path: str | Path, rows, columns) -> Path:
+    """Write dict rows under the header `columns` (gzip-compressed when `path` ends in .gz); returns `path`.
+
+    Each value is written as `str` gives it (format numbers before); a key outside `columns` is a ValueError
+    and a missing one an empty field. The table is written to a temporary file next to `path` and then
+    renamed, so a reader never sees half a table (a failed write leaves neither).
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    opener = gzip.open if path.suffix == GZ_SUFFIX else open
+    try:
+        with opener(tmp, "wt", newline="", encoding="utf-8") as f:
+            w = csv.DictWriter(f, fieldnames=list(columns))
+            w.writeheader()
+            w.writerows(rows)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, path)
+    return path

@@ -104,3 +104,19 @@ def test_every_command_parses_designs_with_the_one_parser(command, capsys):
     with pytest.raises(SystemExit):
         parser.parse_args([*base, option, "16"])
     assert "outside the allowed range [0, 14]" in capsys.readouterr().err
+
+
+def test_write_table_round_trips_through_read_table_plain_and_compressed(tmp_path):
+    """`tables.write_table` writes the header in the given order and the rows (missing keys empty), plain or
+    gzip-compressed, and `read_table` reads back the same strings; no temporary file is left behind."""
+    from legrepurpose.tables import read_table, write_table
+
+    rows = [{"b": 1, "a": "x"}, {"a": "y"}]
+    for name in ("t.csv", "t.csv.gz"):
+        path = write_table(tmp_path / name, rows, ["a", "b"])
+        assert read_table(path) == [{"a": "x", "b": "1"}, {"a": "y", "b": ""}]
+    assert (tmp_path / "t.csv").read_text().splitlines()[0] == "a,b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv", "t.csv.gz"]
+    with pytest.raises(ValueError):
+        write_table(tmp_path / "u.csv", [{"c": 1}], ["a"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv", "t.csv.gz"]

@@ -15,7 +15,6 @@ Table II as reference. Real numbers from virtual-robot trials are marked so.
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from legrepurpose.figures import style
 from legrepurpose.hardware.experiment import condition_summary, load_trials, virtual_label
 from legrepurpose.map_analysis import design_totals
 from legrepurpose.resources import reference_path
+from legrepurpose.tables import read_table, write_table
 
 COLUMNS = ("design", "rear_leg", "front_leg", "sim_total_velocity_reward", "sim_average_cot",
            "real_average_speed_m_per_s", "real_average_cot", "n_trials", "real_virtual")
@@ -97,12 +97,9 @@ def _rho(v: float) -> str:
 
 
 def write_csv(table: list[dict], path: Path) -> Path:
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
-        w.writeheader()
-        for r in table:
-            w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
-    return path
+    """Table II's rows to `path` (non-finite values as empty fields)."""
+    return write_table(path, ({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
+                              for r in table), COLUMNS)
 
 
 def write_markdown(table: list[dict], agreement: dict, path: Path) -> Path:
@@ -113,8 +110,7 @@ def write_markdown(table: list[dict], agreement: dict, path: Path) -> Path:
     lines += ["", "Rank agreement (Spearman's rho over designs):",
               f"- sim total velocity reward vs real average speed: {_rho(agreement['speed'])}",
               f"- sim average COT vs real average COT: {_rho(agreement['cot'])}"]
-    with open(reference_path("paper_table2.csv"), newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_table(reference_path("paper_table2.csv"))
     cols = list(rows[0])
     lines += ["", "## The paper's Table II (reference data, not ours)", "", "| " + " | ".join(cols) + " |",
               "|" + "---|" * len(cols), *("| " + " | ".join(r[c] for c in cols) + " |" for r in rows)]

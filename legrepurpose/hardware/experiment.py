@@ -42,6 +42,7 @@ from legrepurpose.hardware.deploy import TrialAborted, run_trial
 from legrepurpose.hardware.host_policy import resolve_policy
 from legrepurpose.hardware.trial_log import trial_power_w
 from legrepurpose.metrics import cost_of_transport
+from legrepurpose.tables import open_table, read_table, table_exists
 
 COMMAND_SPEED_M_PER_S = 0.2
 """|v_x| commanded in every trial."""
@@ -176,8 +177,7 @@ def load_answers(path: str | Path) -> Answers:
         if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
             raise ValueError(f"{path}: expected a list of objects (or {{'trials': [...]}})")
     else:
-        with open(path, newline="") as f:
-            entries = list(csv.DictReader(f))
+        entries = read_table(path)
     return Answers(entries, str(path))
 
 
@@ -187,9 +187,9 @@ def load_answers(path: str | Path) -> Answers:
 def read_trials(path: str | Path) -> list[dict]:
     """Rows of one trials.csv as dicts of strings (empty list if the file does not exist)."""
     path = Path(path)
-    if not path.exists():
+    if not table_exists(path):
         return []
-    with open(path, newline="") as f:
+    with open_table(path) as f:
         reader = csv.DictReader(f)
         missing = set(TRIALS_COLUMNS) - set(reader.fieldnames or ())
         if missing:
@@ -198,6 +198,8 @@ def read_trials(path: str | Path) -> list[dict]:
 
 
 def _append_row(path: Path, row: dict) -> None:
+    """Append one trial's row (the header first in a new file): the table grows trial by trial, so an interrupted
+    series keeps every trial it finished."""
     new = not path.exists()
     with open(path, "a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=TRIALS_COLUMNS)

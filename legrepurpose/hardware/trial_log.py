@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from legrepurpose.hardware import protocol as p
+from legrepurpose.tables import open_table
 
 _VEC8 = tuple(range(p.N_JOINTS))
 TELEMETRY_COLUMNS = ("t_us", *(f"q{i}" for i in _VEC8), *(f"dq{i}" for i in _VEC8),
@@ -97,7 +98,7 @@ def read_meta(trial_dir: str | Path) -> dict:
 
 def read_telemetry(trial_dir: str | Path) -> dict[str, np.ndarray]:
     """telemetry.csv as column arrays (t_us and status as int)."""
-    with open(Path(trial_dir) / "telemetry.csv", newline="") as f:
+    with open_table(Path(trial_dir) / "telemetry.csv") as f:
         reader = csv.reader(f)
         header = next(reader)
         rows = [r for r in reader if len(r) == len(header)]
