@@ -170,7 +170,9 @@ def bench_train(updates: int = 6, **overrides) -> dict:
     from dataclasses import replace
 
     from .curriculum import ForceCurriculum
-    from .train import Trainer, laptop, make_collector
+    from .rl.collectors import make_collector
+    from .rl.runner import Trainer
+    from .train_config import laptop
 
     if updates < 2:
         raise ValueError(f"bench_train: updates = {updates} must be >= 2 (the first one is start-up)")

@@ -60,16 +60,13 @@ def cost_of_transport(power_w: np.ndarray, vx_m_per_s: np.ndarray, mass_kg: floa
 
 def make_policy(spec: str, seed: int = 0):
     """obs [n, 46] -> action [n, 8] numpy callable for 'zero', 'random' (uniform in [-1, 1]) or a policy file
-    ('shipped', a deployable policy or a training checkpoint; `policy.load_policy` refuses anything else by name)."""
-    if spec == "zero":
-        return lambda obs: np.zeros((len(obs), 8))
-    if spec == "random":
-        rng = np.random.default_rng(seed)
-        return lambda obs: rng.uniform(-1.0, 1.0, (len(obs), 8))
-    from .policy import PolicyFileError, load_policy
+    ('shipped', a deployable policy or a training checkpoint): `rl.resolve.resolve_policy`, which refuses anything
+    else by name."""
+    from .rl.policy_file import PolicyFileError
+    from .rl.resolve import resolve_policy
 
     try:
-        return load_policy(spec)
+        return resolve_policy(spec, seed).fn
     except PolicyFileError as e:
         raise PolicyFileError(f"--policy: {e}") from None
 
@@ -78,7 +75,7 @@ def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization
                      gait_clock_hz: float = 0.0):
     """(env, first tensordict): `make_env(1)` for one episode of `inputs.seconds`, reset with the task inputs.
 
-    `gait_clock_hz` is the policy's observation contract (`policy.gait_clock_hz`).
+    `gait_clock_hz` is the policy's observation contract (`rl.policy.gait_clock_hz`).
     """
     import torch
     from tensordict import TensorDict

@@ -102,7 +102,7 @@ def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot
 # ----- cells and policy --------------------------------------------------------------------------
 def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int, path=None) -> list[np.ndarray]:
     """Per design, the [k, 4] cell indices to evaluate; 'unlocked' reads them from a policy file's contents
-    (a deployable policy or a training checkpoint: `policy.unlocked_cells`)."""
+    (a deployable policy or a training checkpoint: `rl.policy_file.unlocked_cells`)."""
     from .curriculum import CurriculumConfig
 
     cfg = CurriculumConfig()
@@ -111,19 +111,17 @@ def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int, path=None) -> 
     if mode == "all":
         grid = np.stack(np.meshgrid(*[np.arange(s) for s in cfg.grid_shape], indexing="ij"), -1).reshape(-1, 4)
         return [grid for _ in range(n_designs)]
-    from .policy import unlocked_cells
+    from .rl.policy_file import unlocked_cells
 
     return unlocked_cells(ckpt_state, n_designs, path or "policy")
 
 
 def load_policy_fn(policy: str):
     """'zero' -> zeros, 'random' isn't meaningful for maps; else a policy file ('shipped', a deployable policy or a
-    training checkpoint) -> deterministic policy."""
-    if policy == "zero":
-        return lambda obs: np.zeros((len(obs), 8))
-    from .policy import load_policy
+    training checkpoint) -> deterministic policy (`rl.resolve.resolve_policy`)."""
+    from .rl.resolve import resolve_policy
 
-    return load_policy(policy)
+    return resolve_policy(policy, allow_random=False).fn
 
 
 def file_sha256(path) -> str:
@@ -241,7 +239,8 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
 
     from . import maps
     from .env import EnvConfig, make_env
-    from .policy import gait_clock_hz, policy_from_state, read_policy_file
+    from .rl.policy import gait_clock_hz
+    from .rl.policy_file import policy_from_state, read_policy_file
     from .runinfo import package_versions
     from .sim import SimConfig
 

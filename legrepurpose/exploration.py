@@ -12,7 +12,7 @@ with alpha ~ N(0, I_4) drawn per robot at each reset and every
 `resample_steps` steps (`GaitNoise`, a TorchRL transform on the training env)
 and xi white. The four basis patterns are a forward and a backward trot of the
 left legs and of the right legs at the gait clock's phase
-(`policy.GaitBasisHead`), so each draw is a random open-loop trot, turning
+(`rl.policy.GaitBasisHead`), so each draw is a random open-loop trot, turning
 when the two sides differ, which does move robots (tests/test_env.py). Given
 the observation the action is the low-rank Gaussian N(loc, F F^T +
 diag(sigma_w^2)), exactly what PPO's ratio, entropy and KL use (as in
@@ -32,7 +32,7 @@ from torch.distributions import LowRankMultivariateNormal
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-from .policy import GAIT_BASIS, GaitBasisHead
+from .rl.policy import GAIT_BASIS, GaitBasisHead, actor_head
 
 NOISE_KEY = "gait_noise"
 """[n, GAIT_BASIS] float32: each robot's current alpha."""
@@ -120,7 +120,7 @@ class GaitExplorer(nn.Module):
 
 def collection_policy(actor) -> TensorDictModule:
     """The module collectors run for a gait-noise actor (one built with gait_noise_std > 0)."""
-    head = actor.module[0].module
+    head = actor_head(actor)
     if not isinstance(head, GaitBasisHead):
         raise ValueError("collection_policy: the actor has no gait noise (gait_noise_std = 0)")
     return TensorDictModule(GaitExplorer(head), in_keys=["observation", NOISE_KEY],

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from .design import DESIGNS
+from .rl.checkpoint import latest_checkpoint
 from .tables import read_table
 from .task import velocity_reward
-from .train import latest_checkpoint
 
 UNLOCK_THRESHOLD = 1.21
 RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "init_actor.pt", "resumes.jsonl")
@@ -25,7 +25,7 @@ def ship_checkpoint(run_dir, out_dir, policy_path=None) -> Path:
     """Ship a run's latest checkpoint: write its deployable policy and keep one resumable copy of the run.
 
     - policy_path (default: the package's `resources.shipped_policy_path()`) receives the deployable file
-      (`policy.write_deployable`: actor weights, what it takes to run them, the unlocked cells, provenance).
+      (`rl.policy_file.write_deployable`: actor weights, what it takes to run them, the unlocked cells, provenance).
     - out_dir/run/ becomes the one resumable copy: the run's files (RUN_FILES) and its latest checkpoint only,
       so that `legrepurpose train --resume out_dir/run` continues it. A run resumed in place from out_dir/run
       is shipped from there: its older checkpoints are removed and its files kept.
@@ -35,8 +35,8 @@ def ship_checkpoint(run_dir, out_dir, policy_path=None) -> Path:
     Returns the deployable file's path.
     """
     from .evaluate import file_sha256
-    from .policy import run_label, write_deployable
     from .resources import shipped_policy_path
+    from .rl.policy_file import run_label, write_deployable
 
     run_dir, out = Path(run_dir), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

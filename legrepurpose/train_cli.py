@@ -7,11 +7,12 @@ import dataclasses
 from .argcheck import existing_dir, existing_file, finite, output_dir
 
 PRESET_NAMES = ("smoke", "laptop", "paper")
-"""Named presets of legrepurpose.train.PRESETS (kept here so the parser starts without torch)."""
+"""Named presets of legrepurpose.train_config.PRESETS (kept here so the parser starts without torch)."""
 
 
 def cmd_train(args) -> int:
-    from .train import PRESETS, train
+    from .rl.runner import train
+    from .train_config import PRESETS
 
     cfg = PRESETS[args.preset]()
     overrides = {k: getattr(args, k) for k in ("num_workers", "robots_per_worker", "steps_per_update",
@@ -43,7 +44,7 @@ def cmd_train(args) -> int:
 
 
 def cmd_warmstart(args) -> int:
-    from .prior import WarmStartConfig, warm_start
+    from .rl.prior import WarmStartConfig, warm_start
 
     fields = {f.name for f in dataclasses.fields(WarmStartConfig)}
     given = {k: v for k, v in vars(args).items() if k in fields and v is not None}

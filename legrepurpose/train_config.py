@@ -155,4 +155,4 @@ def config_from_dict(d: dict) -> TrainConfig:
 RESUME_OVERRIDABLE = ("max_minutes", "total_updates", "checkpoint_every", "entropy_coef", "steps_per_update")
 """Fields a resume may change. The first three only say how long to run; `entropy_coef` and
 `steps_per_update` change the training itself from the resume on, and each such change is recorded in the
-run's `resumes.jsonl` (train.train)."""
+run's `resumes.jsonl` (rl.runner.train)."""

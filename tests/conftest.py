@@ -123,7 +123,7 @@ def write_small_checkpoint(path, update: int = 4, clock_hz: float = 6.0, unlock_
 
     from legrepurpose.curriculum import ForceCurriculum
     from legrepurpose.observation import observation_size
-    from legrepurpose.policy import make_actor
+    from legrepurpose.rl.policy import make_actor
 
     obs_dim = observation_size(clock_hz > 0)
     with torch.random.fork_rng(devices=[]):

@@ -110,7 +110,7 @@ def test_init_actor_truncated_is_refused_naming_the_field_and_file(bad_pt, tmp_p
 # ---------------------------------------------------------------- training runs
 
 def _smoke(**changes):
-    from legrepurpose.train import smoke
+    from legrepurpose.train_config import smoke
 
     return dataclasses.replace(smoke(), **changes)
 
@@ -118,7 +118,7 @@ def _smoke(**changes):
 def _train(cfg, run_dir: Path) -> None:
     import torch
 
-    from legrepurpose.train import train
+    from legrepurpose.rl.runner import train
 
     torch.manual_seed(0)
     train(cfg, run_dir, progress=False)
@@ -171,7 +171,7 @@ def test_train_refuses_a_bad_max_minutes(value, tmp_path, capsys):
 def test_resume_with_a_bad_override_leaves_the_run_as_it_was(extra, name, tmp_path, capsys):
     """`train --resume DIR` with an out-of-range override answers with one line naming the field and rewrites
     neither config.json nor anything else of the run."""
-    from legrepurpose.train import config_to_dict
+    from legrepurpose.train_config import config_to_dict
 
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
@@ -205,7 +205,7 @@ def test_resume_with_no_intact_checkpoint_is_refused_and_renames_nothing(tmp_pat
     """With every checkpoint unreadable, `train --resume` answers with one line naming them and changes nothing."""
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
-    from legrepurpose.train import config_to_dict
+    from legrepurpose.train_config import config_to_dict
 
     (run / "config.json").write_text(json.dumps(config_to_dict(_smoke())))
     bad = truncated_checkpoint(run / "checkpoints" / "ckpt_0000004.pt")
@@ -218,7 +218,7 @@ def test_resume_drops_log_rows_past_its_checkpoint(tmp_path):
     """After a kill between checkpoints, log.csv holds rows past the last checkpoint (and maybe a cut-off row); the
     resume drops them before appending, so each update is logged exactly once and in order, the rows up to the
     checkpoint stay byte for byte, and resumes.jsonl records how many rows went."""
-    from legrepurpose.train import train
+    from legrepurpose.rl.runner import train
 
     run = tmp_path / "run"
     _train(_smoke(total_updates=2, checkpoint_every=2), run)
@@ -239,7 +239,7 @@ def test_truncate_log_keeps_rows_up_to_the_update():
     """truncate_log keeps the header and the whole rows with update <= the checkpoint's, in order."""
     import tempfile
 
-    from legrepurpose.train import truncate_log
+    from legrepurpose.rl.logger import truncate_log
 
     with tempfile.TemporaryDirectory() as d:
         log = Path(d) / "log.csv"

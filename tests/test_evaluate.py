@@ -189,9 +189,9 @@ def test_ship_checkpoint_makes_a_resumable_copy(tmp_path):
     from conftest import write_small_checkpoint
 
     from legrepurpose.evaluate import file_sha256
-    from legrepurpose.policy import read_policy_file
     from legrepurpose.report import ship_checkpoint
-    from legrepurpose.train import latest_checkpoint
+    from legrepurpose.rl.checkpoint import latest_checkpoint
+    from legrepurpose.rl.policy_file import read_policy_file
 
     run = tmp_path / "run_src"
     for update in (2, 4):
@@ -220,8 +220,8 @@ def test_ship_checkpoint_from_a_run_resumed_in_place(tmp_path):
     the deployable file comes from that latest checkpoint."""
     from conftest import write_small_checkpoint
 
-    from legrepurpose.policy import read_policy_file
     from legrepurpose.report import ship_checkpoint
+    from legrepurpose.rl.policy_file import read_policy_file
 
     run = tmp_path / "out" / "run"
     for update in (2, 4):

@@ -16,9 +16,10 @@ from torchrl.envs import TransformedEnv
 
 from legrepurpose.env import EnvConfig, make_env
 from legrepurpose.exploration import NOISE_KEY, GaitExplorer, GaitNoise, collection_policy
-from legrepurpose.policy import GAIT_BASIS, GaitBasisHead, make_actor_critic
+from legrepurpose.rl.policy import GAIT_BASIS, GaitBasisHead, make_actor_critic
+from legrepurpose.rl.runner import train
 from legrepurpose.task import Randomization
-from legrepurpose.train import smoke, train
+from legrepurpose.train_config import smoke
 
 CLOCKED = EnvConfig(randomization=Randomization.none(), robots_per_client=2, gait_clock_hz=3.0)
 GAIT_SMOKE = dataclasses.replace(smoke(), init_std=0.1, gait_noise_std=0.5, gait_noise_steps=5,
@@ -150,7 +151,7 @@ def test_resume_with_gait_noise_is_exact(tmp_path):
 
 def test_gait_checkpoint_loads_as_a_deterministic_policy(tmp_path):
     """A gait-noise checkpoint loads for evaluation: the mean action of a 48-float observation, clock 3 Hz."""
-    from legrepurpose.policy import load_policy
+    from legrepurpose.rl.policy_file import load_policy
 
     cfg = dataclasses.replace(GAIT_SMOKE, total_updates=1, checkpoint_every=1)
     torch.manual_seed(0)

@@ -16,9 +16,12 @@ from legrepurpose.env import EnvConfig, make_env
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.deploy import Controller
 from legrepurpose.hardware.host_policy import policy_latency_s, resolve_policy
-from legrepurpose.policy import gait_clock_hz, load_policy
+from legrepurpose.rl.checkpoint import latest_checkpoint
+from legrepurpose.rl.policy import gait_clock_hz
+from legrepurpose.rl.policy_file import load_policy
+from legrepurpose.rl.runner import train
 from legrepurpose.task import Randomization
-from legrepurpose.train import latest_checkpoint, smoke, train
+from legrepurpose.train_config import smoke
 
 CLOCK_HZ = 3.0
 CLOCKED = EnvConfig(randomization=Randomization.none(), robots_per_client=2, gait_clock_hz=CLOCK_HZ)

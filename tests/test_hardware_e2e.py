@@ -255,7 +255,7 @@ def test_a_policy_too_slow_for_100_hz_is_refused_before_the_robot_is_touched(rob
 def test_checkpoint_policy_runs_at_100_hz(robot, tmp_path):
     """Real time: a checkpoint path (loaded with torch, inside deploy only) runs fast enough for ~100 steps a second."""
     torch = pytest.importorskip("torch")
-    policy = pytest.importorskip("legrepurpose.policy")
+    policy = pytest.importorskip("legrepurpose.rl.policy")
     ckpt = tmp_path / "actor.pt"
     torch.save({"obs_dim": 46, "act_dim": 8, "actor": policy.make_actor(46, 8).state_dict()}, ckpt)
     r = robot()

@@ -12,7 +12,8 @@ import torch
 from conftest import write_small_checkpoint
 
 from legrepurpose.design import DESIGNS
-from legrepurpose.policy import (
+from legrepurpose.resources import shipped_policy_path
+from legrepurpose.rl.policy_file import (
     DEPLOYABLE_FORMAT,
     PolicyFileError,
     load_policy,
@@ -20,7 +21,6 @@ from legrepurpose.policy import (
     unlocked_cells,
     write_deployable,
 )
-from legrepurpose.resources import shipped_policy_path
 
 REPO = Path(__file__).resolve().parents[1]
 MAX_DEPLOYABLE_BYTES = 1_000_000
@@ -177,8 +177,8 @@ def test_a_deployable_file_is_not_converted_again(small_pair, tmp_path):
 def test_a_warm_start_takes_the_deployable_file_as_it_takes_the_checkpoint(small_pair):
     """`train --init-actor` (load_actor_mean) copies the same mean network from the deployable file as from the
     checkpoint it was written from."""
-    from legrepurpose.policy import make_actor
-    from legrepurpose.train import load_actor_mean
+    from legrepurpose.rl.policy import make_actor
+    from legrepurpose.rl.policy_file import load_actor_mean
 
     ckpt, deployable = small_pair
     a, b = make_actor(48, 8), make_actor(48, 8)

@@ -1,4 +1,4 @@
-"""The scripted trot prior and its behaviour cloning (legrepurpose.prior), and PPO warm-started from it."""
+"""The scripted trot prior and its behaviour cloning (legrepurpose.rl.prior), and PPO warm-started from it."""
 
 from __future__ import annotations
 
@@ -8,10 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from legrepurpose import cli, prior, task
+from legrepurpose import cli, task
 from legrepurpose.observation import OBS_SIZE, observation_size
-from legrepurpose.policy import KNEE_TO_HIP, TROT_SIGN, GaussianHead, load_policy
-from legrepurpose.train import Trainer, smoke, train
+from legrepurpose.rl import prior
+from legrepurpose.rl.policy import KNEE_TO_HIP, TROT_SIGN, GaussianHead
+from legrepurpose.rl.policy_file import load_policy
+from legrepurpose.rl.runner import Trainer, train
+from legrepurpose.train_config import smoke
 
 CLOCK_OBS = observation_size(clock=True)
 

@@ -18,12 +18,14 @@ import torch
 from PIL import Image
 
 from legrepurpose import cli, task
-from legrepurpose import train as train_mod
 from legrepurpose.design import DESIGNS
 from legrepurpose.env_cli import summarise
-from legrepurpose.policy import load_policy
+from legrepurpose.rl import ppo
+from legrepurpose.rl.checkpoint import latest_checkpoint
+from legrepurpose.rl.policy_file import load_policy
+from legrepurpose.rl.runner import Trainer, train
 from legrepurpose.sim import SimConfig
-from legrepurpose.train import Trainer, config_from_dict, config_to_dict, latest_checkpoint, smoke, train
+from legrepurpose.train_config import TrainConfig, config_from_dict, config_to_dict, smoke
 
 SMOKE_FRAMES = smoke().frames_per_update
 """Samples per smoke update (8 robots x 16 steps)."""
@@ -46,7 +48,7 @@ def fresh_train(cfg, run_dir, **kwargs) -> Path:
 
 
 @pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory) -> tuple[Path, train_mod.TrainConfig]:
+def smoke_run(tmp_path_factory) -> tuple[Path, TrainConfig]:
     """The smoke preset, checkpointing every update and keeping 2, run once in a temporary run folder."""
     run_dir = tmp_path_factory.mktemp("smoke") / "run"
     cfg = dataclasses.replace(smoke(), checkpoint_every=1, keep_checkpoints=2)
@@ -204,25 +206,25 @@ def test_kl_from_the_loss_pass_equals_a_fresh_actor_pass_and_the_closed_form(gai
     changes, and for the diagonal head with only the mean shifted by d equals the closed form sum d^2 / (2 s^2)."""
     from tensordict import TensorDict
 
-    from legrepurpose.policy import make_actor, make_critic
+    from legrepurpose.rl.policy import actor_head, make_actor, make_critic
 
     torch.manual_seed(0)
     obs_dim, n = 48, 256
     actor, critic = make_actor(obs_dim, 8, gait_noise_std=gait_noise_std), make_critic(obs_dim)
-    loss, _ = train_mod.make_loss(smoke(), actor, critic)
+    loss, _ = ppo.make_loss(smoke(), actor, critic)
     with torch.no_grad():
         mb = actor(TensorDict({"observation": torch.randn(n, obs_dim)}, batch_size=[n]))
         mb["advantage"], mb["value_target"] = torch.randn(n, 1), torch.randn(n, 1)
         mb["state_value"] = critic(mb.clone())["state_value"]
     loss(mb)
     assert float(loss.last_kl(mb)) == pytest.approx(0.0, abs=1e-7)
-    head = actor.module[0].module
+    head = actor_head(actor)
     shift = 0.05
     with torch.no_grad():
         head.mlp[-1].bias += shift
     loss(mb)
     kl = loss.last_kl(mb)
-    assert torch.equal(kl, train_mod._kl_to(mb, head(mb["observation"])))
+    assert torch.equal(kl, ppo._kl_to(mb, head(mb["observation"])))
     if gait_noise_std == 0.0:
         assert float(kl) == pytest.approx(float((shift**2 / (2 * mb["scale"] ** 2)).sum(-1).mean()), rel=1e-4)
     else:

@@ -8,7 +8,9 @@ import torch
 
 ray = pytest.importorskip("ray")
 
-from legrepurpose.train import Trainer, push_curriculum, smoke  # noqa: E402
+from legrepurpose.rl.collectors import push_curriculum  # noqa: E402
+from legrepurpose.rl.runner import Trainer  # noqa: E402
+from legrepurpose.train_config import smoke  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +33,7 @@ def test_ray_backend_trains_and_syncs_the_curriculum(ray_cluster, tmp_path):
     assert [int(r["update"]) for r in rows] == [1, 2]
     assert all(int(r["frames"]) == cfg.frames_per_update * (i + 1) for i, r in enumerate(rows))
 
-    from legrepurpose.train import make_collector
+    from legrepurpose.rl.collectors import make_collector
 
     collector = make_collector(cfg, trainer.curriculum, trainer.actor)
     try:

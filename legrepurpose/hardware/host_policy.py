@@ -2,7 +2,7 @@
 
 `resolve_policy` turns 'zero' (action 0: the nominal pose), a policy file
 ('shipped', a deployable policy or a training checkpoint, loaded with torch,
-here only, on one thread, by `legrepurpose.policy.load_policy`'s reader), a callable obs [n, 46]
+here only, on one thread, by `legrepurpose.rl.resolve.resolve_policy`), a callable obs [n, 46]
 float32 -> actions [n, 8], or a `NamedPolicy` into a `NamedPolicy`, whose
 label meta.json records. `policy_latency_s` times one call on a neutral
 observation, the check `deploy.run_trial` makes before it touches the robot.
@@ -18,13 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legrepurpose.hardware import protocol as p
 from legrepurpose.observation import observation_size
-
-
-def zero_policy(obs: np.ndarray) -> np.ndarray:
-    """The 'zero' policy: action 0 (the nominal pose) for every robot; obs [n, 46] -> [n, 8]."""
-    return np.zeros((len(obs), p.N_JOINTS))
+from legrepurpose.rl.resolve import resolve_policy as resolve_policy_spec
 
 
 @dataclass(frozen=True)
@@ -48,21 +43,17 @@ def resolve_policy(policy) -> NamedPolicy:
     callable or a NamedPolicy, as a NamedPolicy."""
     if isinstance(policy, NamedPolicy):
         return policy
-    if isinstance(policy, str) and policy == "zero":
-        return NamedPolicy(zero_policy, "zero")
     if isinstance(policy, (str, os.PathLike)):
-        import torch
+        # 'random' names a file here: the robot takes no random actions. A file that is no policy raises
+        # PolicyFileError (a ValueError) naming it.
+        resolved = resolve_policy_spec(policy, allow_random=False)
+        if resolved.path is not None:
+            import torch
 
-        from legrepurpose.policy import policy_from_state, read_policy_file
-        from legrepurpose.resources import SHIPPED
-
-        # One small MLP every 10 ms: a single thread is fastest and leaves the other cores to the link's reader
-        # (on a 2-core laptop two torch threads took 34 ms a step against 0.4 ms for one).
-        torch.set_num_threads(1)
-        path, state = read_policy_file(policy)  # PolicyFileError (a ValueError) names a file that is no policy
-        # The package's own policy is labelled 'shipped' (not this machine's path to it), any other by its path.
-        label = SHIPPED if str(policy) == SHIPPED else str(path.resolve())
-        return NamedPolicy(policy_from_state(path, state), label)
+            # One small MLP every 10 ms: a single thread is fastest and leaves the other cores to the link's reader
+            # (on a 2-core laptop two torch threads took 34 ms a step against 0.4 ms for one).
+            torch.set_num_threads(1)
+        return NamedPolicy(resolved.fn, resolved.label)
     if callable(policy):
         return NamedPolicy(policy, getattr(policy, "__name__", type(policy).__name__))
     raise TypeError(f"policy must be 'zero', a checkpoint path or a callable; got {policy!r}")

@@ -31,8 +31,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from . import task
-from .observation import OBS_SIZE
+from .. import task
+from ..observation import OBS_SIZE
 from .policy import _trot_matrices
 
 AMPLITUDE_MAX = 0.45
@@ -156,16 +156,19 @@ class GaitPrior:
 
     @classmethod
     def from_calibration(cls, c: dict) -> GaitPrior:
+        """The prior of a `calibrate` result (or a loaded calibration file); ValueError if a table is missing."""
         missing = [k for k in ("grid", "designs", *cls.TABLES) if k not in c]
         if missing:
             raise ValueError(f"gait prior: calibration lacks {missing} (recalibrate with `legrepurpose warmstart`)")
         return cls(*(np.asarray(c[k]) for k in ("grid", "designs", *cls.TABLES)))
 
     def save(self, path: str | Path) -> None:
+        """Write the calibration tables to an .npz file (`load` reads it)."""
         np.savez(path, grid=self.grid, designs=self.designs, **{k: getattr(self, k) for k in self.TABLES})
 
     @classmethod
     def load(cls, path: str | Path) -> GaitPrior:
+        """The prior of a calibration file written by `save`."""
         with np.load(path) as z:
             return cls.from_calibration(dict(z))
 
@@ -192,7 +195,7 @@ class GaitPrior:
 def start_cell_tasks(n: int, n_designs: int, rng: np.random.Generator) -> TensorDict:
     """A reset tensordict of n tasks drawn as the curriculum draws them at its start (its four cells around the
     origin), designs uniform."""
-    from .curriculum import ForceCurriculum
+    from ..curriculum import ForceCurriculum
 
     design = rng.integers(0, n_designs, n)
     _, force, command = ForceCurriculum(n_designs).sample(design, rng)
@@ -269,6 +272,7 @@ class WarmStartConfig:
     seed: int = 0
 
     def validate(self) -> WarmStartConfig:
+        """Raise ValueError naming the field and the allowed range for any bad value."""
         checks = {"gait_clock_hz": (self.gait_clock_hz, 0.5, 10.0), "grid_points": (self.grid_points, 3, 33),
                   "calibration_repeats": (self.calibration_repeats, 1, 100),
                   "calibration_steps": (self.calibration_steps, SETTLE_STEPS + 1, 10_000),
@@ -281,6 +285,23 @@ class WarmStartConfig:
         return self
 
 
+def _warm_start_prior(cfg: WarmStartConfig, env_cfg, calibration: str | Path | None, log) -> GaitPrior:
+    """The prior of the calibration file given, or of a fresh calibration run as `cfg` asks."""
+    from ..design import DESIGNS
+    from ..env import make_env
+
+    if calibration is not None:
+        return GaitPrior.load(calibration)
+    grid = np.round(np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, cfg.grid_points), 3)
+    n_designs = len(DESIGNS)  # make_env's default design list
+    env = make_env(cfg.calibration_repeats * n_designs * len(grid) ** 2, seed=cfg.seed, config=env_cfg)
+    log(f"calibrating {n_designs} designs x {len(grid)}^2 trot amplitudes x {cfg.calibration_repeats} trials, "
+        f"{cfg.calibration_steps} steps")
+    prior = GaitPrior.from_calibration(calibrate(env, cfg.calibration_steps, grid, repeats=cfg.calibration_repeats))
+    env.close()
+    return prior
+
+
 def warm_start(out_dir: str | Path, cfg: WarmStartConfig = WarmStartConfig(), calibration: str | Path | None = None,
                log=print) -> Path:
     """Calibrate the prior (or load `calibration`), record demonstrations, clone them into a fresh actor, and write
@@ -289,25 +310,14 @@ def warm_start(out_dir: str | Path, cfg: WarmStartConfig = WarmStartConfig(), ca
     import math
     from dataclasses import asdict
 
-    from .design import DESIGNS
-    from .env import EnvConfig, make_env
-    from .policy import make_actor
+    from ..env import EnvConfig, make_env
+    from .policy import actor_head, make_actor
 
     cfg.validate()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     env_cfg = EnvConfig(gait_clock_hz=cfg.gait_clock_hz)
-    if calibration is not None:
-        prior = GaitPrior.load(calibration)
-    else:
-        grid = np.round(np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, cfg.grid_points), 3)
-        n_designs = len(DESIGNS)  # make_env's default design list
-        env = make_env(cfg.calibration_repeats * n_designs * len(grid) ** 2, seed=cfg.seed, config=env_cfg)
-        log(f"calibrating {n_designs} designs x {len(grid)}^2 trot amplitudes x {cfg.calibration_repeats} trials, "
-            f"{cfg.calibration_steps} steps")
-        prior = GaitPrior.from_calibration(calibrate(env, cfg.calibration_steps, grid,
-                                                     repeats=cfg.calibration_repeats))
-        env.close()
+    prior = _warm_start_prior(cfg, env_cfg, calibration, log)
     prior.save(out / "calibration.npz")
     env = make_env(cfg.robots, seed=cfg.seed + 1, config=env_cfg)
     log(f"recording {cfg.episodes} x {cfg.steps} steps of {cfg.robots} robots")
@@ -318,7 +328,7 @@ def warm_start(out_dir: str | Path, cfg: WarmStartConfig = WarmStartConfig(), ca
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         actor = make_actor(obs_dim, 8, action_spec, init_log_std=math.log(cfg.init_std))
-    losses = behaviour_clone(actor.module[0].module, obs, actions, cfg.epochs, seed=cfg.seed)
+    losses = behaviour_clone(actor_head(actor), obs, actions, cfg.epochs, seed=cfg.seed)
     log(f"behaviour cloning: mse {losses[0]:.4f} -> {losses[-1]:.4f} over {len(obs)} samples")
     path = out / "actor.pt"
     tmp = path.with_suffix(".pt.tmp")

@@ -1,0 +1,91 @@
+"""The training log: one CSV row per update (and TensorBoard scalars), the per-update batch statistics it
+records, and the truncation of log.csv to a checkpoint on resume."""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+from tensordict import TensorDict
+
+from .. import task
+
+
+def batch_statistics(batch: TensorDict) -> dict:
+    """Per-update means of each reward term, of r_v, and of finished episodes' mean r_v."""
+    nxt = batch["next"]
+    out = {f"rew_{k}": float(nxt["reward_terms", k].mean()) for k in task.REWARD_WEIGHTS}
+    out["r_v"] = out["rew_r_v"]
+    out["reward"] = float(nxt["reward"].mean())
+    done = nxt["done"].squeeze(-1)
+    out["episode_rv_mean"] = float(nxt["episode_rv_mean"].squeeze(-1)[done].mean()) if done.any() else float("nan")
+    out["terminated_frac"] = float(nxt["terminated"].float().mean())
+    return out
+
+
+class CsvLogger:
+    """Appends one row per update to a CSV file (header from the first row), flushed every row.
+
+    Also writes TensorBoard scalars under `tensorboard/` beside it when the
+    tensorboard package is installed.
+    """
+
+    def __init__(self, path: Path):
+        self.path, self.file, self.writer = path, None, None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(path.parent / "tensorboard"))
+        except ImportError:  # tensorboard is optional
+            self.tb = None
+
+    def write(self, row: dict) -> None:
+        """Append `row` (the header comes from the first row of a new file) and flush."""
+        if self.tb is not None:
+            for key, value in row.items():
+                if key != "update" and isinstance(value, (int, float)):
+                    self.tb.add_scalar(key, value, row["update"])
+        if self.writer is None:
+            new = not self.path.exists() or self.path.stat().st_size == 0
+            self.file = open(self.path, "a", newline="")
+            self.writer = csv.DictWriter(self.file, fieldnames=list(row), extrasaction="ignore")
+            if new:
+                self.writer.writeheader()
+        self.writer.writerow(row)
+        self.file.flush()
+
+    def close(self) -> None:
+        """Close the CSV file and the TensorBoard writer."""
+        if self.file:
+            self.file.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+def truncate_log(path: Path, update: int) -> int:
+    """Drop the rows of log.csv logged after `update` (the checkpoint a resume starts from: those updates are
+    redone) and a last row cut short by a kill; returns how many rows went. Kept rows stay byte for byte; the file
+    is replaced atomically."""
+    if not path.is_file():
+        return 0
+    with open(path, newline="") as f:
+        lines = f.read().splitlines(keepends=True)
+    if not lines:
+        return 0
+    header = next(csv.reader([lines[0]]))
+    if "update" not in header:
+        raise ValueError(f"{path}: no 'update' column; not a training log")
+    col, keep = header.index("update"), [lines[0]]
+    for line in lines[1:]:
+        fields = next(csv.reader([line]), [])
+        whole = line.endswith("\n") and len(fields) == len(header) and fields[col].strip().isdigit()
+        if whole and int(fields[col]) <= update:
+            keep.append(line)
+    dropped = len(lines) - len(keep)
+    if dropped:
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w", newline="") as f:
+            f.write("".join(keep))
+        os.replace(tmp, path)
+    return dropped
