@@ -3,6 +3,7 @@ comes from, the one reader every consumer goes through, and its refusals."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -103,6 +104,70 @@ def test_shipped_policy_is_the_resumable_checkpoint_deployed():
     assert np.array_equal(load_policy("shipped")(obs), load_policy(checkpoint)(obs))
     cells, ckpt_cells = unlocked_cells(state, len(DESIGNS)), unlocked_cells(ckpt_state, len(DESIGNS))
     assert [c.tolist() for c in cells] == [c.tolist() for c in ckpt_cells]
+
+
+def _pickled_globals(path: Path) -> set[str]:
+    """'module name' of every global a torch file's pickle refers to."""
+    import io
+    import pickletools
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        data = z.read(next(n for n in z.namelist() if n.endswith("data.pkl")))
+    names, strings = set(), []
+    for op, arg, _ in pickletools.genops(io.BytesIO(data)):
+        if op.name == "GLOBAL":
+            names.add(arg)
+        elif op.name == "STACK_GLOBAL":  # module and name are the last two strings pushed
+            names.add(f"{strings[-2]} {strings[-1]}")
+        elif isinstance(arg, str):
+            strings.append(arg)
+    return names
+
+
+@pytest.mark.skipif(not (shipped_policy_path().is_file() and _resumable_checkpoint()),
+                    reason="needs the shipped policy and the checkout's resumable checkpoint")
+def test_shipped_policy_and_resumable_checkpoint_hold_plain_data_and_load_into_a_trainer(tmp_path):
+    """Neither file pickles anything of this package (only torch, numpy and builtins: module paths do not matter
+    to them); the checkpoint reads as a training checkpoint and loads into a Trainer built from its config."""
+    from legrepurpose.rl.checkpoint import read_checkpoint
+    from legrepurpose.rl.runner import Trainer
+    from legrepurpose.train_config import config_from_dict
+
+    checkpoint = _resumable_checkpoint()
+    for path in (shipped_policy_path(), checkpoint):
+        modules = {name.split(" ")[0].split(".")[0] for name in _pickled_globals(path)}
+        assert modules and modules <= {"torch", "numpy", "collections", "_codecs"}, (path, modules)
+    state = read_checkpoint(checkpoint)
+    cfg = dataclasses.replace(config_from_dict(state["config"]), init_actor="")  # its warm start is history
+    trainer = Trainer(cfg, tmp_path / "run")
+    trainer.load(checkpoint)
+    assert (trainer.update, trainer.frames, trainer.lr) == (state["update"], state["frames"], state["lr"])
+    assert trainer.curriculum.n_unlocked().sum() == sum(len(c) for c in unlocked_cells(state, len(DESIGNS)))
+
+
+def test_one_resolver_answers_for_rollout_evaluation_and_the_host(small_pair):
+    """'zero', 'random' (seeded; rollout only: evaluation and the host read it as a file name) and a policy file
+    resolve alike through rollout's make_policy, evaluation's load_policy_fn and the host's resolve_policy."""
+    from legrepurpose.env_cli import make_policy
+    from legrepurpose.evaluate import load_policy_fn
+    from legrepurpose.hardware.host_policy import resolve_policy as host_policy
+    from legrepurpose.rl.resolve import resolve_policy
+
+    ckpt, _ = small_pair
+    obs = _observations(48, 4)
+    for fn in (make_policy("zero"), load_policy_fn("zero"), host_policy("zero"), resolve_policy("zero")):
+        assert np.array_equal(fn(obs), np.zeros((4, 8)))
+    assert host_policy("zero").label == resolve_policy("zero").label == "zero"
+    expected = np.random.default_rng(3).uniform(-1.0, 1.0, (4, 8))
+    assert np.array_equal(make_policy("random", seed=3)(obs), expected)
+    for refuse in (load_policy_fn, host_policy):
+        with pytest.raises(PolicyFileError, match="random: no such file"):
+            refuse("random")
+    resolved = resolve_policy(str(ckpt))
+    assert resolved.path == ckpt and resolved.label == str(ckpt.resolve()) and resolved.state["update"] == 4
+    for fn in (make_policy(str(ckpt)), load_policy_fn(str(ckpt)), host_policy(str(ckpt))):
+        assert np.array_equal(fn(obs), resolved(obs))
 
 
 def test_truncated_empty_random_and_foreign_files_are_refused_by_name(small_pair, tmp_path):
