@@ -15,7 +15,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 
 from legrepurpose.env import EnvConfig, make_env
-from legrepurpose.exploration import NOISE_KEY, GaitExplorer, GaitNoise, collection_policy
+from legrepurpose.rl.exploration import NOISE_KEY, GaitExplorer, GaitNoise, collection_policy
 from legrepurpose.rl.policy import GAIT_BASIS, GaitBasisHead, make_actor_critic
 from legrepurpose.rl.runner import train
 from legrepurpose.task import Randomization

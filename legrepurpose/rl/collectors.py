@@ -13,8 +13,8 @@ from torchrl.envs import Compose, EnvCreator, TransformedEnv
 
 from ..curriculum import CurriculumTransform, ForceCurriculum
 from ..env import EnvConfig, make_env
-from ..exploration import GaitNoise, collection_policy
 from ..train_config import TrainConfig
+from .exploration import GaitNoise, collection_policy
 
 
 def make_training_env(curriculum: ForceCurriculum, num_robots: int, seed: int, env_config: EnvConfig,

@@ -32,7 +32,7 @@ from torch.distributions import LowRankMultivariateNormal
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-from .rl.policy import GAIT_BASIS, GaitBasisHead, actor_head
+from .policy import GAIT_BASIS, GaitBasisHead, actor_head
 
 NOISE_KEY = "gait_noise"
 """[n, GAIT_BASIS] float32: each robot's current alpha."""
