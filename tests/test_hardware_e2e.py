@@ -480,10 +480,10 @@ def test_table2_reads_our_maps(virtual_results, tmp_path):
 
 @pytest.fixture
 def cli_main(monkeypatch):
-    """legrepurpose.cli.main with only the hardware extension registered (the others import the training stack)."""
+    """legrepurpose.cli.main with only the hardware commands registered."""
     from legrepurpose import cli
 
-    monkeypatch.setattr(cli, "EXTENSION_MODULES", ("legrepurpose.hardware.cli",))
+    monkeypatch.setattr(cli, "COMMAND_MODULES", ("legrepurpose.cli.hardware",))
     return cli.main
 
 
@@ -507,7 +507,7 @@ def test_cli_rejects_bad_input_naming_field_and_range(cli_main, capsys):
 
 def test_cli_virtual_robot_process_serves_the_log_command(cli_main, tmp_path):
     """`legrepurpose virtual-robot --pty` in its own process prints a port that `legrepurpose log` runs a trial on."""
-    command = [sys.executable, "-m", "legrepurpose.hardware.cli", "virtual-robot", "--design", "8", "--pty",
+    command = [sys.executable, "-m", "legrepurpose.cli.hardware", "virtual-robot", "--design", "8", "--pty",
                "--lockstep", "--seconds", "20"]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO)
     try:
@@ -535,7 +535,7 @@ def test_hardware_layer_imports_neither_torch_nor_pybullet():
     PyBullet loads only when a robot starts) pulls in neither torch nor pybullet."""
     code = ("import sys\n"
             "import legrepurpose.hardware.protocol, legrepurpose.hardware.link, legrepurpose.hardware.deploy\n"
-            "import legrepurpose.hardware.experiment, legrepurpose.hardware.virtual_robot, legrepurpose.hardware.cli\n"
+            "import legrepurpose.hardware.experiment, legrepurpose.hardware.virtual_robot, legrepurpose.cli.hardware\n"
             "bad = [m for m in ('torch', 'pybullet', 'torchrl', 'matplotlib') if m in sys.modules]\n"
             "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)

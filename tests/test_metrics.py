@@ -6,9 +6,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from legrepurpose import env_cli, metrics
+from legrepurpose import metrics
 from legrepurpose.design import GRAVITY_M_PER_S2, get_design
 from legrepurpose.hardware import experiment
+from legrepurpose.rollout import summarise
 
 
 def test_cost_of_transport_on_a_hand_computed_case():
@@ -57,7 +58,7 @@ def test_evaluation_rollout_and_experiment_give_the_same_cot(monkeypatch, tmp_pa
     expected = 2.0 / (mass * GRAVITY_M_PER_S2 * 0.2)
     rv, vx, power = _series(0.2)
     sweep = metrics.trial_metrics(rv[None], vx[None], power[None], np.ones((1, 300)), 100, np.array([0.2]), mass)
-    rollout = env_cli.summarise(rv, vx, power, mass, 0.2)
+    rollout = summarise(rv, vx, power, mass, 0.2)
     real = _experiment_cot(monkeypatch, tmp_path, 1.0, 5.0, 2.0)
     assert sweep["cot"][0] == pytest.approx(expected) and rollout["cot"] == pytest.approx(expected)
     assert float(real) == pytest.approx(expected, rel=1e-5)
@@ -71,6 +72,6 @@ def test_a_robot_that_does_not_move_has_no_cot_anywhere(monkeypatch, tmp_path):
     rv, vx, power = _series(0.0)
     sweep = metrics.trial_metrics(rv[None], vx[None], power[None], np.ones((1, 300)), 100, np.array([0.2]), mass)
     assert np.isnan(sweep["cot"][0])
-    assert env_cli.summarise(rv, vx, power, mass, 0.2)["cot"] is None
+    assert summarise(rv, vx, power, mass, 0.2)["cot"] is None
     assert _experiment_cot(monkeypatch, tmp_path, 0.0, 5.0, 2.0) == ""
     assert _experiment_cot(monkeypatch, tmp_path, 1.0, 5.0, math.nan) == ""

@@ -149,10 +149,10 @@ def test_shipped_policy_and_resumable_checkpoint_hold_plain_data_and_load_into_a
 def test_one_resolver_answers_for_rollout_evaluation_and_the_host(small_pair):
     """'zero', 'random' (seeded; rollout only: evaluation and the host read it as a file name) and a policy file
     resolve alike through rollout's make_policy, evaluation's load_policy_fn and the host's resolve_policy."""
-    from legrepurpose.env_cli import make_policy
     from legrepurpose.evaluate import load_policy_fn
     from legrepurpose.hardware.host_policy import resolve_policy as host_policy
     from legrepurpose.rl.resolve import resolve_policy
+    from legrepurpose.rollout import make_policy
 
     ckpt, _ = small_pair
     obs = _observations(48, 4)
@@ -206,9 +206,9 @@ def test_every_consumer_takes_the_deployable_file_and_the_word_shipped(small_pai
     """rollout's make_policy, the host's resolve_policy and evaluate (with --cells unlocked) take the deployable
     file as they take a checkpoint; 'shipped' names the package's file; a bad file reaches them as the loader's
     PolicyFileError."""
-    from legrepurpose.env_cli import make_policy
     from legrepurpose.evaluate import EvalConfig, evaluate
     from legrepurpose.hardware.host_policy import resolve_policy
+    from legrepurpose.rollout import make_policy
 
     ckpt, deployable = small_pair
     obs = _observations(48, 4)

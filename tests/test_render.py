@@ -77,8 +77,8 @@ def test_caption_names_the_design_and_the_force(group):
 def test_rollout_gif_is_captioned_and_render_png_too(tmp_path):
     """`rollout --gif` (run_rollout) and `render` (render_design) both caption their pictures (dark text at the
     top left), the GIF's first frame with the design's label."""
-    from legrepurpose.env_cli import RolloutInputs, run_rollout
     from legrepurpose.render import render_design
+    from legrepurpose.rollout import RolloutInputs, run_rollout
 
     out = run_rollout(2, RolloutInputs(seconds=0.1), gif=tmp_path / "r.gif", randomization=False, every=5)
     with Image.open(out["gif"]) as im:

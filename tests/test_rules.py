@@ -42,8 +42,8 @@ def test_task_input_ranges_are_read_from_one_place():
 def test_rollout_and_hardware_checks_take_the_declared_range(name):
     """Each task input is accepted at its declared limit and refused just beyond it, naming the field and range,
     by the rollout's inputs and (for vx, wz, fx, fz) the hardware trial's check."""
-    from legrepurpose.env_cli import RolloutInputs
     from legrepurpose.hardware.deploy import check_task_input
+    from legrepurpose.rollout import RolloutInputs
 
     hi = task.INPUT_LIMITS[name]
     RolloutInputs(**{name: -hi}).validate()

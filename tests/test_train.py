@@ -19,11 +19,11 @@ from PIL import Image
 
 from legrepurpose import cli, task
 from legrepurpose.design import DESIGNS
-from legrepurpose.env_cli import summarise
 from legrepurpose.rl import ppo
 from legrepurpose.rl.checkpoint import latest_checkpoint
 from legrepurpose.rl.policy_file import load_policy
 from legrepurpose.rl.runner import Trainer, train
+from legrepurpose.rollout import summarise
 from legrepurpose.sim import SimConfig
 from legrepurpose.train_config import TrainConfig, config_from_dict, config_to_dict, smoke
 

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 
-from .argcheck import existing_dir, existing_file, finite, output_dir
+from ..argcheck import existing_dir, existing_file, finite, output_dir
 
 PRESET_NAMES = ("smoke", "laptop", "paper")
 """Named presets of legrepurpose.train_config.PRESETS (kept here so the parser starts without torch)."""
 
 
 def cmd_train(args) -> int:
-    from .rl.runner import train
-    from .train_config import PRESETS
+    from ..rl.runner import train
+    from ..train_config import PRESETS
 
     cfg = PRESETS[args.preset]()
     overrides = {k: getattr(args, k) for k in ("num_workers", "robots_per_worker", "steps_per_update",
@@ -27,7 +27,7 @@ def cmd_train(args) -> int:
             raise ValueError(f"train: --gait-clock-hz = {args.gait_clock_hz} is outside the allowed range [0, 10] Hz")
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, gait_clock_hz=args.gait_clock_hz))
     if args.floor is not None:
-        from .sim import SimConfig
+        from ..sim import SimConfig
 
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, sim=SimConfig.for_floor(args.floor)))
         overrides["floor"] = args.floor
@@ -44,7 +44,7 @@ def cmd_train(args) -> int:
 
 
 def cmd_warmstart(args) -> int:
-    from .rl.prior import WarmStartConfig, warm_start
+    from ..rl.prior import WarmStartConfig, warm_start
 
     fields = {f.name for f in dataclasses.fields(WarmStartConfig)}
     given = {k: v for k, v in vars(args).items() if k in fields and v is not None}

@@ -137,7 +137,7 @@ def cmd_experiment(args) -> int:
 
 
 def register(sub, add) -> None:
-    """Add virtual-robot, log and experiment to the `legrepurpose` subparsers `sub` (add: legrepurpose.cli._add)."""
+    """Add virtual-robot, log and experiment to the `legrepurpose` subparsers `sub`."""
     p = add(sub, "virtual-robot", cmd_virtual_robot,
             "run a simulated robot behind the serial protocol (a pty it creates, or --port)")
     p.add_argument("--design", type=design_index, default=2, help="design, index 0-14 or name")
@@ -181,7 +181,7 @@ def register(sub, add) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m legrepurpose.hardware.cli ...`: the hardware subcommands alone (no training-stack imports)."""
+    """`python -m legrepurpose.cli.hardware ...`: the hardware subcommands alone (no training-stack imports)."""
     from legrepurpose import cli
 
     parser = cli.Parser(prog="legrepurpose", description=__doc__.splitlines()[0])

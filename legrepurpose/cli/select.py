@@ -1,0 +1,71 @@
+"""`legrepurpose select` and `analyze`: which legs for this task; the paper's Section III-A analyses of a performance
+map, printed and saved."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..argcheck import existing_path, finite_in_range, output_dir
+from ..tables import write_table
+
+FORCE_RANGE_N = (0.0, 20.0)
+"""Allowed task force and payload, N (the maps' grid ends at 4 N; beyond it the answer is that no map covers it)."""
+SPEED_RANGE_M_PER_S = (-1.0, 1.0)
+"""Allowed desired speed, m/s (the maps were made with commands up to 0.3 m/s; faster is answered with a note)."""
+
+
+def cmd_select(args) -> int:
+    from ..select import select_cli
+
+    return select_cli(args)
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    """The rows (columns those of the first) to `path`; nothing when there are none."""
+    if rows:
+        write_table(path, rows, list(rows[0]))
+
+
+def cmd_analyze(args) -> int:
+    from .. import map_analysis, maps
+
+    if (args.maps is None) == (args.source != "paper"):
+        raise ValueError("analyze: give exactly one of --maps DIR (our maps) and --source paper (the paper's)")
+    pmap = maps.load_paper_maps() if args.source == "paper" else maps.load_maps_dir(args.maps)
+    report = map_analysis.format_report(pmap)
+    if args.source != "paper":
+        agreement = map_analysis.rank_agreement(pmap, maps.load_paper_maps())
+        report += "\n\nAgreement with the paper's maps (reference data):\n" + "\n".join(
+            f"  {k}: {v}" for k, v in agreement.items())
+    print(report)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "analysis.txt").write_text(report + "\n")
+        _write_csv(out / "design_totals.csv", map_analysis.design_totals(pmap))
+        _write_csv(out / "symmetric_parent_prediction.csv", map_analysis.symmetric_parent_prediction(pmap))
+        print(f"wrote {out / 'analysis.txt'}, design_totals.csv, symmetric_parent_prediction.csv")
+    return 0
+
+
+def register(sub, add) -> None:
+    """Add the `select` and `analyze` subcommands."""
+    p = add(sub, "select", cmd_select, "rank the designs for a pulling, pushing or carrying task")
+    p.add_argument("--task", choices=["pull", "push", "carry"], required=True)
+    p.add_argument("--force", type=finite_in_range(*FORCE_RANGE_N, "N"), required=True,
+                   help="task force magnitude, N (carry: payload weight), in [{:g}, {:g}]".format(*FORCE_RANGE_N))
+    p.add_argument("--speed", type=finite_in_range(*SPEED_RANGE_M_PER_S, "m/s"), required=True,
+                   help="desired speed, m/s (negative: backward), in [{:g}, {:g}]".format(*SPEED_RANGE_M_PER_S))
+    p.add_argument("--payload", type=finite_in_range(*FORCE_RANGE_N, "N"), default=0.0,
+                   help="extra downward load, N, in [{:g}, {:g}]".format(*FORCE_RANGE_N))
+    p.add_argument("--point", choices=["center", "rear", "front"], default=None,
+                   help="where the load acts (default: the task's own)")
+    p.add_argument("--maps", type=existing_path,
+                   help="folder with maps.csv or trials.csv (default: the shipped policy's maps)")
+    p.add_argument("--source", choices=["ours", "paper"], default="ours")
+
+    p = add(sub, "analyze", cmd_analyze, "totals, heading differences, friction cones, parent predictions, "
+                                         "agreement with the paper")
+    p.add_argument("--maps", type=existing_path, help="our results folder (maps.csv or trials.csv)")
+    p.add_argument("--source", choices=["ours", "paper"], default="ours")
+    p.add_argument("--out", type=output_dir, help="folder for analysis.txt and the tables")
