@@ -1,9 +1,14 @@
 """Package layering (STYLE.md): the numpy-only layers import neither torch nor torchrl."""
 
+import argparse
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+REPO = Path(__file__).resolve().parents[1]
 
 NUMPY_ONLY = ["legrepurpose.design", "legrepurpose.urdf", "legrepurpose.laws", "legrepurpose.task",
               "legrepurpose.observation", "legrepurpose.bullet", "legrepurpose.floors", "legrepurpose.sim",
@@ -29,6 +34,26 @@ def test_cli_parser_starts_without_torch():
     code = ("import sys; from legrepurpose.cli import build_parser; build_parser(); "
             "sys.exit(1 if 'torch' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+COMMANDS = ["designs", "urdf", "render", "physics-check", "demo", "rollout", "train", "warmstart", "evaluate",
+            "select", "analyze", "virtual-robot", "log", "experiment"]
+"""The subcommands, in the order `legrepurpose --help` lists them."""
+
+
+def test_cli_registers_the_documented_commands_and_lets_an_import_error_through(monkeypatch):
+    """`build_parser` registers exactly the subcommands README.md's Command line lists, each once; a command module
+    that fails to import fails the parser (the module list is explicit: nothing is skipped as if optional)."""
+    from legrepurpose import cli
+
+    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert list(sub.choices) == COMMANDS
+    block = (REPO / "README.md").read_text().split("## Command line", 1)[1].split("```")[1]
+    assert sorted(re.findall(r"^legrepurpose ([a-z-]+)", block, re.MULTILINE)) == sorted(COMMANDS)
+
+    monkeypatch.setitem(sys.modules, "legrepurpose.cli.select", None)  # its import now raises ModuleNotFoundError
+    with pytest.raises(ModuleNotFoundError, match="legrepurpose.cli.select"):
+        cli.build_parser()
 
 
 @pytest.mark.parametrize("module", BELOW_RL)
