@@ -119,7 +119,7 @@ def output_file(text: str) -> str:
 def parse_design(text: str, allow_all: bool = False) -> int | str:
     """A design given on the command line, as its index: an index 0-14 or a name of the study's designs, or 'all'
     where `allow_all`. ValueError names the allowed range (and the names) otherwise."""
-    from .design import DESIGNS, DesignError, get_design
+    from .robot.design import DESIGNS, DesignError, get_design
 
     t = str(text).strip()
     if allow_all and t == "all":

@@ -17,14 +17,14 @@ def _section(title: str) -> None:
 
 def run_demo(out_dir: Path, urdf_reference: str | Path | None = None) -> int:
     """Run every stage, printing where each output went; returns a process exit code."""
-    from .design import DESIGNS, format_design_table
-    from .evaluate import EvalConfig, evaluate
+    from .analysis.evaluate import EvalConfig, evaluate
+    from .analysis.physics_check import run_physics_check
+    from .analysis.select import select_cli
     from .figures.paper import fig6, fig8
-    from .physics_check import run_physics_check
     from .render import render_design
     from .resources import shipped_policy_path
-    from .select import select_cli
-    from .urdf import urdf_filename, write_urdfs
+    from .robot.design import DESIGNS, format_design_table
+    from .robot.urdf import urdf_filename, write_urdfs
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

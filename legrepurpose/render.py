@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from . import laws
-from .bullet import pb
+from .sim import laws
+from .sim.bullet import pb
 
 
 @dataclass(frozen=True)
@@ -180,9 +180,9 @@ class Recorder:
 
 def render_design(design, out_path: str | Path, width: int = 640, height: int = 480) -> Path:
     """Render design (index or name) standing at its nominal pose on a level floor, to a PNG; returns the path."""
-    from .bullet import new_client
-    from .design import design_label, get_design
-    from .sim import RobotGroup
+    from .robot.design import design_label, get_design
+    from .sim.bullet import new_client
+    from .sim.robot_group import RobotGroup
 
     if not (16 <= width <= 4096 and 16 <= height <= 4096):
         raise ValueError(f"render: width and height must be in [16, 4096], got {width} x {height}")

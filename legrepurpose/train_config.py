@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 
-from . import task
-from .design import check_range
-from .env import EnvConfig
+from .envs.leg_env import EnvConfig
+from .robot.design import check_range
+from .task import locomotion as task
 
 MAX_MINUTES = 1e6
 """Largest `max_minutes` (about two years; 0 means no limit)."""
@@ -134,7 +134,7 @@ def config_to_dict(cfg: TrainConfig) -> dict:
 
 def config_from_dict(d: dict) -> TrainConfig:
     """Inverse of config_to_dict (nested env config included)."""
-    from .sim import SimConfig
+    from .sim.robot_group import SimConfig
 
     env = dict(d.get("env", {}))
     env_cfg = EnvConfig(

@@ -4,7 +4,7 @@ import argparse
 import gc
 import json
 
-from legrepurpose.benchmark import bench_env, bench_train
+from legrepurpose.analysis.benchmark import bench_env, bench_train
 from legrepurpose.train_config import laptop
 
 

@@ -3,7 +3,7 @@
 import argparse
 import json
 
-from legrepurpose.benchmark import bench_evaluate
+from legrepurpose.analysis.benchmark import bench_evaluate
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)

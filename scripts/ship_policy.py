@@ -23,8 +23,7 @@ def run(*cmd):
 
 
 if __name__ == "__main__":
-    from legrepurpose.hardware.experiment import prune_trial_logs
-    from legrepurpose.report import (
+    from legrepurpose.analysis.report import (
         command_following,
         format_budget,
         format_comparison,
@@ -34,7 +33,8 @@ if __name__ == "__main__":
         start_cell_comparison,
         tracking_budget,
     )
-    from legrepurpose.sim import SimConfig
+    from legrepurpose.hardware.experiment import prune_trial_logs
+    from legrepurpose.sim.robot_group import SimConfig
 
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--run", default=str(REPO / "runs" / "laptop"))

@@ -9,8 +9,8 @@ import pybullet
 import pytest
 from pybullet_utils import bullet_client
 
-from legrepurpose.design import DESIGNS, Design
-from legrepurpose.sim import FOOT, RobotGroup, SimConfig
+from legrepurpose.robot.design import DESIGNS, Design
+from legrepurpose.sim.robot_group import FOOT, RobotGroup, SimConfig
 
 SYMMETRIC = {d.front.name: i for i, d in enumerate(DESIGNS) if d.front is d.rear}
 """Index of the design that carries one leg type at all four slots, by leg name (one per leg)."""
@@ -121,9 +121,9 @@ def write_small_checkpoint(path, update: int = 4, clock_hz: float = 6.0, unlock_
     start cells plus `unlock_extra` more cells of design 1 unlocked. Returns the path."""
     import torch
 
-    from legrepurpose.curriculum import ForceCurriculum
-    from legrepurpose.observation import observation_size
+    from legrepurpose.envs.curriculum import ForceCurriculum
     from legrepurpose.rl.policy import make_actor
+    from legrepurpose.task.observation import observation_size
 
     obs_dim = observation_size(clock_hz > 0)
     with torch.random.fork_rng(devices=[]):

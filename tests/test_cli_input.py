@@ -326,7 +326,7 @@ def test_evaluate_refuses_repeated_designs_before_torch(tmp_path):
 def test_a_failed_evaluate_start_leaves_no_meta_that_blocks_the_rerun(tmp_path, capsys, monkeypatch):
     """When the policy fails to load, evaluate answers in one line and leaves no meta.json; the corrected rerun into
     the same folder then runs."""
-    from legrepurpose import evaluate as evaluate_mod
+    from legrepurpose.analysis import evaluate as evaluate_mod
 
     def broken(policy):
         raise ValueError(f"policy {policy} could not be loaded")
@@ -361,7 +361,7 @@ def _extra_files(tmp_path: Path) -> dict[str, Path]:
 def test_a_bad_extra_design_file_is_refused_naming_the_file(name, tmp_path, capsys):
     """Malformed YAML/JSON or a wrong structure in `designs --extra FILE` raises DesignError naming the file, and
     the command answers with one line."""
-    from legrepurpose.design import DesignError, load_user_designs
+    from legrepurpose.robot.design import DesignError, load_user_designs
 
     path = _extra_files(tmp_path)[name]
     with pytest.raises(DesignError, match=name):

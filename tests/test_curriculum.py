@@ -14,7 +14,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, EnvCreator, TransformedEnv
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
-from legrepurpose.curriculum import (
+from legrepurpose.envs.curriculum import (
     CurriculumConfig,
     CurriculumTransform,
     ForceCurriculum,
@@ -181,7 +181,7 @@ class MockForceEnv(EnvBase):
     """n robots; reset reads design / force_application / velocity_command; episodes last `horizon` steps.
 
     `inputs` says how the env declares those three keys: "state" (state spec), "echo" (observations
-    it outputs back, as legrepurpose.env does) or "none" (undeclared). r_v is a fake constant `rv`;
+    it outputs back, as legrepurpose.envs.leg_env does) or "none" (undeclared). r_v is a fake constant `rv`;
     `"episode_rv_mean"` is its running mean. Records every reset's inputs.
     """
 

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from legrepurpose.design import (
+from legrepurpose.resources import reference_path
+from legrepurpose.robot.design import (
     DESIGNS,
     SIX_LEGS,
     DesignError,
@@ -18,7 +19,6 @@ from legrepurpose.design import (
     get_design,
     load_user_designs,
 )
-from legrepurpose.resources import reference_path
 
 
 def _csv(name: str) -> list[dict]:

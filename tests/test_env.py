@@ -14,11 +14,12 @@ from tensordict import TensorDict
 from torchrl.envs import ParallelEnv
 from torchrl.envs.utils import check_env_specs
 
-from legrepurpose import observation, task
-from legrepurpose.design import DESIGNS
-from legrepurpose.env import EnvConfig, make_env
-from legrepurpose.sim import SimConfig
-from legrepurpose.task import Randomization
+from legrepurpose.envs.leg_env import EnvConfig, make_env
+from legrepurpose.robot.design import DESIGNS
+from legrepurpose.sim.robot_group import SimConfig
+from legrepurpose.task import locomotion as task
+from legrepurpose.task import observation
+from legrepurpose.task.locomotion import Randomization
 
 QUIET = EnvConfig(randomization=Randomization.none())
 """No randomisation at all: level floors, no noise, no latency, no disturbance, yaw 0."""

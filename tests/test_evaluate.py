@@ -6,9 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from legrepurpose.design import DESIGNS, GRAVITY_M_PER_S2
-from legrepurpose.evaluate import TRIAL_COLUMNS, EvalConfig, evaluate
-from legrepurpose.metrics import cost_of_transport, trial_metrics
+from legrepurpose.analysis.evaluate import TRIAL_COLUMNS, EvalConfig, evaluate
+from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2
+from legrepurpose.task.metrics import cost_of_transport, trial_metrics
 
 TINY = EvalConfig(trials=2, cells="start", batch_robots=8, seconds=0.3, settle_seconds=0.1, seed=3)
 
@@ -136,7 +136,7 @@ def _write_csv(path, columns, rows):
 def test_start_cell_comparison_counts_designs_over_the_threshold(tmp_path):
     """Shipping report: per-design mean r_v of policy and baseline from trials tables, and the count of designs
     whose policy mean reaches the 1.21 unlock threshold (hand-built: design 0 at 1.3, design 1 at 1.0)."""
-    from legrepurpose.report import format_comparison, start_cell_comparison
+    from legrepurpose.analysis.report import format_comparison, start_cell_comparison
 
     def table(path, values):
         return _write_csv(path, ("design", "r_v"), values)
@@ -153,7 +153,7 @@ def test_start_cell_comparison_counts_designs_over_the_threshold(tmp_path):
 def test_command_following_slope_is_one_when_tracking_and_zero_when_standing(tmp_path):
     """Shipping report: the slope of mean vx on the vx command is 1 for trials that move exactly as commanded,
     0 for trials that stand still, and 0.5 for half speed (hand-built tables)."""
-    from legrepurpose.report import command_following, has_yaw_rates
+    from legrepurpose.analysis.report import command_following, has_yaw_rates
 
     def table(path, pairs):
         return _write_csv(path, ("vx_cmd", "mean_vx"), pairs)
@@ -173,7 +173,7 @@ def test_command_following_measures_yaw_where_the_table_has_it(tmp_path):
     """Shipping report: with a mean_wz column the yaw rate's slope on its command is reported too (0.5 for a
     robot that turns at half the commanded rate), and the report line names it; has_yaw_rates tells such a table
     from an older one."""
-    from legrepurpose.report import command_following, format_following, has_yaw_rates
+    from legrepurpose.analysis.report import command_following, format_following, has_yaw_rates
 
     rows = [(c, c, w, w / 2) for c, w in zip([-0.3, -0.1, 0.05, 0.2], [0.3, -0.2, 0.1, -0.05])]
     f = command_following(_write_csv(tmp_path / "w.csv", ("vx_cmd", "mean_vx", "wz_cmd", "mean_wz"), rows))
@@ -189,8 +189,8 @@ def test_ship_checkpoint_makes_a_resumable_copy(tmp_path):
     what a resume needs; no second copy of the checkpoint or the run files lies beside run/."""
     from conftest import write_small_checkpoint
 
-    from legrepurpose.evaluate import file_sha256
-    from legrepurpose.report import ship_checkpoint
+    from legrepurpose.analysis.evaluate import file_sha256
+    from legrepurpose.analysis.report import ship_checkpoint
     from legrepurpose.rl.checkpoint import latest_checkpoint
     from legrepurpose.rl.policy_file import read_policy_file
 
@@ -221,7 +221,7 @@ def test_ship_checkpoint_from_a_run_resumed_in_place(tmp_path):
     the deployable file comes from that latest checkpoint."""
     from conftest import write_small_checkpoint
 
-    from legrepurpose.report import ship_checkpoint
+    from legrepurpose.analysis.report import ship_checkpoint
     from legrepurpose.rl.policy_file import read_policy_file
 
     run = tmp_path / "out" / "run"
@@ -239,7 +239,7 @@ def test_tracking_budget_separates_mean_error_from_variation_within_a_trial(tmp_
     """Report: trials whose mean speeds equal their commands have a steady r_v of exactly 2, whatever their actual
     r_v (the gap is variation within the trial); a mean yaw error of 0.2 rad/s gives 2 exp(-25 x 0.04) with the vx
     part at 2; a table without mean_wz is refused by name."""
-    from legrepurpose.report import format_budget, tracking_budget
+    from legrepurpose.analysis.report import format_budget, tracking_budget
 
     cols = ("r_v", "vx_cmd", "wz_cmd", "mean_vx", "mean_wz")
     exact = tracking_budget(_write_csv(tmp_path / "a.csv", cols, [(1.2, 0.1, 0.2, 0.1, 0.2), (1.0, -0.2, 0, -0.2, 0)]))

@@ -14,11 +14,11 @@ from torch.distributions import LowRankMultivariateNormal
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 
-from legrepurpose.env import EnvConfig, make_env
+from legrepurpose.envs.leg_env import EnvConfig, make_env
 from legrepurpose.rl.exploration import NOISE_KEY, GaitExplorer, GaitNoise, collection_policy
 from legrepurpose.rl.policy import GAIT_BASIS, GaitBasisHead, make_actor_critic
 from legrepurpose.rl.runner import train
-from legrepurpose.task import Randomization
+from legrepurpose.task.locomotion import Randomization
 from legrepurpose.train_config import smoke
 
 CLOCKED = EnvConfig(randomization=Randomization.none(), robots_per_client=2, gait_clock_hz=3.0)

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from legrepurpose.analysis.maps import TORQUE_COLUMNS
 from legrepurpose.figures.style import source_label, titled
-from legrepurpose.maps import TORQUE_COLUMNS
 
 SCRIPTS_DIR = Path(__file__).resolve().parents[1] / "paper_figures"
 SCRIPTS = ["fig5_design0_velocity", "fig6_velocity_all", "fig7_cot_all", "fig8_leg_pairs"]
@@ -121,8 +121,8 @@ def test_training_curve_draws_a_log(tmp_path):
     labels each design's line with design_label."""
     import matplotlib.pyplot as plt
 
-    from legrepurpose.design import DESIGNS, design_label
     from legrepurpose.figures import training
+    from legrepurpose.robot.design import DESIGNS, design_label
 
     cols = ["update", "frames", "r_v", *(f"unlocked_{i}" for i in range(len(DESIGNS)))]
     with open(tmp_path / "log.csv", "w", newline="") as f:
@@ -160,7 +160,7 @@ def _pixel(fig, ax, x: float, y: float) -> np.ndarray:
 
 def _one_design_map(values: dict, cot: dict | None = None):
     """A PerformanceMap of design 0 with r_v `values` {(ix, iz, ifx, ifz): r_v} (COT `cot`, default 1)."""
-    from legrepurpose.maps import PerformanceMap
+    from legrepurpose.analysis.maps import PerformanceMap
 
     cells = list(values)
     n = len(cells)

@@ -10,9 +10,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from legrepurpose import observation
-from legrepurpose.design import DESIGNS
-from legrepurpose.env import EnvConfig, make_env
+from legrepurpose.envs.leg_env import EnvConfig, make_env
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.deploy import Controller
 from legrepurpose.hardware.host_policy import policy_latency_s, resolve_policy
@@ -20,7 +18,9 @@ from legrepurpose.rl.checkpoint import latest_checkpoint
 from legrepurpose.rl.policy import gait_clock_hz
 from legrepurpose.rl.policy_file import load_policy
 from legrepurpose.rl.runner import train
-from legrepurpose.task import Randomization
+from legrepurpose.robot.design import DESIGNS
+from legrepurpose.task import observation
+from legrepurpose.task.locomotion import Randomization
 from legrepurpose.train_config import smoke
 
 CLOCK_HZ = 3.0

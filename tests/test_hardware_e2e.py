@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from legrepurpose.design import DESIGNS
 from legrepurpose.figures.conditions import condition_figure
 from legrepurpose.hardware import framing
 from legrepurpose.hardware import protocol as p
@@ -36,6 +35,7 @@ from legrepurpose.hardware.link import RobotLink
 from legrepurpose.hardware.trial_log import TELEMETRY_COLUMNS, read_meta, read_telemetry, trial_power_w
 from legrepurpose.hardware.virtual_config import Faults, VirtualRobotConfig
 from legrepurpose.hardware.virtual_robot import VirtualRobot
+from legrepurpose.robot.design import DESIGNS
 
 REPO = Path(__file__).resolve().parents[1]
 FIGURES = REPO / "paper_figures"
@@ -459,7 +459,7 @@ def test_figure_scripts_run_on_the_trials_and_say_virtual(virtual_results, tmp_p
 
 def test_table2_reads_our_maps(virtual_results, tmp_path):
     """Table II with --sim-source ours takes the simulated totals from our maps folder and labels them ours."""
-    from legrepurpose.maps import MAP_COLUMNS, TORQUE_COLUMNS
+    from legrepurpose.analysis.maps import MAP_COLUMNS, TORQUE_COLUMNS
 
     sim = tmp_path / "eval"
     sim.mkdir()
@@ -542,10 +542,10 @@ def test_hardware_layer_imports_neither_torch_nor_pybullet():
 
 
 def test_action_scale_matches_the_env():
-    """deploy's ACTION_SCALE_RAD equals legrepurpose.env's (read from its source: importing env needs torch)."""
+    """deploy's ACTION_SCALE_RAD equals legrepurpose.envs.leg_env's (read from its source: importing it needs torch)."""
     from legrepurpose.hardware.deploy import ACTION_SCALE_RAD
 
-    tree = ast.parse((REPO / "legrepurpose" / "env.py").read_text())
+    tree = ast.parse((REPO / "legrepurpose" / "envs" / "leg_env.py").read_text())
     values = [n.value.value for n in tree.body if isinstance(n, ast.Assign)
               and any(getattr(t, "id", None) == "ACTION_SCALE_RAD" for t in n.targets)]
     assert values == [ACTION_SCALE_RAD]

@@ -7,8 +7,9 @@ import argparse
 
 import pytest
 
-from legrepurpose import design, map_analysis
-from legrepurpose.design import DESIGNS, design_label, format_design_table
+from legrepurpose.analysis import map_analysis
+from legrepurpose.robot import design
+from legrepurpose.robot.design import DESIGNS, design_label, format_design_table
 
 
 def test_label_names_front_and_rear_unambiguously():
@@ -42,7 +43,7 @@ def test_design_table_says_front_and_rear_per_design():
 @pytest.mark.parametrize("source", ["paper"])
 def test_select_output_says_front_and_rear_per_design(source, capsys):
     """`select` prints each ranked design with its label and names the best one by it."""
-    from legrepurpose.select import select_cli
+    from legrepurpose.analysis.select import select_cli
 
     assert select_cli(argparse.Namespace(task="pull", force=1.0, speed=0.2, payload=0.0, maps=None,
                                          source=source)) == 0
@@ -57,8 +58,8 @@ def test_figure_panel_titles_are_the_labels():
     """Figs. 6 and 7 title each design's panel with design_label; Fig. 5's title names design 0 by it."""
     import matplotlib.pyplot as plt
 
+    from legrepurpose.analysis.maps import load_paper_maps
     from legrepurpose.figures.panels import all_designs_figure
-    from legrepurpose.maps import load_paper_maps
 
     fig = all_designs_figure(load_paper_maps(), "velocity_reward", "paper")
     titles = [a.get_title() for a in fig.get_axes() if a.get_title().startswith("δ")]

@@ -1,4 +1,5 @@
-"""Package layering (STYLE.md): the numpy-only layers import neither torch nor torchrl."""
+"""Package layering (STYLE.md): the numpy-only layers import neither torch nor torchrl, and each layer
+imports only the layers below it (robot, task, sim, envs, rl, analysis; hardware beside them)."""
 
 import argparse
 import re
@@ -10,14 +11,15 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
-NUMPY_ONLY = ["legrepurpose.design", "legrepurpose.urdf", "legrepurpose.laws", "legrepurpose.task",
-              "legrepurpose.observation", "legrepurpose.bullet", "legrepurpose.floors", "legrepurpose.sim",
-              "legrepurpose.maps", "legrepurpose.map_analysis", "legrepurpose.metrics",
-              "legrepurpose.select", "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing",
-              "legrepurpose.hardware.link", "legrepurpose.hardware.host_policy", "legrepurpose.rl",
-              "legrepurpose.rl.resolve"]
-BELOW_RL = ["legrepurpose.design", "legrepurpose.task", "legrepurpose.observation", "legrepurpose.sim",
-            "legrepurpose.env", "legrepurpose.curriculum", "legrepurpose.maps", "legrepurpose.select"]
+NUMPY_ONLY = ["legrepurpose.robot.design", "legrepurpose.robot.urdf", "legrepurpose.sim.laws",
+              "legrepurpose.task.locomotion", "legrepurpose.task.observation", "legrepurpose.sim.bullet",
+              "legrepurpose.sim.floors", "legrepurpose.sim.robot_group", "legrepurpose.analysis.maps",
+              "legrepurpose.analysis.map_analysis", "legrepurpose.task.metrics", "legrepurpose.analysis.select",
+              "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing", "legrepurpose.hardware.link",
+              "legrepurpose.hardware.host_policy", "legrepurpose.rl", "legrepurpose.rl.resolve"]
+BELOW_RL = ["legrepurpose.robot.design", "legrepurpose.task.locomotion", "legrepurpose.task.observation",
+            "legrepurpose.sim.robot_group", "legrepurpose.envs.leg_env", "legrepurpose.envs.curriculum",
+            "legrepurpose.analysis.maps", "legrepurpose.analysis.select"]
 """Layers the rl package builds on: importing one of them loads no module of legrepurpose.rl."""
 
 
@@ -70,3 +72,35 @@ def test_the_host_resolves_zero_without_torch():
             "p = resolve_policy('zero'); assert p.label == 'zero' and p(np.zeros((1, 46))).shape == (1, 8); "
             "sys.exit(1 if 'torch' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+LAYERS = {
+    "robot": (("torch", "torchrl", "tensordict", "pybullet"), ("sim", "task", "envs", "rl", "analysis", "hardware")),
+    "task": (("torch", "torchrl", "tensordict", "pybullet"), ("sim", "envs", "rl", "analysis", "hardware")),
+    "sim": (("torch", "torchrl", "tensordict"), ("envs", "rl", "analysis", "hardware")),
+    "envs": ((), ("rl", "analysis", "hardware")),
+    "hardware": (("torch", "torchrl", "tensordict", "pybullet"), ("envs", "analysis", "figures", "cli")),
+}
+"""Per layer: the libraries and the package layers that importing any of its modules may not load."""
+
+
+def _layer_modules(layer):
+    return sorted(f"legrepurpose.{layer}.{p.stem}" for p in (REPO / "legrepurpose" / layer).glob("*.py")
+                  if p.stem != "__init__") + [f"legrepurpose.{layer}"]
+
+
+@pytest.mark.parametrize("layer", sorted(LAYERS))
+def test_layer_order(layer):
+    """Layer order: every module of a layer, imported in a fresh interpreter, loads none of the libraries and
+    none of the package layers above it (robot < task < sim < envs < rl < analysis; hardware loads neither
+    torch nor pybullet until a simulated body is built)."""
+    libs, above = LAYERS[layer]
+    modules = _layer_modules(layer)
+    assert len(modules) > 1
+    code = ("import importlib, sys\n"
+            f"for m in {modules!r}: importlib.import_module(m)\n"
+            f"bad = [m for m in sys.modules if m in {libs!r} or m.split('.')[:2] in "
+            f"[['legrepurpose', a] for a in {above!r}]]\n"
+            "assert not bad, bad\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from legrepurpose.map_analysis import (
+from legrepurpose.analysis.map_analysis import (
     design_totals,
     friction_cone_ratio,
     heading_summary,
@@ -17,7 +17,7 @@ from legrepurpose.map_analysis import (
     rank_agreement,
     symmetric_parent_prediction,
 )
-from legrepurpose.maps import (
+from legrepurpose.analysis.maps import (
     TORQUE_COLUMNS,
     PerformanceMap,
     load_maps,

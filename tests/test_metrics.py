@@ -6,10 +6,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from legrepurpose import metrics
-from legrepurpose.design import GRAVITY_M_PER_S2, get_design
+from legrepurpose.analysis.rollout import summarise
 from legrepurpose.hardware import experiment
-from legrepurpose.rollout import summarise
+from legrepurpose.robot.design import GRAVITY_M_PER_S2, get_design
+from legrepurpose.task import metrics
 
 
 def test_cost_of_transport_on_a_hand_computed_case():

@@ -24,10 +24,10 @@ from conftest import (
     run,
 )
 
-from legrepurpose import laws
-from legrepurpose.design import DESIGNS, GRAVITY_M_PER_S2
-from legrepurpose.floors import PLATE_HALF_EXTENTS_M, Terrain
-from legrepurpose.sim import FOOT, HIP, SimConfig
+from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2
+from legrepurpose.sim import laws
+from legrepurpose.sim.floors import PLATE_HALF_EXTENTS_M, Terrain
+from legrepurpose.sim.robot_group import FOOT, HIP, SimConfig
 
 LEG_NAMES = ("d_vx", "d_wz", "d_COT", "d_h", "d_l", "d_k")
 DT = SUBSTEP.physics_dt_s

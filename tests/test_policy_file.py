@@ -12,7 +12,6 @@ import pytest
 import torch
 from conftest import write_small_checkpoint
 
-from legrepurpose.design import DESIGNS
 from legrepurpose.resources import shipped_policy_path
 from legrepurpose.rl.policy_file import (
     DEPLOYABLE_FORMAT,
@@ -22,6 +21,7 @@ from legrepurpose.rl.policy_file import (
     unlocked_cells,
     write_deployable,
 )
+from legrepurpose.robot.design import DESIGNS
 
 REPO = Path(__file__).resolve().parents[1]
 MAX_DEPLOYABLE_BYTES = 1_000_000
@@ -42,7 +42,7 @@ def small_pair(tmp_path):
 def test_deployable_file_is_small_and_holds_what_running_it_needs(small_pair):
     """The deployable file is under 1 MB and carries format, weights, sizes, gait clock, network class and hidden
     sizes, the action rule, unlocked cells per design and provenance (checkpoint sha256, update, samples, floor)."""
-    from legrepurpose.evaluate import file_sha256
+    from legrepurpose.analysis.evaluate import file_sha256
 
     ckpt, deployable = small_pair
     assert deployable.stat().st_size < MAX_DEPLOYABLE_BYTES
@@ -71,7 +71,7 @@ def test_deployable_gives_bit_identical_actions_to_its_checkpoint(small_pair):
 def test_deployable_unlocked_cells_equal_the_checkpoints(small_pair):
     """The unlocked cells per design read from the deployable file equal those of the checkpoint's curriculum
     (design 1 has three more than the start cells), and evaluate's 'unlocked' mode reads them from either."""
-    from legrepurpose.evaluate import checkpoint_cells
+    from legrepurpose.analysis.evaluate import checkpoint_cells
 
     ckpt, deployable = small_pair
     from_ckpt = checkpoint_cells(read_policy_file(ckpt)[1], "unlocked", len(DESIGNS))
@@ -91,7 +91,7 @@ def _resumable_checkpoint() -> Path | None:
 def test_shipped_policy_is_the_resumable_checkpoint_deployed():
     """The package's shipped policy is under 1 MB, names the resumable checkpoint by sha256 and update, acts
     bit-identically to it and lists the same unlocked cells; 'shipped' loads it."""
-    from legrepurpose.evaluate import file_sha256
+    from legrepurpose.analysis.evaluate import file_sha256
 
     checkpoint = _resumable_checkpoint()
     shipped = shipped_policy_path()
@@ -149,10 +149,10 @@ def test_shipped_policy_and_resumable_checkpoint_hold_plain_data_and_load_into_a
 def test_one_resolver_answers_for_rollout_evaluation_and_the_host(small_pair):
     """'zero', 'random' (seeded; rollout only: evaluation and the host read it as a file name) and a policy file
     resolve alike through rollout's make_policy, evaluation's load_policy_fn and the host's resolve_policy."""
-    from legrepurpose.evaluate import load_policy_fn
+    from legrepurpose.analysis.evaluate import load_policy_fn
+    from legrepurpose.analysis.rollout import make_policy
     from legrepurpose.hardware.host_policy import resolve_policy as host_policy
     from legrepurpose.rl.resolve import resolve_policy
-    from legrepurpose.rollout import make_policy
 
     ckpt, _ = small_pair
     obs = _observations(48, 4)
@@ -206,9 +206,9 @@ def test_every_consumer_takes_the_deployable_file_and_the_word_shipped(small_pai
     """rollout's make_policy, the host's resolve_policy and evaluate (with --cells unlocked) take the deployable
     file as they take a checkpoint; 'shipped' names the package's file; a bad file reaches them as the loader's
     PolicyFileError."""
-    from legrepurpose.evaluate import EvalConfig, evaluate
+    from legrepurpose.analysis.evaluate import EvalConfig, evaluate
+    from legrepurpose.analysis.rollout import make_policy
     from legrepurpose.hardware.host_policy import resolve_policy
-    from legrepurpose.rollout import make_policy
 
     ckpt, deployable = small_pair
     obs = _observations(48, 4)

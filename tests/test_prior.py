@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from legrepurpose import cli, task
-from legrepurpose.observation import OBS_SIZE, observation_size
+from legrepurpose import cli
 from legrepurpose.rl import prior
 from legrepurpose.rl.policy import KNEE_TO_HIP, TROT_SIGN, GaussianHead
 from legrepurpose.rl.policy_file import load_policy
 from legrepurpose.rl.runner import Trainer, train
+from legrepurpose.task import locomotion as task
+from legrepurpose.task.observation import OBS_SIZE, observation_size
 from legrepurpose.train_config import smoke
 
 CLOCK_OBS = observation_size(clock=True)

@@ -9,9 +9,9 @@ import pytest
 from conftest import new_client
 from PIL import Image
 
-from legrepurpose.design import DESIGNS, design_label
 from legrepurpose.render import Camera, Recorder, force_caption, robot_frame, snapshot
-from legrepurpose.sim import RobotGroup
+from legrepurpose.robot.design import DESIGNS, design_label
+from legrepurpose.sim.robot_group import RobotGroup
 
 W, H = 320, 240
 
@@ -77,8 +77,8 @@ def test_caption_names_the_design_and_the_force(group):
 def test_rollout_gif_is_captioned_and_render_png_too(tmp_path):
     """`rollout --gif` (run_rollout) and `render` (render_design) both caption their pictures (dark text at the
     top left), the GIF's first frame with the design's label."""
+    from legrepurpose.analysis.rollout import RolloutInputs, run_rollout
     from legrepurpose.render import render_design
-    from legrepurpose.rollout import RolloutInputs, run_rollout
 
     out = run_rollout(2, RolloutInputs(seconds=0.1), gif=tmp_path / "r.gif", randomization=False, every=5)
     with Image.open(out["gif"]) as im:

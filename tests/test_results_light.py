@@ -93,8 +93,8 @@ def test_compressed_results_feed_their_readers():
     earlier run's log.csv.gz draws a training curve's columns."""
     import numpy as np
 
-    from legrepurpose.maps import load_maps, load_maps_dir
-    from legrepurpose.report import per_design_rv
+    from legrepurpose.analysis.maps import load_maps, load_maps_dir
+    from legrepurpose.analysis.report import per_design_rv
     from legrepurpose.resources import shipped_maps_path
 
     unlocked = REPO / "results" / "maps" / "unlocked"

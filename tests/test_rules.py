@@ -4,15 +4,15 @@ import argparse
 
 import pytest
 
-from legrepurpose import task
-from legrepurpose.design import DESIGNS
+from legrepurpose.robot.design import DESIGNS
+from legrepurpose.task import locomotion as task
 
 
 def test_unlock_threshold_is_read_from_one_place():
     """The curriculum's default, the start-cell report and the training figure all use task.UNLOCK_THRESHOLD_RV,
     the study's 2 exp(-25 (0.1^2 + 0.1^2)) = 1.2131 printed as 1.21."""
-    from legrepurpose import report
-    from legrepurpose.curriculum import CurriculumConfig
+    from legrepurpose.analysis import report
+    from legrepurpose.envs.curriculum import CurriculumConfig
     from legrepurpose.figures import training
 
     assert task.UNLOCK_THRESHOLD_RV == pytest.approx(float(task.velocity_reward(0.1, 0.1, 0.0, 0.0)), abs=0.005)
@@ -25,8 +25,8 @@ def test_unlock_threshold_is_read_from_one_place():
 def test_task_input_ranges_are_read_from_one_place():
     """The reset's sampling box, the curriculum's command range, the selection's trained speed and the force grid
     edge are task.INPUT_LIMITS."""
-    from legrepurpose import maps, select
-    from legrepurpose.curriculum import CurriculumConfig
+    from legrepurpose.analysis import maps, select
+    from legrepurpose.envs.curriculum import CurriculumConfig
 
     lim = task.INPUT_LIMITS
     ranges = task.TaskRanges()
@@ -42,8 +42,8 @@ def test_task_input_ranges_are_read_from_one_place():
 def test_rollout_and_hardware_checks_take_the_declared_range(name):
     """Each task input is accepted at its declared limit and refused just beyond it, naming the field and range,
     by the rollout's inputs and (for vx, wz, fx, fz) the hardware trial's check."""
+    from legrepurpose.analysis.rollout import RolloutInputs
     from legrepurpose.hardware.deploy import check_task_input
-    from legrepurpose.rollout import RolloutInputs
 
     hi = task.INPUT_LIMITS[name]
     RolloutInputs(**{name: -hi}).validate()

@@ -1,4 +1,4 @@
-"""Task-to-cell mapping and design ranking of legrepurpose.select."""
+"""Task-to-cell mapping and design ranking of legrepurpose.analysis.select."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import argparse
 import numpy as np
 import pytest
 
-from legrepurpose.maps import PerformanceMap, load_paper_maps
-from legrepurpose.select import format_selection, rank_designs, select_cli, task_cells
+from legrepurpose.analysis.maps import PerformanceMap, load_paper_maps
+from legrepurpose.analysis.select import format_selection, rank_designs, select_cli, task_cells
 
 
 def make_map(entries) -> PerformanceMap:
@@ -76,7 +76,7 @@ def test_select_cli_sources(tmp_path, capsys):
     assert select_cli(ns) == 0
     out = capsys.readouterr().out
     assert "paper (reference data)" in out and "Best:" in out
-    from legrepurpose.maps import save_maps
+    from legrepurpose.analysis.maps import save_maps
     save_maps(make_map([(0, 1, 1, 1, 3, 1.3, 1.1), (0, 1, 1, 1, 4, 1.1, 1.3)]), tmp_path / "maps.csv")
     ns = argparse.Namespace(task="pull", force=2.5, speed=0.2, maps=str(tmp_path), source="ours")
     assert select_cli(ns) == 0

@@ -17,14 +17,15 @@ import pytest
 import torch
 from PIL import Image
 
-from legrepurpose import cli, task
-from legrepurpose.design import DESIGNS
+from legrepurpose import cli
+from legrepurpose.analysis.rollout import summarise
 from legrepurpose.rl import ppo
 from legrepurpose.rl.checkpoint import latest_checkpoint
 from legrepurpose.rl.policy_file import load_policy
 from legrepurpose.rl.runner import Trainer, train
-from legrepurpose.rollout import summarise
-from legrepurpose.sim import SimConfig
+from legrepurpose.robot.design import DESIGNS
+from legrepurpose.sim.robot_group import SimConfig
+from legrepurpose.task import locomotion as task
 from legrepurpose.train_config import TrainConfig, config_from_dict, config_to_dict, smoke
 
 SMOKE_FRAMES = smoke().frames_per_update

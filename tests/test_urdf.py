@@ -15,8 +15,8 @@ import pybullet
 import pytest
 import yourdfpy
 
-from legrepurpose.design import DESIGNS, HIP_LIMITS_RAD, JOINT_NAMES, LEG_SLOTS, Design
-from legrepurpose.urdf import design_to_urdf, urdf_filename
+from legrepurpose.robot.design import DESIGNS, HIP_LIMITS_RAD, JOINT_NAMES, LEG_SLOTS, Design
+from legrepurpose.robot.urdf import design_to_urdf, urdf_filename
 
 URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
 PB_JOINT_NAMES = [f"{slot}_{j}" for slot in LEG_SLOTS for j in ("hip", "foot")]
@@ -41,7 +41,7 @@ def parsed(tmp_path_factory) -> dict[int, tuple[Path, yourdfpy.URDF]]:
 
 def test_checked_in_urdfs_are_byte_identical_to_regenerated_ones():
     """urdf/ holds exactly one file per design, each byte-identical to what design_to_urdf produces now."""
-    assert URDF_DIR.is_dir(), "urdf/ is missing: regenerate with legrepurpose.urdf.write_urdfs('urdf')"
+    assert URDF_DIR.is_dir(), "urdf/ is missing: regenerate with legrepurpose.robot.urdf.write_urdfs('urdf')"
     expected = {urdf_filename(d): design_to_urdf(d) for d in DESIGNS}
     assert sorted(p.name for p in URDF_DIR.glob("*.urdf")) == sorted(expected)
     stale = [name for name, text in expected.items() if (URDF_DIR / name).read_bytes() != text.encode()]
@@ -52,7 +52,8 @@ def test_urdf_text_is_deterministic_within_and_across_processes():
     """Two calls, and a fresh interpreter with another hash seed, give the same text for every design."""
     here = [hashlib.sha256(design_to_urdf(d).encode()).hexdigest() for d in DESIGNS]
     assert here == [hashlib.sha256(design_to_urdf(d).encode()).hexdigest() for d in DESIGNS]
-    code = ("import hashlib; from legrepurpose.design import DESIGNS; from legrepurpose.urdf import design_to_urdf; "
+    code = ("import hashlib; from legrepurpose.robot.design import DESIGNS; "
+            "from legrepurpose.robot.urdf import design_to_urdf; "
             "print(' '.join(hashlib.sha256(design_to_urdf(d).encode()).hexdigest() for d in DESIGNS))")
     env = {**os.environ, "PYTHONHASHSEED": "12345"}
     other = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)

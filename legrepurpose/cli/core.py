@@ -21,7 +21,7 @@ PHYSICS_CHECK_S = (0.1, 60.0)
 
 
 def cmd_designs(args) -> int:
-    from ..design import DESIGNS, format_design_table, load_user_designs
+    from ..robot.design import DESIGNS, format_design_table, load_user_designs
 
     designs = DESIGNS if not args.extra else load_user_designs(args.extra)[1]
     print(format_design_table(designs))
@@ -29,8 +29,8 @@ def cmd_designs(args) -> int:
 
 
 def cmd_urdf(args) -> int:
-    from ..design import DESIGNS, get_design
-    from ..urdf import write_urdfs
+    from ..robot.design import DESIGNS, get_design
+    from ..robot.urdf import write_urdfs
 
     designs = DESIGNS if args.design == "all" else [get_design(args.design)]
     for p in write_urdfs(args.out, designs):
@@ -47,7 +47,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_physics_check(args) -> int:
-    from ..physics_check import run_physics_check
+    from ..analysis.physics_check import run_physics_check
 
     return 0 if run_physics_check(args.design, seconds=args.seconds) else 1
 

@@ -8,22 +8,22 @@ from ..argcheck import checkpoint_file, design_index, finite, output_dir
 def cmd_evaluate(args) -> int:
     from dataclasses import replace
 
-    from ..evaluate import check_designs
+    from ..analysis.evaluate import check_designs
 
     # Checked before torch or the policy load.
     check_designs(args.designs)
     if args.policy != "zero":
         checkpoint_file(args.policy, "evaluate: --policy", ("zero",))
 
-    from ..env import EnvConfig
-    from ..evaluate import EvalConfig, evaluate
-    from ..sim import SimConfig
+    from ..analysis.evaluate import EvalConfig, evaluate
+    from ..envs.leg_env import EnvConfig
+    from ..sim.robot_group import SimConfig
 
     env_config = None if args.floor is None else replace(EnvConfig(), sim=SimConfig.for_floor(args.floor))
     cfg = EvalConfig(trials=args.trials, cells=args.cells, cot_gate=args.cot_gate, batch_robots=args.batch_robots,
                      seed=args.seed, seconds=args.seconds, settle_seconds=min(1.0, args.seconds / 2))
     if args.backend == "ray":
-        from ..evaluate_ray import evaluate_ray
+        from ..analysis.evaluate_ray import evaluate_ray
 
         path = evaluate_ray(args.policy, args.out, cfg, designs=args.designs, env_config=env_config)
     else:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from ..analysis.rollout import RolloutInputs, run_rollout
 from ..argcheck import checkpoint_file, design_index, output_file
-from ..metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S
-from ..rollout import RolloutInputs, run_rollout
+from ..task.metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S
 
 
 def cmd_rollout(args) -> int:

@@ -15,7 +15,7 @@ SPEED_RANGE_M_PER_S = (-1.0, 1.0)
 
 
 def cmd_select(args) -> int:
-    from ..select import select_cli
+    from ..analysis.select import select_cli
 
     return select_cli(args)
 
@@ -27,7 +27,7 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def cmd_analyze(args) -> int:
-    from .. import map_analysis, maps
+    from ..analysis import map_analysis, maps
 
     if (args.maps is None) == (args.source != "paper"):
         raise ValueError("analyze: give exactly one of --maps DIR (our maps) and --source paper (the paper's)")

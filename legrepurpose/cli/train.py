@@ -27,7 +27,7 @@ def cmd_train(args) -> int:
             raise ValueError(f"train: --gait-clock-hz = {args.gait_clock_hz} is outside the allowed range [0, 10] Hz")
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, gait_clock_hz=args.gait_clock_hz))
     if args.floor is not None:
-        from ..sim import SimConfig
+        from ..sim.robot_group import SimConfig
 
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, sim=SimConfig.for_floor(args.floor)))
         overrides["floor"] = args.floor

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
+from legrepurpose.analysis.map_analysis import design_label
 from legrepurpose.figures import style
 from legrepurpose.hardware.experiment import (
     COMMAND_SPEED_M_PER_S,
@@ -15,7 +16,6 @@ from legrepurpose.hardware.experiment import (
     load_trials,
     virtual_label,
 )
-from legrepurpose.map_analysis import design_label
 
 LINESTYLES = ("-", "--", ":", "-.")
 

@@ -19,10 +19,10 @@ from matplotlib.axes import Axes
 from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.patches import Patch, Rectangle
 
-from legrepurpose.design import design_label
+from legrepurpose.analysis.maps import F_CENTRES_N, F_LIMIT_N, F_STEP_N, PX_CENTRES_M, PZ_CENTRES_M, PerformanceMap
 from legrepurpose.figures import style
 from legrepurpose.figures.style import cmap
-from legrepurpose.maps import F_CENTRES_N, F_LIMIT_N, F_STEP_N, PX_CENTRES_M, PZ_CENTRES_M, PerformanceMap
+from legrepurpose.robot.design import design_label
 
 N_F = 8
 """Pixels per force axis in one cell."""

@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.colors import Normalize
 
-from legrepurpose.design import DESIGNS, SIX_LEGS, design_label
+from legrepurpose.analysis.map_analysis import leg_pair_matrices
 from legrepurpose.figures import style
 from legrepurpose.figures.conditions import condition_figure, load_rows
 from legrepurpose.figures.panels import (
@@ -26,7 +26,7 @@ from legrepurpose.figures.panels import (
     draw_leg_pair_matrix,
     not_evaluated_handle,
 )
-from legrepurpose.map_analysis import leg_pair_matrices
+from legrepurpose.robot.design import DESIGNS, SIX_LEGS, design_label
 
 FIG5_DESIGN = 0
 FIG5_ZOOM_CELL = (0, 2)

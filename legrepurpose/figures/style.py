@@ -19,7 +19,7 @@ matplotlib.use("Agg")  # offline figures: never open a window, work without a di
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from legrepurpose.maps import PerformanceMap, load_maps_dir, load_paper_maps  # noqa: E402
+from legrepurpose.analysis.maps import PerformanceMap, load_maps_dir, load_paper_maps  # noqa: E402
 
 SOURCES = ("ours", "paper")
 VELOCITY_CMAP = "viridis"

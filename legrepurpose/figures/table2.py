@@ -22,11 +22,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
-from legrepurpose.design import DESIGNS, design_label
+from legrepurpose.analysis.map_analysis import design_totals
 from legrepurpose.figures import style
 from legrepurpose.hardware.experiment import condition_summary, load_trials, virtual_label
-from legrepurpose.map_analysis import design_totals
 from legrepurpose.resources import reference_path
+from legrepurpose.robot.design import DESIGNS, design_label
 from legrepurpose.tables import read_table, write_table
 
 COLUMNS = ("design", "rear_leg", "front_leg", "sim_total_velocity_reward", "sim_average_cot",

@@ -40,19 +40,20 @@ from pathlib import Path
 
 import numpy as np
 
-from legrepurpose.design import Design, DesignError, get_design
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.host_policy import policy_latency_s, resolve_policy
 from legrepurpose.hardware.link import LinkConfig, LinkTimeout, RobotLink, RobotLinkError
 from legrepurpose.hardware.trial_log import TrialLog
 from legrepurpose.hardware.virtual_config import is_virtual_robot_id
-from legrepurpose.observation import advance_clock, build_observation, design_vector, sensor_vector
-from legrepurpose.task import INPUT_LIMITS, INPUT_UNITS
+from legrepurpose.robot.design import Design, DesignError, get_design
+from legrepurpose.task.locomotion import INPUT_LIMITS, INPUT_UNITS
+from legrepurpose.task.observation import advance_clock, build_observation, design_vector, sensor_vector
 
 _log = logging.getLogger(__name__)
 
 ACTION_SCALE_RAD = 0.5
-"""Target = nominal + ACTION_SCALE_RAD x action; the value of legrepurpose.env (which imports torch), tested equal."""
+"""Target = nominal + ACTION_SCALE_RAD x action; the value of legrepurpose.envs.leg_env (which imports torch),
+tested equal."""
 CONTROL_PERIOD_S = 0.01
 """The policy's step: 100 Hz, as in training."""
 TELEMETRY_HZ = 100

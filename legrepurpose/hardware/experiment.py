@@ -37,12 +37,12 @@ from pathlib import Path
 
 import numpy as np
 
-from legrepurpose.design import GRAVITY_M_PER_S2, get_design
 from legrepurpose.hardware.deploy import TrialAborted, run_trial
 from legrepurpose.hardware.host_policy import resolve_policy
 from legrepurpose.hardware.trial_log import trial_power_w
-from legrepurpose.metrics import cost_of_transport
+from legrepurpose.robot.design import GRAVITY_M_PER_S2, get_design
 from legrepurpose.tables import open_table, read_table, table_exists
+from legrepurpose.task.metrics import cost_of_transport
 
 COMMAND_SPEED_M_PER_S = 0.2
 """|v_x| commanded in every trial."""

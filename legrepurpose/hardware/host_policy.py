@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legrepurpose.observation import observation_size
 from legrepurpose.rl.resolve import resolve_policy as resolve_policy_spec
+from legrepurpose.task.observation import observation_size
 
 
 @dataclass(frozen=True)

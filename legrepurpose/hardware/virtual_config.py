@@ -6,7 +6,7 @@ and `Faults` (corrupted bytes, dropped telemetry, a disconnect) are what
 `TorqueRun` (one torque-on period, as a stopwatch and a tape measure see
 it) and `VirtualRobotStats` (what it received and sent) are what it keeps.
 The robot-id range lets the host (`deploy`) tell a virtual robot from
-hardware by its INFO frame. Standard library and `legrepurpose.design` only:
+hardware by its INFO frame. Standard library and `legrepurpose.robot.design` only:
 no PyBullet, no serial port.
 """
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from legrepurpose.design import get_design
+from legrepurpose.robot.design import get_design
 
 VIRTUAL_ROBOT_ID_BASE = 0xF000
 """Robot ids 0xF000..0xF0FF are virtual robots (low byte: design index); hardware ids lie below."""

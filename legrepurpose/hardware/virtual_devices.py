@@ -7,7 +7,7 @@ interface: `read(timeout_s)`, `write(data)` returning the bytes not taken,
 firmware sees its servos and IMU: torque on or off, placed on the start
 mark, stepped 10 ms at a time under a load, read back as a telemetry
 snapshot. pyserial is imported when a `SerialTransport` is built and PyBullet
-(with `legrepurpose.sim`) when a `SimulatedBody` is, so importing this module
+(with `legrepurpose.sim.robot_group`) when a `SimulatedBody` is, so importing this module
 stays light.
 """
 
@@ -89,9 +89,9 @@ class SimulatedBody:
     """The PyBullet model of one robot, seen as the firmware sees its servos."""
 
     def __init__(self, design) -> None:
-        from legrepurpose import laws
-        from legrepurpose.bullet import new_client
-        from legrepurpose.sim import RobotGroup, SimConfig
+        from legrepurpose.sim import laws
+        from legrepurpose.sim.bullet import new_client
+        from legrepurpose.sim.robot_group import RobotGroup, SimConfig
 
         self._laws = laws
         self.client = new_client()

@@ -48,11 +48,11 @@ from typing import Self
 
 import numpy as np
 
-from legrepurpose.design import get_design
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.framing import FrameDecoder
 from legrepurpose.hardware.virtual_config import TorqueRun, VirtualRobotConfig, VirtualRobotStats, virtual_robot_id
 from legrepurpose.hardware.virtual_devices import PtyTransport, SerialTransport, SimulatedBody
+from legrepurpose.robot.design import get_design
 
 _log = logging.getLogger(__name__)
 

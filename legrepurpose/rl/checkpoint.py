@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from ..runinfo import git_state
-from ..sim import SimConfig
+from ..sim.robot_group import SimConfig
 from ..train_config import RESUME_OVERRIDABLE, TrainConfig, config_from_dict, config_to_dict
 
 CHECKPOINT_KEYS = ("update", "frames", "lr", "actor", "critic", "optimizer", "reward_normalizer", "curriculum",

@@ -11,8 +11,8 @@ from dataclasses import replace
 import torch
 from torchrl.envs import Compose, EnvCreator, TransformedEnv
 
-from ..curriculum import CurriculumTransform, ForceCurriculum
-from ..env import EnvConfig, make_env
+from ..envs.curriculum import CurriculumTransform, ForceCurriculum
+from ..envs.leg_env import EnvConfig, make_env
 from ..train_config import TrainConfig
 from .exploration import GaitNoise, collection_policy
 

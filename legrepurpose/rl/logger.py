@@ -9,7 +9,7 @@ from pathlib import Path
 
 from tensordict import TensorDict
 
-from .. import task
+from ..task import locomotion as task
 
 
 def batch_statistics(batch: TensorDict) -> dict:

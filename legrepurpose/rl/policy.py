@@ -20,7 +20,7 @@ from torch import nn
 from torch.distributions import LowRankMultivariateNormal
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, ValueOperator
 
-from ..observation import CLOCK_SIZE, OBS_SIZE, observation_size
+from ..task.observation import CLOCK_SIZE, OBS_SIZE, observation_size
 
 HIDDEN = (512, 256, 128)
 INIT_LOG_STD = 0.0

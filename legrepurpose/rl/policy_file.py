@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..observation import observation_size
+from ..task.observation import observation_size
 from .policy import HIDDEN, DeterministicPolicy, GaitBasisHead, GaussianHead, actor_head, head_state_dict
 
 DEPLOYABLE_FORMAT = "legrepurpose.deployable_policy"
@@ -144,7 +144,7 @@ def unlocked_cells(state: dict, n_designs: int, path: str | Path = "policy") -> 
     if is_deployable(state):
         cells = [np.asarray(c, dtype=int).reshape(-1, 4) for c in state["unlocked_cells"]]
     elif "curriculum" in state:
-        from ..curriculum import ForceCurriculum
+        from ..envs.curriculum import ForceCurriculum
 
         cur = ForceCurriculum(n_designs)
         cur.load_state_dict(state["curriculum"])
@@ -175,10 +175,10 @@ def deployable_policy(checkpoint: str | Path, source_run: str | None = None) -> 
     [k, 4] cell indices) and design_names; update, frames; train_config (the run's config); provenance (source run,
     checkpoint name and sha256, update, samples, floor model, the training code's and the writer's git commits).
     """
-    from ..design import DESIGNS
-    from ..evaluate import file_sha256
+    from ..analysis.evaluate import file_sha256
+    from ..robot.design import DESIGNS
     from ..runinfo import git_state
-    from ..sim import SimConfig
+    from ..sim.robot_group import SimConfig
 
     path, state = read_policy_file(checkpoint)
     if is_deployable(state):

@@ -31,8 +31,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from .. import task
-from ..observation import OBS_SIZE
+from ..task import locomotion as task
+from ..task.observation import OBS_SIZE
 from .policy import _trot_matrices
 
 AMPLITUDE_MAX = 0.45
@@ -195,7 +195,7 @@ class GaitPrior:
 def start_cell_tasks(n: int, n_designs: int, rng: np.random.Generator) -> TensorDict:
     """A reset tensordict of n tasks drawn as the curriculum draws them at its start (its four cells around the
     origin), designs uniform."""
-    from ..curriculum import ForceCurriculum
+    from ..envs.curriculum import ForceCurriculum
 
     design = rng.integers(0, n_designs, n)
     _, force, command = ForceCurriculum(n_designs).sample(design, rng)
@@ -287,8 +287,8 @@ class WarmStartConfig:
 
 def _warm_start_prior(cfg: WarmStartConfig, env_cfg, calibration: str | Path | None, log) -> GaitPrior:
     """The prior of the calibration file given, or of a fresh calibration run as `cfg` asks."""
-    from ..design import DESIGNS
-    from ..env import make_env
+    from ..envs.leg_env import make_env
+    from ..robot.design import DESIGNS
 
     if calibration is not None:
         return GaitPrior.load(calibration)
@@ -310,7 +310,7 @@ def warm_start(out_dir: str | Path, cfg: WarmStartConfig = WarmStartConfig(), ca
     import math
     from dataclasses import asdict
 
-    from ..env import EnvConfig, make_env
+    from ..envs.leg_env import EnvConfig, make_env
     from .policy import actor_head, make_actor
 
     cfg.validate()

@@ -25,9 +25,9 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from ..curriculum import ForceCurriculum
-from ..design import DESIGNS
-from ..env import make_env
+from ..envs.curriculum import ForceCurriculum
+from ..envs.leg_env import make_env
+from ..robot.design import DESIGNS
 from ..runinfo import write_run_info
 from ..train_config import TrainConfig, config_to_dict
 from .checkpoint import (

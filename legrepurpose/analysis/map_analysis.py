@@ -1,4 +1,4 @@
-"""The paper's Section III-A analyses of performance maps (`legrepurpose.maps.PerformanceMap`).
+"""The paper's Section III-A analyses of performance maps (`legrepurpose.analysis.maps.PerformanceMap`).
 
 Per design: the total velocity reward and average COT, overall and per
 heading, and their heading differences (`design_totals`, `heading_summary`);
@@ -19,8 +19,8 @@ import math
 import numpy as np
 from scipy import stats
 
-from legrepurpose.design import DESIGNS, SIX_LEGS, design_label
-from legrepurpose.maps import F_STEP_N, PerformanceMap
+from legrepurpose.analysis.maps import F_STEP_N, PerformanceMap
+from legrepurpose.robot.design import DESIGNS, SIX_LEGS, design_label
 
 __all__ = ["design_label"]  # re-exported: select and the figures name designs with design.design_label
 

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .design import DESIGNS
-from .rl.checkpoint import latest_checkpoint
-from .tables import read_table
-from .task import UNLOCK_THRESHOLD_RV, velocity_reward
+from ..rl.checkpoint import latest_checkpoint
+from ..robot.design import DESIGNS
+from ..tables import read_table
+from ..task.locomotion import UNLOCK_THRESHOLD_RV, velocity_reward
 
 RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "init_actor.pt", "resumes.jsonl")
 """Files of a run folder that describe it (init_actor.pt: the warm start, when the run had one)."""
@@ -33,9 +33,9 @@ def ship_checkpoint(run_dir, out_dir, policy_path=None) -> Path:
 
     Returns the deployable file's path.
     """
+    from ..resources import shipped_policy_path
+    from ..rl.policy_file import run_label, write_deployable
     from .evaluate import file_sha256
-    from .resources import shipped_policy_path
-    from .rl.policy_file import run_label, write_deployable
 
     run_dir, out = Path(run_dir), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

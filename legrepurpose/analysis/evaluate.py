@@ -4,14 +4,14 @@ Method (paper II-C.1): per design and force cell, N trials of 2 s in the same
 randomised env as training, the force drawn uniformly within the cell and the
 velocity command as in training (vx opposite to fx, |vx| <= 0.3 m/s, |wz| <=
 0.3 rad/s). Per trial: mean r_v and cost of transport over t >= 1 s,
-COT = mean positive mechanical power / (m g |mean vx|) (`legrepurpose.metrics`). COT is counted only
+COT = mean positive mechanical power / (m g |mean vx|) (`legrepurpose.task.metrics`). COT is counted only
 where the commanded |vx| > 0.1 m/s (the paper's rule, our default,
 `cot_gate="command"`); the study's code gated on the measured speed instead
 (`cot_gate="measured"`). A robot that fails (terminates) in a trial scores
 r_v = 0 for the rest of it and gets no COT.
 
 Results: `DIR/trials.csv` (one row per trial), `DIR/maps.csv` (per cell, via
-`legrepurpose.maps`), `DIR/meta.json`. Resumable: each design's rows are
+`legrepurpose.analysis.maps`), `DIR/meta.json`. Resumable: each design's rows are
 written to `DIR/parts/` when it finishes; a re-run with the same arguments
 skips finished designs and gives the same table (each design's trials are
 seeded from (seed, design) alone).
@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .design import DESIGNS, JOINT_NAMES
-from .metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S, settle_steps, trial_metrics
-from .tables import read_table, write_table
+from ..robot.design import DESIGNS, JOINT_NAMES
+from ..tables import read_table, write_table
+from ..task.metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S, settle_steps, trial_metrics
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
                  "cot", "mean_vx", "mean_wz", "mean_power_w", "terminated"] + [
@@ -74,7 +74,7 @@ class EvalConfig:
 def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int, path=None) -> list[np.ndarray]:
     """Per design, the [k, 4] cell indices to evaluate; 'unlocked' reads them from a policy file's contents
     (a deployable policy or a training checkpoint: `rl.policy_file.unlocked_cells`)."""
-    from .curriculum import CurriculumConfig
+    from ..envs.curriculum import CurriculumConfig
 
     cfg = CurriculumConfig()
     if mode == "start":
@@ -82,7 +82,7 @@ def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int, path=None) -> 
     if mode == "all":
         grid = np.stack(np.meshgrid(*[np.arange(s) for s in cfg.grid_shape], indexing="ij"), -1).reshape(-1, 4)
         return [grid for _ in range(n_designs)]
-    from .rl.policy_file import unlocked_cells
+    from ..rl.policy_file import unlocked_cells
 
     return unlocked_cells(ckpt_state, n_designs, path or "policy")
 
@@ -90,7 +90,7 @@ def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int, path=None) -> 
 def load_policy_fn(policy: str):
     """'zero' -> zeros, 'random' isn't meaningful for maps; else a policy file ('shipped', a deployable policy or a
     training checkpoint) -> deterministic policy (`rl.resolve.resolve_policy`)."""
-    from .rl.resolve import resolve_policy
+    from ..rl.resolve import resolve_policy
 
     return resolve_policy(policy, allow_random=False).fn
 
@@ -148,7 +148,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
 
 def design_trials(env, policy_fn, design: int, cells: np.ndarray, cfg: EvalConfig, on_batch=None) -> list[dict]:
     """All trials (cells x cfg.trials) of one design, seeded from (cfg.seed, design) alone; rows of TRIAL_COLUMNS."""
-    from .curriculum import CurriculumConfig, sample_force_and_command
+    from ..envs.curriculum import CurriculumConfig, sample_force_and_command
 
     rng = np.random.default_rng([cfg.seed, design])
     todo = np.repeat(cells, cfg.trials, axis=0)
@@ -183,7 +183,7 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
 def check_designs(designs) -> list[int]:
     """The design indices of a sweep (None: all 15) as a list, or ValueError naming them: each in [0, 14], each
     once (a repeated design would double its trials and narrow its intervals)."""
-    from .argcheck import distinct
+    from ..argcheck import distinct
 
     designs = list(range(len(DESIGNS))) if designs is None else distinct("evaluate: --designs", designs)
     for d in designs:
@@ -198,12 +198,12 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     import torch
     from tqdm import tqdm
 
+    from ..envs.leg_env import EnvConfig, make_env
+    from ..rl.policy import gait_clock_hz
+    from ..rl.policy_file import policy_from_state, read_policy_file
+    from ..runinfo import package_versions
+    from ..sim.robot_group import SimConfig
     from . import maps
-    from .env import EnvConfig, make_env
-    from .rl.policy import gait_clock_hz
-    from .rl.policy_file import policy_from_state, read_policy_file
-    from .runinfo import package_versions
-    from .sim import SimConfig
 
     cfg = cfg.validate()
     torch.set_num_threads(1)

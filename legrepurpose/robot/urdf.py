@@ -4,7 +4,7 @@ Model (the "reduced" leg of docs/model.md): per leg a hip joint (revolute,
 pitch) carrying a thigh link (knee servo, femur and linkage), and a foot
 joint (prismatic along the leg axis through the hip) carrying the foot
 carriage. The knee servo rotor and the massless knee-driven carriage are
-integrated in numpy by `legrepurpose.sim`; they reach the foot through the
+integrated in numpy by `legrepurpose.sim.robot_group`; they reach the foot through the
 series spring, so the URDF needs no knee joint. Only the body and the feet
 collide.
 

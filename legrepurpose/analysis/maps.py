@@ -9,7 +9,7 @@ while walking forward) and ifx >= 4 backward (paper III-A).
 
 Sources: the paper's reference maps (`load_paper_maps`, labelled "paper") and
 our own evaluation, aggregated from one row per trial (`maps_from_trials`,
-labelled "ours"). The analyses (`legrepurpose.map_analysis`) reproduce the
+labelled "ours"). The analyses (`legrepurpose.analysis.map_analysis`) reproduce the
 paper's Section III-A numbers on the reference data; they never mix the two sources.
 
 Numpy, scipy and the csv module only: no torch, no pybullet.
@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from legrepurpose.design import DESIGNS, JOINT_NAMES
 from legrepurpose.resources import reference_path
+from legrepurpose.robot.design import DESIGNS, JOINT_NAMES
 from legrepurpose.tables import read_table, table_exists, table_path, write_table
 
 PX_CENTRES_M = np.array([-0.1, 0.0, 0.1])
@@ -62,7 +62,7 @@ class PerformanceMap:
     """
 
     design: np.ndarray
-    """(n,) int: index into `legrepurpose.design.DESIGNS`."""
+    """(n,) int: index into `legrepurpose.robot.design.DESIGNS`."""
     cell: np.ndarray
     """(n, 4) int: [ix, iz, ifx, ifz]."""
     velocity_reward: np.ndarray

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import laws
-from .bullet import new_client
-from .design import GRAVITY_M_PER_S2, get_design
-from .sim import FOOT, N_JOINTS, RobotGroup
+from ..robot.design import GRAVITY_M_PER_S2, get_design
+from ..sim import laws
+from ..sim.bullet import new_client
+from ..sim.robot_group import FOOT, N_JOINTS, RobotGroup
 
 
 def standing_checks(design, seconds: float) -> dict:

@@ -26,11 +26,13 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from . import laws, observation, task
-from .bullet import new_client
-from .design import DESIGNS, Design
-from .floors import Terrain
-from .sim import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig
+from ..robot.design import DESIGNS, Design
+from ..sim import laws
+from ..sim.bullet import new_client
+from ..sim.floors import Terrain
+from ..sim.robot_group import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig
+from ..task import locomotion as task
+from ..task import observation
 
 ACTION_SCALE_RAD = 0.5
 """Desired joint angle = nominal + ACTION_SCALE_RAD x action."""

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .design import Design
+from ..robot.design import Design
 
 OBS_SIZE = 46
 """The study's observation; `observation_size(clock=True)` adds the gait clock."""

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .design import GRAVITY_M_PER_S2
+from ..robot.design import GRAVITY_M_PER_S2
 
 SETTLE_S = 1.0
 """Trial metrics are averaged over t >= this (s): the start-up transient is left out (paper II-C.1)."""

@@ -1,7 +1,7 @@
 """Servo, spring and wrench laws: pure, vectorised numpy over robots.
 
 Shapes: [n, ...] over robots; joints in protocol order (8) or legs (4).
-Sign conventions as in `legrepurpose.design`: knee angle and foot slider
+Sign conventions as in `legrepurpose.robot.design`: knee angle and foot slider
 coordinate are retractions (positive towards the hip).
 """
 

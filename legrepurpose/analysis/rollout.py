@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import SETTLE_S, settle_steps, trial_metrics
-from .task import INPUT_LIMITS
+from ..task.locomotion import INPUT_LIMITS
+from ..task.metrics import SETTLE_S, settle_steps, trial_metrics
 
 
 @dataclass(frozen=True)
@@ -49,8 +49,8 @@ def make_policy(spec: str, seed: int = 0):
     """obs [n, 46] -> action [n, 8] numpy callable for 'zero', 'random' (uniform in [-1, 1]) or a policy file
     ('shipped', a deployable policy or a training checkpoint): `rl.resolve.resolve_policy`, which refuses anything
     else by name."""
-    from .rl.policy_file import PolicyFileError
-    from .rl.resolve import resolve_policy
+    from ..rl.policy_file import PolicyFileError
+    from ..rl.resolve import resolve_policy
 
     try:
         return resolve_policy(spec, seed).fn
@@ -67,9 +67,9 @@ def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization
     import torch
     from tensordict import TensorDict
 
-    from . import task
-    from .design import DESIGNS, get_design
-    from .env import EnvConfig, make_env
+    from ..envs.leg_env import EnvConfig, make_env
+    from ..robot.design import DESIGNS, get_design
+    from ..task import locomotion as task
 
     steps = max(int(round(inputs.validate().seconds * 100)), 1)
     cfg = EnvConfig(episode_steps=steps, robots_per_client=1, gait_clock_hz=gait_clock_hz)
@@ -92,8 +92,8 @@ def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | 
     """
     import torch
 
-    from .design import design_label
-    from .render import Recorder
+    from ..render import Recorder
+    from ..robot.design import design_label
 
     act = make_policy(policy, seed)
     env, td = make_rollout_env(design, inputs, seed, randomization, visuals=gif is not None,

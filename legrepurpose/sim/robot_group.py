@@ -28,11 +28,11 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..robot.design import GRAVITY_M_PER_S2, Design, check_range
+from ..robot.urdf import design_to_urdf
 from . import laws
 from .bullet import pb
-from .design import GRAVITY_M_PER_S2, Design, check_range
 from .floors import FLOOR_MODELS
-from .urdf import design_to_urdf
 
 N_JOINTS = 8
 HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)
@@ -87,7 +87,7 @@ class SimConfig:
     """Box floors: plates follow only feet whose centre is within this (plus the foot radius) of the floor."""
 
     FLOOR_CONTACTS: ClassVar[dict[str, dict[str, float]]] = {name: m.CONTACTS for name, m in FLOOR_MODELS.items()}
-    """The contact settings each floor model (`legrepurpose.floors`) is built and tested with (`for_floor`)."""
+    """The contact settings each floor model (`legrepurpose.sim.floors`) is built and tested with (`for_floor`)."""
 
     @classmethod
     def for_floor(cls, floor: str, **overrides) -> SimConfig:
@@ -206,7 +206,7 @@ class RobotGroup:
         self.origins = np.array([[(i % side) * cfg.robot_spacing_m, (i // side) * cfg.robot_spacing_m, 0.0]
                                  for i in range(n)])
         self.floor = FLOOR_MODELS[cfg.floor](client, cfg, self.origins)
-        """Each robot's floor patch (`legrepurpose.floors`): its terrain, geometry and bodies."""
+        """Each robot's floor patch (`legrepurpose.sim.floors`): its terrain, geometry and bodies."""
         self.terrain = self.floor.terrain
         self._urdf_cache: dict[str, str] = {}
         self.bodies = [self._load(i, d, o) for i, (d, o) in enumerate(zip(self.designs, self.origins))]

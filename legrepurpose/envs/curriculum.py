@@ -51,9 +51,9 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
-from .task import INPUT_LIMITS, UNLOCK_THRESHOLD_RV
+from ..task.locomotion import INPUT_LIMITS, UNLOCK_THRESHOLD_RV
 
-# Keys of the contract with the env (legrepurpose.env) and the trainer.
+# Keys of the contract with the env (legrepurpose.envs.leg_env) and the trainer.
 DESIGN_KEY = "design"
 FORCE_KEY = "force_application"
 VELOCITY_KEY = "velocity_command"

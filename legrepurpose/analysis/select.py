@@ -34,12 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
-from legrepurpose.design import DESIGNS
-from legrepurpose.map_analysis import design_label, format_table
-from legrepurpose.maps import F_LIMIT_N, PX_CENTRES_M, PerformanceMap, load_maps_dir, load_paper_maps
-from legrepurpose.metrics import COT_MIN_SPEED_M_PER_S
+from legrepurpose.analysis.map_analysis import design_label, format_table
+from legrepurpose.analysis.maps import F_LIMIT_N, PX_CENTRES_M, PerformanceMap, load_maps_dir, load_paper_maps
 from legrepurpose.resources import shipped_maps_path
-from legrepurpose.task import INPUT_LIMITS
+from legrepurpose.robot.design import DESIGNS
+from legrepurpose.task.locomotion import INPUT_LIMITS
+from legrepurpose.task.metrics import COT_MIN_SPEED_M_PER_S
 
 TASKS = ("pull", "push", "carry")
 POINTS = ("rear", "center", "front")

@@ -40,8 +40,8 @@ from .bullet import pb
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from .design import Design
-    from .sim import SimConfig
+    from ..robot.design import Design
+    from .robot_group import SimConfig
 
 BOX_FLOOR_HALF_THICKNESS_M = 0.05
 BODY_CONTACT_STIFFNESS_N_PER_M = 3e4
