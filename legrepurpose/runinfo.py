@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import platform
 import subprocess
@@ -46,3 +47,12 @@ def write_run_info(run_dir: str | Path, config: dict) -> None:
     (run_dir / "git.json").write_text(json.dumps(git_state(), indent=2) + "\n")
     (run_dir / "git.diff").write_text(_git("diff", "HEAD"))
     (run_dir / "versions.json").write_text(json.dumps(package_versions(), indent=2) + "\n")
+
+
+def file_sha256(path) -> str:
+    """Hex digest of a file (ties a results table to the exact checkpoint)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()

@@ -189,10 +189,10 @@ def test_ship_checkpoint_makes_a_resumable_copy(tmp_path):
     what a resume needs; no second copy of the checkpoint or the run files lies beside run/."""
     from conftest import write_small_checkpoint
 
-    from legrepurpose.analysis.evaluate import file_sha256
     from legrepurpose.analysis.report import ship_checkpoint
     from legrepurpose.rl.checkpoint import latest_checkpoint
     from legrepurpose.rl.policy_file import read_policy_file
+    from legrepurpose.runinfo import file_sha256
 
     run = tmp_path / "run_src"
     for update in (2, 4):

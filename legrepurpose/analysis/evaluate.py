@@ -19,7 +19,6 @@ seeded from (seed, design) alone).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from dataclasses import asdict, dataclass, replace
@@ -93,15 +92,6 @@ def load_policy_fn(policy: str):
     from ..rl.resolve import resolve_policy
 
     return resolve_policy(policy, allow_random=False).fn
-
-
-def file_sha256(path) -> str:
-    """Hex digest of a file (ties a results table to the exact checkpoint)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 # ----- running trials ----------------------------------------------------------------------------
@@ -201,7 +191,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     from ..envs.leg_env import EnvConfig, make_env
     from ..rl.policy import gait_clock_hz
     from ..rl.policy_file import policy_from_state, read_policy_file
-    from ..runinfo import package_versions
+    from ..runinfo import file_sha256, package_versions
     from ..sim.robot_group import SimConfig
     from . import maps
 

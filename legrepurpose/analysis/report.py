@@ -35,7 +35,7 @@ def ship_checkpoint(run_dir, out_dir, policy_path=None) -> Path:
     """
     from ..resources import shipped_policy_path
     from ..rl.policy_file import run_label, write_deployable
-    from .evaluate import file_sha256
+    from ..runinfo import file_sha256
 
     run_dir, out = Path(run_dir), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -175,9 +175,8 @@ def deployable_policy(checkpoint: str | Path, source_run: str | None = None) -> 
     [k, 4] cell indices) and design_names; update, frames; train_config (the run's config); provenance (source run,
     checkpoint name and sha256, update, samples, floor model, the training code's and the writer's git commits).
     """
-    from ..analysis.evaluate import file_sha256
     from ..robot.design import DESIGNS
-    from ..runinfo import git_state
+    from ..runinfo import file_sha256, git_state
     from ..sim.robot_group import SimConfig
 
     path, state = read_policy_file(checkpoint)
