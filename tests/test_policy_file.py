@@ -42,7 +42,7 @@ def small_pair(tmp_path):
 def test_deployable_file_is_small_and_holds_what_running_it_needs(small_pair):
     """The deployable file is under 1 MB and carries format, weights, sizes, gait clock, network class and hidden
     sizes, the action rule, unlocked cells per design and provenance (checkpoint sha256, update, samples, floor)."""
-    from legrepurpose.analysis.evaluate import file_sha256
+    from legrepurpose.runinfo import file_sha256
 
     ckpt, deployable = small_pair
     assert deployable.stat().st_size < MAX_DEPLOYABLE_BYTES
@@ -91,7 +91,7 @@ def _resumable_checkpoint() -> Path | None:
 def test_shipped_policy_is_the_resumable_checkpoint_deployed():
     """The package's shipped policy is under 1 MB, names the resumable checkpoint by sha256 and update, acts
     bit-identically to it and lists the same unlocked cells; 'shipped' loads it."""
-    from legrepurpose.analysis.evaluate import file_sha256
+    from legrepurpose.runinfo import file_sha256
 
     checkpoint = _resumable_checkpoint()
     shipped = shipped_policy_path()
