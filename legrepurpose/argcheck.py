@@ -195,3 +195,45 @@ def _zip_problem(p: Path) -> str:
             return f"damaged entry {bad}" if bad else ""
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as e:
         return f"truncated or not a torch file: {e}"
+
+
+def integer(text: str) -> int:
+    """An argparse type: any integer (a range the config checks itself)."""
+    t = text.strip()
+    if not t.lstrip("-").isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
+    return int(t)
+
+
+def add_config_flags(parser, cls, paths, show_defaults: bool = True, notes: dict[str, str] | None = None) -> tuple:
+    """Add one `--field-name` flag per field path of config class `cls` (`legrepurpose.config`; dotted for a nested
+    field, whose flag takes its last name), typed, with the field's choices and its docstring as help; a flag not
+    given parses to None. The field's range is checked where the config is built (`config.check_fields`), which
+    names the field and the range in one line. Returns the paths (the flags' dests, for `config_overrides`)."""
+    import typing
+
+    from .config import field_at
+
+    kinds = {int: integer, float: finite, str: str}
+    for path in paths:
+        owner, f = field_at(cls, path)
+        kind = typing.get_type_hints(owner)[f.name]
+        if kind not in kinds:
+            raise TypeError(f"{cls.__name__}.{path}: a {kind} field has no flag")
+        help_text = " ".join(f.metadata.get("doc", "").split())
+        low, high = f.metadata.get("low"), f.metadata.get("high")
+        if low is not None and high is not None:
+            help_text += f" Allowed: [{_fmt(low)}, {_fmt(high)}]."
+        if show_defaults:
+            help_text += f" Default: {f.default!r}."
+        help_text += (notes or {}).get(path, "")
+        choices = f.metadata.get("choices")
+        parser.add_argument(f"--{f.name.replace('_', '-')}", dest=path, type=kinds[kind], default=None,
+                            choices=choices, metavar=None if choices else f.name.upper(),
+                            help=help_text.replace("%", "%%"))
+    return tuple(paths)
+
+
+def config_overrides(args, paths) -> dict:
+    """{field path: value} of the config flags (`add_config_flags`) given on the command line."""
+    return {p: getattr(args, p) for p in paths if getattr(args, p) is not None}

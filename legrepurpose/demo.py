@@ -17,9 +17,10 @@ def _section(title: str) -> None:
 
 def run_demo(out_dir: Path, urdf_reference: str | Path | None = None) -> int:
     """Run every stage, printing where each output went; returns a process exit code."""
-    from .analysis.evaluate import EvalConfig, evaluate
+    from .analysis.evaluate import evaluate
     from .analysis.physics_check import run_physics_check
     from .analysis.select import select_cli
+    from .config import EvalConfig
     from .figures.paper import fig6, fig8
     from .render import render_design
     from .resources import shipped_policy_path

@@ -5,7 +5,7 @@ import gc
 import json
 
 from legrepurpose.analysis.benchmark import bench_env, bench_train
-from legrepurpose.train_config import laptop
+from legrepurpose.config import laptop
 
 
 def main() -> None:

@@ -33,8 +33,8 @@ if __name__ == "__main__":
         start_cell_comparison,
         tracking_budget,
     )
+    from legrepurpose.config import SimConfig, from_dict
     from legrepurpose.hardware.experiment import prune_trial_logs
-    from legrepurpose.sim.robot_group import SimConfig
 
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--run", default=str(REPO / "runs" / "laptop"))
@@ -62,7 +62,7 @@ if __name__ == "__main__":
         # An outdated table has no yaw rates (measured before TRIAL_COLUMNS had them), or ran on another floor
         # model (tables without one ran on the height field, the only floor then).
         outdated = trials.exists() and not has_yaw_rates(trials)
-        outdated |= meta.exists() and SimConfig.from_dict(json.loads(meta.read_text()).get("sim")).floor != floor
+        outdated |= meta.exists() and from_dict(SimConfig, json.loads(meta.read_text()).get("sim")).floor != floor
         if target.exists() and (name == "policy" or outdated):
             shutil.rmtree(target)
         run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,

@@ -9,8 +9,9 @@ import pybullet
 import pytest
 from pybullet_utils import bullet_client
 
+from legrepurpose.config import SimConfig
 from legrepurpose.robot.design import DESIGNS, Design
-from legrepurpose.sim.robot_group import FOOT, RobotGroup, SimConfig
+from legrepurpose.sim.robot_group import FOOT, RobotGroup
 
 SYMMETRIC = {d.front.name: i for i, d in enumerate(DESIGNS) if d.front is d.rear}
 """Index of the design that carries one leg type at all four slots, by leg name (one per leg)."""

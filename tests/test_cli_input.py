@@ -110,7 +110,7 @@ def test_init_actor_truncated_is_refused_naming_the_field_and_file(bad_pt, tmp_p
 # ---------------------------------------------------------------- training runs
 
 def _smoke(**changes):
-    from legrepurpose.train_config import smoke
+    from legrepurpose.config import smoke
 
     return dataclasses.replace(smoke(), **changes)
 
@@ -171,11 +171,11 @@ def test_train_refuses_a_bad_max_minutes(value, tmp_path, capsys):
 def test_resume_with_a_bad_override_leaves_the_run_as_it_was(extra, name, tmp_path, capsys):
     """`train --resume DIR` with an out-of-range override answers with one line naming the field and rewrites
     neither config.json nor anything else of the run."""
-    from legrepurpose.train_config import config_to_dict
+    from legrepurpose.config import to_dict
 
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps(config_to_dict(_smoke())))
+    (run / "config.json").write_text(json.dumps(to_dict(_smoke())))
     (run / "checkpoints" / "ckpt_0000002.pt").write_bytes(b"not read: the override is refused first")
     before = _snapshot(run)
     assert_one_line(*answer(["train", "--resume", str(run), *extra, "--quiet"], capsys), name)
@@ -205,9 +205,9 @@ def test_resume_with_no_intact_checkpoint_is_refused_and_renames_nothing(tmp_pat
     """With every checkpoint unreadable, `train --resume` answers with one line naming them and changes nothing."""
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
-    from legrepurpose.train_config import config_to_dict
+    from legrepurpose.config import to_dict
 
-    (run / "config.json").write_text(json.dumps(config_to_dict(_smoke())))
+    (run / "config.json").write_text(json.dumps(to_dict(_smoke())))
     bad = truncated_checkpoint(run / "checkpoints" / "ckpt_0000004.pt")
     before = _snapshot(run)
     assert_one_line(*answer(["train", "--resume", str(run), "--quiet"], capsys), bad.name)

@@ -14,8 +14,8 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, EnvCreator, TransformedEnv
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
+from legrepurpose.config import CurriculumConfig
 from legrepurpose.envs.curriculum import (
-    CurriculumConfig,
     CurriculumTransform,
     ForceCurriculum,
     axis_neighbours,

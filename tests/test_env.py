@@ -14,12 +14,11 @@ from tensordict import TensorDict
 from torchrl.envs import ParallelEnv
 from torchrl.envs.utils import check_env_specs
 
-from legrepurpose.envs.leg_env import EnvConfig, make_env
+from legrepurpose.config import EnvConfig, Randomization, SimConfig, TaskRanges, Termination
+from legrepurpose.envs.leg_env import make_env
 from legrepurpose.robot.design import DESIGNS
-from legrepurpose.sim.robot_group import SimConfig
 from legrepurpose.task import locomotion as task
 from legrepurpose.task import observation
-from legrepurpose.task.locomotion import Randomization
 
 QUIET = EnvConfig(randomization=Randomization.none())
 """No randomisation at all: level floors, no noise, no latency, no disturbance, yaw 0."""
@@ -254,7 +253,7 @@ def test_default_reset_samples_the_full_box_with_vx_opposite_to_fx():
         command.append(td["velocity_command"].clone().numpy())
         design.append(td["design"].clone().numpy())
     force, command, design = np.concatenate(force), np.concatenate(command), np.concatenate(design)
-    box = np.array(task.TaskRanges().force_box)
+    box = np.array(TaskRanges().force_box)
     np.testing.assert_array_equal(box, [0.15, 0.075, 4.0, 4.0])
     assert (np.abs(force) <= box + 1e-6).all()
     assert (force.max(0) > 0.8 * box).all() and (force.min(0) < -0.8 * box).all(), "the box is not covered"
@@ -415,7 +414,7 @@ def test_flipped_robot_carries_on_penalised():
 def test_termination_of_one_robot_flags_only_that_robot():
     """With `end_on_flip`, a robot turned upside down terminates alone: the others carry on, the batch does not
     crash, and a partial reset brings it back upright."""
-    env = make_env(4, config=dataclasses.replace(QUIET, termination=task.Termination(end_on_flip=True)))
+    env = make_env(4, config=dataclasses.replace(QUIET, termination=Termination(end_on_flip=True)))
     td = env.reset()
     _flip(env, 2)
     td = zero_steps(env, td, 1)[-1]

@@ -6,7 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from legrepurpose.analysis.evaluate import TRIAL_COLUMNS, EvalConfig, evaluate
+from legrepurpose.analysis.evaluate import TRIAL_COLUMNS, evaluate
+from legrepurpose.config import EvalConfig
 from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2
 from legrepurpose.task.metrics import cost_of_transport, trial_metrics
 

@@ -14,12 +14,11 @@ from torch.distributions import LowRankMultivariateNormal
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 
-from legrepurpose.envs.leg_env import EnvConfig, make_env
+from legrepurpose.config import EnvConfig, Randomization, smoke
+from legrepurpose.envs.leg_env import make_env
 from legrepurpose.rl.exploration import NOISE_KEY, GaitExplorer, GaitNoise, collection_policy
 from legrepurpose.rl.policy import GAIT_BASIS, GaitBasisHead, make_actor_critic
 from legrepurpose.rl.runner import train
-from legrepurpose.task.locomotion import Randomization
-from legrepurpose.train_config import smoke
 
 CLOCKED = EnvConfig(randomization=Randomization.none(), robots_per_client=2, gait_clock_hz=3.0)
 GAIT_SMOKE = dataclasses.replace(smoke(), init_std=0.1, gait_noise_std=0.5, gait_noise_steps=5,

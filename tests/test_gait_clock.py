@@ -10,7 +10,8 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from legrepurpose.envs.leg_env import EnvConfig, make_env
+from legrepurpose.config import EnvConfig, Randomization, smoke
+from legrepurpose.envs.leg_env import make_env
 from legrepurpose.hardware import protocol as p
 from legrepurpose.hardware.deploy import Controller
 from legrepurpose.hardware.host_policy import policy_latency_s, resolve_policy
@@ -20,8 +21,6 @@ from legrepurpose.rl.policy_file import load_policy
 from legrepurpose.rl.runner import train
 from legrepurpose.robot.design import DESIGNS
 from legrepurpose.task import observation
-from legrepurpose.task.locomotion import Randomization
-from legrepurpose.train_config import smoke
 
 CLOCK_HZ = 3.0
 CLOCKED = EnvConfig(randomization=Randomization.none(), robots_per_client=2, gait_clock_hz=CLOCK_HZ)

@@ -24,10 +24,11 @@ from conftest import (
     run,
 )
 
+from legrepurpose.config import SimConfig
 from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2
 from legrepurpose.sim import laws
 from legrepurpose.sim.floors import PLATE_HALF_EXTENTS_M, Terrain
-from legrepurpose.sim.robot_group import FOOT, HIP, SimConfig
+from legrepurpose.sim.robot_group import FOOT, HIP
 
 LEG_NAMES = ("d_vx", "d_wz", "d_COT", "d_h", "d_l", "d_k")
 DT = SUBSTEP.physics_dt_s

@@ -130,16 +130,16 @@ def _pickled_globals(path: Path) -> set[str]:
 def test_shipped_policy_and_resumable_checkpoint_hold_plain_data_and_load_into_a_trainer(tmp_path):
     """Neither file pickles anything of this package (only torch, numpy and builtins: module paths do not matter
     to them); the checkpoint reads as a training checkpoint and loads into a Trainer built from its config."""
+    from legrepurpose.config import TrainConfig, from_dict
     from legrepurpose.rl.checkpoint import read_checkpoint
     from legrepurpose.rl.runner import Trainer
-    from legrepurpose.train_config import config_from_dict
 
     checkpoint = _resumable_checkpoint()
     for path in (shipped_policy_path(), checkpoint):
         modules = {name.split(" ")[0].split(".")[0] for name in _pickled_globals(path)}
         assert modules and modules <= {"torch", "numpy", "collections", "_codecs"}, (path, modules)
     state = read_checkpoint(checkpoint)
-    cfg = dataclasses.replace(config_from_dict(state["config"]), init_actor="")  # its warm start is history
+    cfg = dataclasses.replace(from_dict(TrainConfig, state["config"]), init_actor="")  # its warm start is history
     trainer = Trainer(cfg, tmp_path / "run")
     trainer.load(checkpoint)
     assert (trainer.update, trainer.frames, trainer.lr) == (state["update"], state["frames"], state["lr"])
@@ -206,8 +206,9 @@ def test_every_consumer_takes_the_deployable_file_and_the_word_shipped(small_pai
     """rollout's make_policy, the host's resolve_policy and evaluate (with --cells unlocked) take the deployable
     file as they take a checkpoint; 'shipped' names the package's file; a bad file reaches them as the loader's
     PolicyFileError."""
-    from legrepurpose.analysis.evaluate import EvalConfig, evaluate
+    from legrepurpose.analysis.evaluate import evaluate
     from legrepurpose.analysis.rollout import make_policy
+    from legrepurpose.config import EvalConfig
     from legrepurpose.hardware.host_policy import resolve_policy
 
     ckpt, deployable = small_pair

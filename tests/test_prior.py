@@ -9,13 +9,13 @@ import pytest
 import torch
 
 from legrepurpose import cli
+from legrepurpose.config import SETTLE_STEPS, WarmStartConfig, smoke
 from legrepurpose.rl import prior
 from legrepurpose.rl.policy import KNEE_TO_HIP, TROT_SIGN, GaussianHead
 from legrepurpose.rl.policy_file import load_policy
 from legrepurpose.rl.runner import Trainer, train
 from legrepurpose.task import locomotion as task
 from legrepurpose.task.observation import OBS_SIZE, observation_size
-from legrepurpose.train_config import smoke
 
 CLOCK_OBS = observation_size(clock=True)
 
@@ -122,7 +122,7 @@ def test_behaviour_cloning_fits_a_trot_of_the_clock():
     assert losses[-1] < 0.05 * actions.var(0).mean(), losses[-5:]
 
 
-TINY = prior.WarmStartConfig(grid_points=3, calibration_repeats=1, calibration_steps=prior.SETTLE_STEPS + 10,
+TINY = WarmStartConfig(grid_points=3, calibration_repeats=1, calibration_steps=SETTLE_STEPS + 10,
                              robots=8, episodes=1, steps=16, epochs=2)
 """A warm start small enough for the test suite (the 15 designs x 3^2 amplitude pairs, 110 steps)."""
 

@@ -4,32 +4,32 @@ import argparse
 
 import pytest
 
+from legrepurpose.config import CurriculumConfig, TaskRanges
 from legrepurpose.robot.design import DESIGNS
+from legrepurpose.task import limits
 from legrepurpose.task import locomotion as task
 
 
 def test_unlock_threshold_is_read_from_one_place():
-    """The curriculum's default, the start-cell report and the training figure all use task.UNLOCK_THRESHOLD_RV,
+    """The curriculum's default, the start-cell report and the training figure all use limits.UNLOCK_THRESHOLD_RV,
     the study's 2 exp(-25 (0.1^2 + 0.1^2)) = 1.2131 printed as 1.21."""
     from legrepurpose.analysis import report
-    from legrepurpose.envs.curriculum import CurriculumConfig
     from legrepurpose.figures import training
 
-    assert task.UNLOCK_THRESHOLD_RV == pytest.approx(float(task.velocity_reward(0.1, 0.1, 0.0, 0.0)), abs=0.005)
-    assert CurriculumConfig().threshold_rv is task.UNLOCK_THRESHOLD_RV
-    assert report.UNLOCK_THRESHOLD_RV is task.UNLOCK_THRESHOLD_RV
-    assert training.UNLOCK_THRESHOLD_RV is task.UNLOCK_THRESHOLD_RV
+    assert limits.UNLOCK_THRESHOLD_RV == pytest.approx(float(task.velocity_reward(0.1, 0.1, 0.0, 0.0)), abs=0.005)
+    assert CurriculumConfig().threshold_rv is limits.UNLOCK_THRESHOLD_RV
+    assert report.UNLOCK_THRESHOLD_RV is limits.UNLOCK_THRESHOLD_RV
+    assert training.UNLOCK_THRESHOLD_RV is limits.UNLOCK_THRESHOLD_RV
     assert not hasattr(report, "UNLOCK_THRESHOLD") and not hasattr(training, "UNLOCK_THRESHOLD")
 
 
 def test_task_input_ranges_are_read_from_one_place():
     """The reset's sampling box, the curriculum's command range, the selection's trained speed and the force grid
-    edge are task.INPUT_LIMITS."""
+    edge are limits.INPUT_LIMITS."""
     from legrepurpose.analysis import maps, select
-    from legrepurpose.envs.curriculum import CurriculumConfig
 
-    lim = task.INPUT_LIMITS
-    ranges = task.TaskRanges()
+    lim = limits.INPUT_LIMITS
+    ranges = TaskRanges()
     assert ranges.force_box == (lim["px"], lim["pz"], lim["fx"], lim["fz"])
     assert (ranges.vx_max_m_per_s, ranges.wz_max_rad_per_s) == (lim["vx"], lim["wz"])
     cfg = CurriculumConfig()
@@ -45,12 +45,12 @@ def test_rollout_and_hardware_checks_take_the_declared_range(name):
     from legrepurpose.analysis.rollout import RolloutInputs
     from legrepurpose.hardware.deploy import check_task_input
 
-    hi = task.INPUT_LIMITS[name]
+    hi = limits.INPUT_LIMITS[name]
     RolloutInputs(**{name: -hi}).validate()
     with pytest.raises(ValueError, match=rf"--{name} = .* \[{-hi}, {hi}\]"):
         RolloutInputs(**{name: hi * 1.01}).validate()
     check_task_input(name, hi)
-    with pytest.raises(ValueError, match=rf"{name} must be in \[{-hi:g}, {hi:g}\] {task.INPUT_UNITS[name]}"):
+    with pytest.raises(ValueError, match=rf"{name} must be in \[{-hi:g}, {hi:g}\] {limits.INPUT_UNITS[name]}"):
         check_task_input(name, -hi * 1.01)
 
 

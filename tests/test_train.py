@@ -19,14 +19,13 @@ from PIL import Image
 
 from legrepurpose import cli
 from legrepurpose.analysis.rollout import summarise
+from legrepurpose.config import SimConfig, TrainConfig, from_dict, smoke, to_dict
 from legrepurpose.rl import ppo
 from legrepurpose.rl.checkpoint import latest_checkpoint
 from legrepurpose.rl.policy_file import load_policy
 from legrepurpose.rl.runner import Trainer, train
 from legrepurpose.robot.design import DESIGNS
-from legrepurpose.sim.robot_group import SimConfig
 from legrepurpose.task import locomotion as task
-from legrepurpose.train_config import TrainConfig, config_from_dict, config_to_dict, smoke
 
 SMOKE_FRAMES = smoke().frames_per_update
 """Samples per smoke update (8 robots x 16 steps)."""
@@ -62,7 +61,7 @@ def smoke_run(tmp_path_factory) -> tuple[Path, TrainConfig]:
 def test_smoke_run_writes_a_self_describing_run_folder(smoke_run):
     """A smoke run writes config.json (which reads back as the same config), git.json, git.diff, versions.json."""
     run_dir, cfg = smoke_run
-    assert config_from_dict(json.loads((run_dir / "config.json").read_text())) == cfg
+    assert from_dict(TrainConfig, json.loads((run_dir / "config.json").read_text())) == cfg
     git = json.loads((run_dir / "git.json").read_text())
     assert set(git) >= {"commit", "branch", "dirty"}
     assert (run_dir / "git.diff").is_file()
@@ -152,7 +151,7 @@ def test_resume_that_changes_the_entropy_coefficient_records_it_and_trains_with_
     fresh_train(cfg, tmp_path / "r")
     train(cfg, tmp_path / "r", resume=True, overrides={"total_updates": 2, "entropy_coef": 0.0}, progress=False)
     assert json.loads((tmp_path / "r" / "config.json").read_text())["entropy_coef"] == 0.0
-    trainer = Trainer(config_from_dict(json.loads((tmp_path / "r" / "config.json").read_text())), tmp_path / "r",
+    trainer = Trainer(from_dict(TrainConfig, json.loads((tmp_path / "r" / "config.json").read_text())), tmp_path / "r",
                       resume=True)
     assert float(trainer.loss.entropy_coeff) == 0.0
     train(cfg, tmp_path / "r", resume=True, overrides={"total_updates": 3}, progress=False)
@@ -167,13 +166,14 @@ def test_config_written_before_floor_models_reads_as_the_height_field():
     """Compatibility: a run config whose sim section has no floor (written before box floors existed, like the
     shipped run's) reads back as the height field with PyBullet's contacts (threshold 0.02, ERP 0.08), so it
     resumes in the physics it trained in; a config that names its floor keeps it, and new configs are box floors."""
-    d = config_to_dict(smoke())
+    d = to_dict(smoke())
+    del d["version"]  # a config written before floor models had no version either
     assert d["env"]["sim"]["floor"] == "box"
     for key in ("floor", "contact_breaking_threshold", "contact_erp"):
         del d["env"]["sim"][key]
-    sim = config_from_dict(d).env.sim
+    sim = from_dict(TrainConfig, d).env.sim
     assert (sim.floor, sim.contact_breaking_threshold, sim.contact_erp) == ("height_field", 0.02, 0.08)
-    assert config_from_dict(config_to_dict(smoke())).env.sim == smoke().env.sim
+    assert from_dict(TrainConfig, to_dict(smoke())).env.sim == smoke().env.sim
 
 
 def test_resume_on_another_floor_records_it_and_trains_on_it(tmp_path):
@@ -184,7 +184,7 @@ def test_resume_on_another_floor_records_it_and_trains_on_it(tmp_path):
                               env=dataclasses.replace(smoke().env, sim=height_field))
     fresh_train(cfg, tmp_path / "r")
     train(cfg, tmp_path / "r", resume=True, overrides={"total_updates": 2, "floor": "box"}, progress=False)
-    saved = config_from_dict(json.loads((tmp_path / "r" / "config.json").read_text()))
+    saved = from_dict(TrainConfig, json.loads((tmp_path / "r" / "config.json").read_text()))
     assert saved.env.sim == dataclasses.replace(height_field, floor="box", contact_breaking_threshold=0.6,
                                                 contact_erp=0.8)
     line = json.loads((tmp_path / "r" / "resumes.jsonl").read_text().splitlines()[-1])

@@ -8,9 +8,9 @@ import torch
 
 ray = pytest.importorskip("ray")
 
+from legrepurpose.config import smoke  # noqa: E402
 from legrepurpose.rl.collectors import push_curriculum  # noqa: E402
 from legrepurpose.rl.runner import Trainer  # noqa: E402
-from legrepurpose.train_config import smoke  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,10 @@ import time
 
 import numpy as np
 
+from ..config import SimConfig
 from ..robot.design import DESIGNS
 from ..sim.bullet import new_client, pb
-from ..sim.robot_group import N_JOINTS, RobotGroup, SimConfig
+from ..sim.robot_group import N_JOINTS, RobotGroup
 from ..tables import read_table
 
 ROBOTS_PER_CLIENT = 16
@@ -169,10 +170,10 @@ def bench_train(updates: int = 6, **overrides) -> dict:
     import tempfile
     from dataclasses import replace
 
+    from ..config import laptop
     from ..envs.curriculum import ForceCurriculum
     from ..rl.collectors import make_collector
     from ..rl.runner import Trainer
-    from ..train_config import laptop
 
     if updates < 2:
         raise ValueError(f"bench_train: updates = {updates} must be >= 2 (the first one is start-up)")
@@ -202,8 +203,9 @@ def bench_evaluate(trials: int = 8, robots: int = 32, seed: int = 0) -> dict:
     cells, `trials` per cell, 2 s trials), next to the bare env rollout rate of the same batch."""
     import torch
 
+    from ..config import EvalConfig
     from ..envs.leg_env import make_env
-    from .evaluate import EvalConfig, checkpoint_cells, design_trials, load_policy_fn
+    from .evaluate import checkpoint_cells, design_trials, load_policy_fn
 
     torch.set_num_threads(1)
     cfg = EvalConfig(trials=trials, cells="start", batch_robots=robots, seed=seed)

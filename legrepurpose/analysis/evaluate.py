@@ -21,59 +21,25 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from ..config import CurriculumConfig, EnvConfig, EvalConfig, SimConfig, from_dict, to_dict
 from ..robot.design import DESIGNS, JOINT_NAMES
 from ..tables import read_table, write_table
-from ..task.metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S, settle_steps, trial_metrics
+from ..task.metrics import settle_steps, trial_metrics
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
                  "cot", "mean_vx", "mean_wz", "mean_power_w", "terminated"] + [
                      f"mean_abs_torque_{j}" for j in JOINT_NAMES]
 
 
-@dataclass(frozen=True)
-class EvalConfig:
-    """One evaluation sweep."""
-
-    trials: int = 20
-    """Trials per cell (the paper used 200)."""
-    seconds: float = 2.0
-    """Trial length."""
-    settle_seconds: float = SETTLE_S
-    """Metrics are averaged from this time on (steady state)."""
-    cells: str = "unlocked"
-    """'unlocked' (the policy's curriculum), 'all' (the whole 3x3x8x8 grid) or 'start' (four start cells)."""
-    cot_gate: str = "command"
-    """'command': COT where |vx_cmd| > 0.1 m/s (paper); 'measured': where |mean vx| > 0.1 m/s (study code)."""
-    cot_min_speed_m_per_s: float = COT_MIN_SPEED_M_PER_S
-    batch_robots: int = 64
-    """Robots simulated at once."""
-    seed: int = 0
-
-    def validate(self) -> EvalConfig:
-        """Raise ValueError naming the field and allowed range."""
-        if not 1 <= self.trials <= 100_000:
-            raise ValueError(f"evaluate: field 'trials' = {self.trials} is outside the allowed range [1, 100000]")
-        if not 0 < self.settle_seconds < self.seconds <= 60:
-            raise ValueError("evaluate: fields 'settle_seconds' < 'seconds' must lie in (0, 60] s")
-        if self.cells not in ("unlocked", "all", "start"):
-            raise ValueError(f"evaluate: field 'cells' = {self.cells!r}; allowed: 'unlocked', 'all', 'start'")
-        if self.cot_gate not in ("command", "measured"):
-            raise ValueError(f"evaluate: field 'cot_gate' = {self.cot_gate!r}; allowed: 'command', 'measured'")
-        if not 1 <= self.batch_robots <= 4096:
-            raise ValueError(f"evaluate: field 'batch_robots' = {self.batch_robots} is outside [1, 4096]")
-        return self
-
-
 # ----- cells and policy --------------------------------------------------------------------------
 def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int, path=None) -> list[np.ndarray]:
     """Per design, the [k, 4] cell indices to evaluate; 'unlocked' reads them from a policy file's contents
     (a deployable policy or a training checkpoint: `rl.policy_file.unlocked_cells`)."""
-    from ..envs.curriculum import CurriculumConfig
 
     cfg = CurriculumConfig()
     if mode == "start":
@@ -138,7 +104,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
 
 def design_trials(env, policy_fn, design: int, cells: np.ndarray, cfg: EvalConfig, on_batch=None) -> list[dict]:
     """All trials (cells x cfg.trials) of one design, seeded from (cfg.seed, design) alone; rows of TRIAL_COLUMNS."""
-    from ..envs.curriculum import CurriculumConfig, sample_force_and_command
+    from ..envs.curriculum import sample_force_and_command
 
     rng = np.random.default_rng([cfg.seed, design])
     todo = np.repeat(cells, cfg.trials, axis=0)
@@ -188,11 +154,10 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     import torch
     from tqdm import tqdm
 
-    from ..envs.leg_env import EnvConfig, make_env
+    from ..envs.leg_env import make_env
     from ..rl.policy import gait_clock_hz
     from ..rl.policy_file import policy_from_state, read_policy_file
     from ..runinfo import file_sha256, package_versions
-    from ..sim.robot_group import SimConfig
     from . import maps
 
     cfg = cfg.validate()
@@ -206,14 +171,17 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     cells = checkpoint_cells(state, cfg.cells, len(DESIGNS), policy_file)
     env_config = env_config or EnvConfig()
     meta = {"policy": str(policy), "policy_sha256": None if policy == "zero" else file_sha256(policy_file),
-            "config": asdict(cfg), "designs": designs, "sim": asdict(env_config.sim), "versions": package_versions(),
+            "config": to_dict(cfg), "designs": designs, "sim": to_dict(env_config.sim), "versions": package_versions(),
             "trained_updates": state.get("update"), "trained_frames": state.get("frames")}
     meta_path = out / "meta.json"
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
-        old_sim = asdict(SimConfig.from_dict(old.get("sim")))  # sweeps without one ran on the height field
-        if (old.get("config"), old.get("policy_sha256"), old.get("designs"), old_sim) != (
-                meta["config"], meta["policy_sha256"], meta["designs"], meta["sim"]):
+        # Compared as configs, so a sweep written before the JSON form had a version (or, with no sim section,
+        # on the height field) resumes when its arguments are the same.
+        old_cfg = from_dict(EvalConfig, old["config"]) if isinstance(old.get("config"), dict) else None
+        old_sim = from_dict(SimConfig, old.get("sim"))
+        if (old_cfg, old.get("policy_sha256"), old.get("designs"), old_sim) != (
+                cfg, meta["policy_sha256"], meta["designs"], env_config.sim):
             raise ValueError(f"evaluate: {out} holds a sweep with other arguments; use another --out")
     policy_fn = load_policy_fn(policy) if policy == "zero" else policy_from_state(policy_file, state)
     # The policy's own observation contract (gait clock or not) decides the env's observation.

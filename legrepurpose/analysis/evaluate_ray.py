@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .evaluate import EvalConfig, evaluate
+from ..config import EvalConfig
+from .evaluate import evaluate
 
 
 def _design_part(policy: str, out_dir: str, cfg: EvalConfig, design: int, env_config=None) -> str:

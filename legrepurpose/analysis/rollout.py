@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..task.locomotion import INPUT_LIMITS
+from ..task.limits import INPUT_LIMITS
 from ..task.metrics import SETTLE_S, settle_steps, trial_metrics
 
 
@@ -67,14 +67,14 @@ def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization
     import torch
     from tensordict import TensorDict
 
-    from ..envs.leg_env import EnvConfig, make_env
+    from ..config import EnvConfig, Randomization
+    from ..envs.leg_env import make_env
     from ..robot.design import DESIGNS, get_design
-    from ..task import locomotion as task
 
     steps = max(int(round(inputs.validate().seconds * 100)), 1)
     cfg = EnvConfig(episode_steps=steps, robots_per_client=1, gait_clock_hz=gait_clock_hz)
     if not randomization:
-        cfg = replace(cfg, randomization=task.Randomization.none())
+        cfg = replace(cfg, randomization=Randomization.none())
     env = make_env(1, seed=seed, config=cfg, visuals=visuals)
     td = env.reset(TensorDict({
         "design": torch.tensor([DESIGNS.index(get_design(design))]),

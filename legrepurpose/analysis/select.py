@@ -38,7 +38,7 @@ from legrepurpose.analysis.map_analysis import design_label, format_table
 from legrepurpose.analysis.maps import F_LIMIT_N, PX_CENTRES_M, PerformanceMap, load_maps_dir, load_paper_maps
 from legrepurpose.resources import shipped_maps_path
 from legrepurpose.robot.design import DESIGNS
-from legrepurpose.task.locomotion import INPUT_LIMITS
+from legrepurpose.task.limits import INPUT_LIMITS
 from legrepurpose.task.metrics import COT_MIN_SPEED_M_PER_S
 
 TASKS = ("pull", "push", "carry")

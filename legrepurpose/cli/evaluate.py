@@ -1,8 +1,22 @@
-"""`legrepurpose evaluate`: the performance-map sweep."""
+"""`legrepurpose evaluate`: the performance-map sweep. Its flags for the sweep's settings are generated from
+`EvalConfig`'s declaration (`legrepurpose.config`)."""
 
 from __future__ import annotations
 
-from ..argcheck import checkpoint_file, design_index, finite, output_dir
+from ..argcheck import add_config_flags, checkpoint_file, config_overrides, design_index, output_dir
+from ..config import EvalConfig, SimConfig, TrainConfig, field_choices
+
+EVAL_FLAGS = ("trials", "cells", "cot_gate", "seconds", "batch_robots", "seed")
+"""The EvalConfig fields `legrepurpose evaluate` sets from flags."""
+
+
+def eval_config(args) -> EvalConfig:
+    """The sweep's config from the flags given; a given --seconds also settles at half of it, at most at the
+    default settle time."""
+    given = config_overrides(args, EVAL_FLAGS)
+    if "seconds" in given:
+        given["settle_seconds"] = min(EvalConfig().settle_seconds, given["seconds"] / 2)
+    return EvalConfig(**given).validate()
 
 
 def cmd_evaluate(args) -> int:
@@ -12,16 +26,14 @@ def cmd_evaluate(args) -> int:
 
     # Checked before torch or the policy load.
     check_designs(args.designs)
+    cfg = eval_config(args)
     if args.policy != "zero":
         checkpoint_file(args.policy, "evaluate: --policy", ("zero",))
 
-    from ..analysis.evaluate import EvalConfig, evaluate
-    from ..envs.leg_env import EnvConfig
-    from ..sim.robot_group import SimConfig
+    from ..analysis.evaluate import evaluate
+    from ..config import EnvConfig
 
     env_config = None if args.floor is None else replace(EnvConfig(), sim=SimConfig.for_floor(args.floor))
-    cfg = EvalConfig(trials=args.trials, cells=args.cells, cot_gate=args.cot_gate, batch_robots=args.batch_robots,
-                     seed=args.seed, seconds=args.seconds, settle_seconds=min(1.0, args.seconds / 2))
     if args.backend == "ray":
         from ..analysis.evaluate_ray import evaluate_ray
 
@@ -38,17 +50,11 @@ def register(sub, add) -> None:
     p = add(sub, "evaluate", cmd_evaluate, "evaluate a policy over designs and force cells (performance maps)")
     p.add_argument("--policy", required=True,
                    help="'shipped' (the package's policy), a policy file, or 'zero' for the zero-action baseline")
-    p.add_argument("--trials", type=int, default=20, help="trials per cell (paper: 200)")
     p.add_argument("--out", type=output_dir, required=True, help="results folder (resumable)")
     p.add_argument("--designs", type=design_index, nargs="+",
                    help="designs (index 0-14 or name), each once (default: all 15)")
-    p.add_argument("--cells", choices=["unlocked", "all", "start"], default="unlocked")
-    p.add_argument("--cot-gate", choices=["command", "measured"], default="command",
-                   help="count COT where the commanded (paper) or measured (study code) |vx| > 0.1 m/s")
-    p.add_argument("--seconds", type=finite, default=2.0)
-    p.add_argument("--batch-robots", type=int, default=64)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--backend", choices=["local", "ray"], default="local")
-    p.add_argument("--floor", choices=["box", "height_field"],
+    add_config_flags(p, EvalConfig, EVAL_FLAGS)
+    p.add_argument("--backend", choices=field_choices(TrainConfig, "backend"), default="local")
+    p.add_argument("--floor", choices=field_choices(SimConfig, "floor"),
                    help="floor model (SimConfig.floor; default: SimConfig's), e.g. the one a policy trained on")
     p.add_argument("--quiet", action="store_true")

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from legrepurpose.argcheck import checkpoint_file, design_index, existing_file, finite, integer_in_range, output_dir
-from legrepurpose.task.locomotion import INPUT_LIMITS
+from legrepurpose.task.limits import INPUT_LIMITS
 
 
 def _add_task_args(p: argparse.ArgumentParser) -> None:

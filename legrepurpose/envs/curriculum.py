@@ -43,7 +43,7 @@ sees a valid (old or new) set for every cell.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 import torch
@@ -51,7 +51,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
-from ..task.locomotion import INPUT_LIMITS, UNLOCK_THRESHOLD_RV
+from ..config import CurriculumConfig
 
 # Keys of the contract with the env (legrepurpose.envs.leg_env) and the trainer.
 DESIGN_KEY = "design"
@@ -59,76 +59,6 @@ FORCE_KEY = "force_application"
 VELOCITY_KEY = "velocity_command"
 CELL_KEY = "curriculum_cell"
 RV_MEAN_KEY = "episode_rv_mean"
-
-
-@dataclass(frozen=True)
-class CurriculumConfig:
-    """The curriculum rule's constants (paper Section II-B.2)."""
-
-    grid_shape: tuple[int, int, int, int] = (3, 3, 8, 8)
-    """Number of cells along (px, pz, fx, fz)."""
-    step_px_m: float = 0.1
-    """Cell width along the application point's x (body frame)."""
-    step_pz_m: float = 0.05
-    """Cell width along the application point's z (body frame)."""
-    step_fx_n: float = 1.0
-    """Cell width along the horizontal force."""
-    step_fz_n: float = 1.0
-    """Cell width along the vertical force."""
-    lowest_px_m: float = -0.1
-    """Centre of the first cell along px (index 0)."""
-    lowest_pz_m: float = -0.05
-    """Centre of the first cell along pz (index 0)."""
-    lowest_fx_n: float = -3.5
-    """Centre of the first cell along fx (index 0)."""
-    lowest_fz_n: float = -3.5
-    """Centre of the first cell along fz (index 0)."""
-    threshold_rv: float = UNLOCK_THRESHOLD_RV
-    """EMA of episode-mean r_v (max 2) above which a cell unlocks its neighbours (`task.UNLOCK_THRESHOLD_RV`)."""
-    smoothing: float = 0.1
-    """EMA smoothing factor alpha: ema <- ema + alpha (x - ema)."""
-    initial_ema: float = 0.0
-    """EMA of a never-finished cell; the study's code starts every cell at 0 (not at the first score)."""
-    start_cells: tuple[tuple[int, int, int, int], ...] = (
-        (1, 1, 3, 3), (1, 1, 3, 4), (1, 1, 4, 3), (1, 1, 4, 4))
-    """Cells unlocked at the start for every design: p = 0, fx and fz centres at +-0.5 N."""
-    vx_max_m_per_s: float = INPUT_LIMITS["vx"]
-    """Commanded |vx| is uniform in [0, vx_max]; its sign is opposite to fx."""
-    wz_max_rad_per_s: float = INPUT_LIMITS["wz"]
-    """Commanded wz is uniform in [-wz_max, wz_max]."""
-    zero_score_if_terminated: bool = True
-    """Score a terminated (not truncated) episode as 0 instead of its mean r_v, as the study's code does."""
-
-    def __post_init__(self) -> None:
-        if len(self.grid_shape) != 4 or min(self.grid_shape) < 1:
-            raise ValueError(f"grid_shape must be 4 positive ints, got {self.grid_shape}")
-        if np.any(self.steps <= 0):
-            raise ValueError(f"steps must be positive, got {self.steps}")
-        if not 0.0 < self.smoothing <= 1.0:
-            raise ValueError(f"smoothing must be in (0, 1], got {self.smoothing}")
-        cells = np.asarray(self.start_cells, dtype=np.int64).reshape(-1, 4)
-        if len(cells) == 0 or np.any(cells < 0) or np.any(cells >= np.asarray(self.grid_shape)):
-            raise ValueError(f"start_cells must be non-empty and inside {self.grid_shape}, got {self.start_cells}")
-
-    @property
-    def steps(self) -> np.ndarray:
-        """Cell widths [4]: (m, m, N, N)."""
-        return np.array([self.step_px_m, self.step_pz_m, self.step_fx_n, self.step_fz_n])
-
-    @property
-    def lower_centres(self) -> np.ndarray:
-        """Centres of index-0 cells [4]: (m, m, N, N)."""
-        return np.array([self.lowest_px_m, self.lowest_pz_m, self.lowest_fx_n, self.lowest_fz_n])
-
-    @property
-    def force_low(self) -> np.ndarray:
-        """Lowest force application the grid can produce [4]: (m, m, N, N)."""
-        return self.lower_centres - 0.5 * self.steps
-
-    @property
-    def force_high(self) -> np.ndarray:
-        """Highest force application the grid can produce [4]: (m, m, N, N)."""
-        return self.lower_centres + (np.asarray(self.grid_shape) - 0.5) * self.steps
 
 
 # ---------------------------------------------------------------- pure maths

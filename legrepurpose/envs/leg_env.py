@@ -18,19 +18,18 @@ term under ``("reward_terms", name)``, the running episode mean of r_v
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from ..config import EnvConfig
 from ..robot.design import DESIGNS, Design
 from ..sim import laws
 from ..sim.bullet import new_client
 from ..sim.floors import Terrain
-from ..sim.robot_group import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig
+from ..sim.robot_group import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams
 from ..task import locomotion as task
 from ..task import observation
 
@@ -39,22 +38,6 @@ ACTION_SCALE_RAD = 0.5
 HIP_WINDOW_STEPS = 100
 """Hip asymmetry is averaged over the last second."""
 INFO_KEYS = ("episode_rv_mean", "vx", "wz", "power")
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Settings of the locomotion environment."""
-
-    episode_steps: int = 500
-    """5 s at 100 Hz, then truncation."""
-    robots_per_client: int = 16
-    """Robots in one PyBullet world (docs/model.md: 8 to 32 is fastest)."""
-    sim: SimConfig = field(default_factory=SimConfig)
-    randomization: task.Randomization = field(default_factory=task.Randomization)
-    task_ranges: task.TaskRanges = field(default_factory=task.TaskRanges)
-    termination: task.Termination = field(default_factory=task.Termination)
-    gait_clock_hz: float = 0.0
-    """Frequency of the gait clock appended to the observation (observation module); 0 = none, the study's."""
 
 
 class LegEnv(EnvBase):

@@ -9,7 +9,7 @@ import numpy as np
 from legrepurpose.figures.style import apply_style, require_results, save
 from legrepurpose.robot.design import DESIGNS, design_label
 from legrepurpose.tables import read_table
-from legrepurpose.task.locomotion import UNLOCK_THRESHOLD_RV
+from legrepurpose.task.limits import UNLOCK_THRESHOLD_RV
 
 
 def read_log(path: str | Path) -> dict[str, np.ndarray]:

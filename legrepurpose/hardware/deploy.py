@@ -46,7 +46,7 @@ from legrepurpose.hardware.link import LinkConfig, LinkTimeout, RobotLink, Robot
 from legrepurpose.hardware.trial_log import TrialLog
 from legrepurpose.hardware.virtual_config import is_virtual_robot_id
 from legrepurpose.robot.design import Design, DesignError, get_design
-from legrepurpose.task.locomotion import INPUT_LIMITS, INPUT_UNITS
+from legrepurpose.task.limits import INPUT_LIMITS, INPUT_UNITS
 from legrepurpose.task.observation import advance_clock, build_observation, design_vector, sensor_vector
 
 _log = logging.getLogger(__name__)
@@ -123,7 +123,7 @@ def _as_float(value) -> float:
 
 
 def check_task_input(name: str, value) -> None:
-    """ValueError naming the field and its range unless |value| <= task.INPUT_LIMITS[name] (what the policy was
+    """ValueError naming the field and its range unless |value| <= task.limits.INPUT_LIMITS[name] (what the policy was
     trained on)."""
     hi = INPUT_LIMITS[name]
     if not -hi <= _as_float(value) <= hi:

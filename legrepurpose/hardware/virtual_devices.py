@@ -89,9 +89,10 @@ class SimulatedBody:
     """The PyBullet model of one robot, seen as the firmware sees its servos."""
 
     def __init__(self, design) -> None:
+        from legrepurpose.config import SimConfig
         from legrepurpose.sim import laws
         from legrepurpose.sim.bullet import new_client
-        from legrepurpose.sim.robot_group import RobotGroup, SimConfig
+        from legrepurpose.sim.robot_group import RobotGroup
 
         self._laws = laws
         self.client = new_client()

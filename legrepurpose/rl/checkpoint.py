@@ -19,9 +19,8 @@ from pathlib import Path
 
 import torch
 
+from ..config import FLOOR_CONTACTS, RESUME_OVERRIDABLE, TrainConfig, from_dict, to_dict
 from ..runinfo import git_state
-from ..sim.robot_group import SimConfig
-from ..train_config import RESUME_OVERRIDABLE, TrainConfig, config_from_dict, config_to_dict
 
 CHECKPOINT_KEYS = ("update", "frames", "lr", "actor", "critic", "optimizer", "reward_normalizer", "curriculum",
                    "generator")
@@ -130,22 +129,22 @@ def resume_config(run_dir: str | Path, overrides: dict | None = None) -> tuple[T
     resume changes to [before, after]."""
     saved = json.loads((Path(run_dir) / "config.json").read_text())
     allowed = {k: v for k, v in (overrides or {}).items() if k in RESUME_OVERRIDABLE}
-    before = config_from_dict(saved)
+    before = from_dict(TrainConfig, saved)
     cfg = replace(before, **allowed)
     changed = {k: [getattr(before, k), v] for k, v in allowed.items() if getattr(before, k) != v}
     floor = (overrides or {}).get("floor")
     if floor is not None and floor != before.env.sim.floor:
         # Another floor model from here on, with the contact settings it is built for.
-        sim = replace(before.env.sim, floor=floor, **SimConfig.FLOOR_CONTACTS[floor])
+        sim = replace(before.env.sim, floor=floor, **FLOOR_CONTACTS[floor])
         cfg = replace(cfg, env=replace(cfg.env, sim=sim))
-        keys = ("floor", *SimConfig.FLOOR_CONTACTS[floor])
+        keys = ("floor", *FLOOR_CONTACTS[floor])
         changed["env.sim"] = [{k: getattr(before.env.sim, k) for k in keys}, {k: getattr(sim, k) for k in keys}]
     return cfg, changed
 
 
 def record_resume(run_dir: Path, cfg: TrainConfig, update: int, changed: dict, log_rows_dropped: int = 0) -> None:
     """Write the resumed run's config.json (`cfg`) and append its line to resumes.jsonl (`append_resume`)."""
-    (run_dir / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=2) + "\n")
+    (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
     append_resume(run_dir, update, changed, log_rows_dropped)
 
 

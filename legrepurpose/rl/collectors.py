@@ -6,26 +6,24 @@ from __future__ import annotations
 import functools
 import multiprocessing
 import signal
-from dataclasses import replace
 
 import torch
 from torchrl.envs import Compose, EnvCreator, TransformedEnv
 
+from ..config import EnvConfig, TrainConfig
 from ..envs.curriculum import CurriculumTransform, ForceCurriculum
-from ..envs.leg_env import EnvConfig, make_env
-from ..train_config import TrainConfig
+from ..envs.leg_env import make_env
 from .exploration import GaitNoise, collection_policy
 
 
 def make_training_env(curriculum: ForceCurriculum, num_robots: int, seed: int, env_config: EnvConfig,
-                      robots_per_client: int, gait_noise_steps: int = 0):
+                      gait_noise_steps: int = 0):
     """A LegEnv whose resets are drawn from the curriculum (and, with gait_noise_steps > 0, carrying gait noise)."""
     if multiprocessing.parent_process() is not None:
         # A collector worker: Ctrl-C in a terminal reaches the whole process group, but the trainer alone decides
         # how to stop (a checkpoint, then shutting the workers down); a worker that died first would leave no batch.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    cfg = replace(env_config, robots_per_client=robots_per_client)
-    env = make_env(num_robots, seed=seed, config=cfg)
+    env = make_env(num_robots, seed=seed, config=env_config)
     if gait_noise_steps <= 0:
         return TransformedEnv(env, CurriculumTransform(curriculum))
     return TransformedEnv(env, Compose(CurriculumTransform(curriculum), GaitNoise(gait_noise_steps)))
@@ -37,7 +35,7 @@ def make_collector(cfg: TrainConfig, curriculum: ForceCurriculum, actor):
 
     def factory(i):
         return functools.partial(make_training_env, curriculum, cfg.robots_per_worker, cfg.seed + 1000 * i,
-                                 cfg.env, cfg.robots_per_client, cfg.gait_noise_steps if cfg.gait_noise_std > 0 else 0)
+                                 cfg.env, cfg.gait_noise_steps if cfg.gait_noise_std > 0 else 0)
 
     if cfg.gait_noise_std > 0:
         actor = collection_policy(actor)

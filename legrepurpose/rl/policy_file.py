@@ -175,9 +175,9 @@ def deployable_policy(checkpoint: str | Path, source_run: str | None = None) -> 
     [k, 4] cell indices) and design_names; update, frames; train_config (the run's config); provenance (source run,
     checkpoint name and sha256, update, samples, floor model, the training code's and the writer's git commits).
     """
+    from ..config import SimConfig, from_dict
     from ..robot.design import DESIGNS
     from ..runinfo import file_sha256, git_state
-    from ..sim.robot_group import SimConfig
 
     path, state = read_policy_file(checkpoint)
     if is_deployable(state):
@@ -207,7 +207,7 @@ def deployable_policy(checkpoint: str | Path, source_run: str | None = None) -> 
         "provenance": {
             "source_run": run_label(run_dir), "checkpoint": path.name, "checkpoint_sha256": file_sha256(path),
             "update": state.get("update"), "samples": state.get("frames"),
-            "floor": SimConfig.from_dict(config.get("env", {}).get("sim")).floor,
+            "floor": from_dict(SimConfig, config.get("env", {}).get("sim"), config.get("version", 0)).floor,
             "training_git_commit": train_commit, "written_by_git_commit": writer["commit"],
             "written_by_git_dirty": writer["dirty"],
         },

@@ -10,7 +10,7 @@ from torch.distributions import LowRankMultivariateNormal, kl_divergence
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from ..train_config import TrainConfig
+from ..config import TrainConfig
 
 
 def make_loss(cfg: TrainConfig, actor, critic):

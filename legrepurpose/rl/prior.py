@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from ..config import SETTLE_STEPS, EnvConfig, WarmStartConfig
 from ..task import locomotion as task
 from ..task.observation import OBS_SIZE
 from .policy import _trot_matrices
@@ -38,12 +39,10 @@ from .policy import _trot_matrices
 AMPLITUDE_MAX = 0.45
 """Largest trot amplitude swept (action units of the hip). Beyond it, at 6 Hz, the yaw wobble within a stride
 (variance 0.14 (rad/s)^2 at 0.4) and body contacts cost more than the speed earns."""
-GRID = np.round(np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, 9), 3)
+GRID = np.round(np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, WarmStartConfig().grid_points), 3)
 """Signed trot amplitudes (knees KNEE_TO_HIP of the hip's) swept per side."""
 FINE = np.linspace(-AMPLITUDE_MAX, AMPLITUDE_MAX, 25)
 """The finer grid the prior chooses from, by bilinear interpolation of the sweep."""
-SETTLE_STEPS = 100
-"""Steps of each calibration trial left out of its means (gait start-up)."""
 
 
 def side_coefficients(side: np.ndarray) -> np.ndarray:
@@ -250,41 +249,6 @@ def behaviour_clone(head, obs: np.ndarray, actions: np.ndarray, epochs: int = 30
     return losses
 
 
-@dataclass(frozen=True)
-class WarmStartConfig:
-    """Settings of `warm_start` (the `legrepurpose warmstart` command)."""
-
-    gait_clock_hz: float = 6.0
-    """At 6 Hz a trot of amplitude 0.3 walks about as fast as at 4 Hz with a quarter of the yaw wobble."""
-    grid_points: int = len(GRID)
-    """Amplitudes per side in the calibration sweep, evenly over [-AMPLITUDE_MAX, AMPLITUDE_MAX]."""
-    calibration_repeats: int = 2
-    calibration_steps: int = 300
-    robots: int = 64
-    """Robots of the demonstration env."""
-    episodes: int = 6
-    steps: int = 250
-    """Steps per demonstration episode."""
-    noise_std: float = 0.2
-    epochs: int = 30
-    init_std: float = 0.3
-    """Std of the saved actor's white noise (PPO may start from it, or set its own)."""
-    seed: int = 0
-
-    def validate(self) -> WarmStartConfig:
-        """Raise ValueError naming the field and the allowed range for any bad value."""
-        checks = {"gait_clock_hz": (self.gait_clock_hz, 0.5, 10.0), "grid_points": (self.grid_points, 3, 33),
-                  "calibration_repeats": (self.calibration_repeats, 1, 100),
-                  "calibration_steps": (self.calibration_steps, SETTLE_STEPS + 1, 10_000),
-                  "robots": (self.robots, 1, 4096), "episodes": (self.episodes, 1, 10_000),
-                  "steps": (self.steps, 1, 500), "noise_std": (self.noise_std, 0.0, 1.0),
-                  "epochs": (self.epochs, 1, 10_000), "init_std": (self.init_std, 0.01, 2.7)}
-        for name, (value, low, high) in checks.items():
-            if not low <= value <= high:
-                raise ValueError(f"warmstart: field '{name}' = {value} is outside the allowed range [{low}, {high}]")
-        return self
-
-
 def _warm_start_prior(cfg: WarmStartConfig, env_cfg, calibration: str | Path | None, log) -> GaitPrior:
     """The prior of the calibration file given, or of a fresh calibration run as `cfg` asks."""
     from ..envs.leg_env import make_env
@@ -310,10 +274,9 @@ def warm_start(out_dir: str | Path, cfg: WarmStartConfig = WarmStartConfig(), ca
     import math
     from dataclasses import asdict
 
-    from ..envs.leg_env import EnvConfig, make_env
+    from ..envs.leg_env import make_env
     from .policy import actor_head, make_actor
 
-    cfg.validate()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     env_cfg = EnvConfig(gait_clock_hz=cfg.gait_clock_hz)

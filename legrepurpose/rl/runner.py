@@ -25,11 +25,11 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
+from ..config import TrainConfig, to_dict
 from ..envs.curriculum import ForceCurriculum
 from ..envs.leg_env import make_env
 from ..robot.design import DESIGNS
 from ..runinfo import write_run_info
-from ..train_config import TrainConfig, config_to_dict
 from .checkpoint import (
     read_checkpoint,
     read_latest_intact_checkpoint,
@@ -81,7 +81,7 @@ class Trainer:
         if cfg.init_actor:
             load_actor_mean(self.actor, cfg.init_actor)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        write_run_info(self.run_dir, config_to_dict(cfg))
+        write_run_info(self.run_dir, to_dict(cfg))
         if cfg.init_actor:
             shutil.copyfile(cfg.init_actor, self.run_dir / "init_actor.pt")  # the run describes itself
 
@@ -94,7 +94,7 @@ class Trainer:
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
             "optimizer": self.optim.state_dict(), "reward_normalizer": self.normalizer.state_dict(),
             "curriculum": self.curriculum.state_dict(), "generator": self.gen.get_state(),
-            "config": config_to_dict(self.cfg), "obs_dim": obs_dim, "act_dim": 8,
+            "config": to_dict(self.cfg), "obs_dim": obs_dim, "act_dim": 8,
             "design_names": [d.name for d in DESIGNS],
         }
 

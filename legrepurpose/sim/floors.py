@@ -24,14 +24,14 @@ Two models (`FLOOR_MODELS`, chosen by `SimConfig.floor`):
   contact defaults; fast feet sink up to 5 mm and, on rough floors, can fall
   through (a foot under a triangle meets nothing from below).
 
-A third model is one more subclass here and one entry in `FLOOR_MODELS`.
+A third model is one more subclass here, one entry in `FLOOR_MODELS` and one in `config.FLOOR_CONTACTS`.
 Numpy and pybullet only.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,8 +40,8 @@ from .bullet import pb
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    from ..config import SimConfig
     from ..robot.design import Design
-    from .robot_group import SimConfig
 
 BOX_FLOOR_HALF_THICKNESS_M = 0.05
 BODY_CONTACT_STIFFNESS_N_PER_M = 3e4
@@ -98,9 +98,6 @@ class Floor:
     height samples' triangles, which the height field is and the box floor's
     foot plates follow. Subclasses make the bodies and place what moves.
     """
-
-    CONTACTS: ClassVar[dict[str, float]] = {}
-    """The contact settings (SimConfig fields) the model is built and tested with."""
 
     def __init__(self, client, cfg: SimConfig, origins: np.ndarray):
         self.c, self.cfg, self.origins = client, cfg, origins
@@ -215,8 +212,6 @@ class Floor:
 class HeightFieldFloor(Floor):
     """Bullet's height field, one per robot, replaced in place when the terrain changes."""
 
-    CONTACTS: ClassVar[dict[str, float]] = {"contact_breaking_threshold": 0.02, "contact_erp": 0.08}
-
     def _heightfield(self, h: np.ndarray, replace: int = -1) -> int:
         return self.c.createCollisionShape(
             pb.GEOM_HEIGHTFIELD, meshScale=[self.cfg.floor_cell_m, self.cfg.floor_cell_m, 1.0],
@@ -258,8 +253,6 @@ class HeightFieldFloor(Floor):
 
 class BoxFloor(Floor):
     """A tilted box per robot for the body and legs, and a plate under each foot, tangent to the rough floor."""
-
-    CONTACTS: ClassVar[dict[str, float]] = {"contact_breaking_threshold": 0.6, "contact_erp": 0.8}
 
     def __init__(self, client, cfg: SimConfig, origins: np.ndarray):
         super().__init__(client, cfg, origins)
@@ -378,4 +371,4 @@ class BoxFloor(Floor):
 
 
 FLOOR_MODELS: dict[str, type[Floor]] = {"box": BoxFloor, "height_field": HeightFieldFloor}
-"""The floor models by `SimConfig.floor` name."""
+"""The floor models by `SimConfig.floor` name (`config.FLOOR_CONTACTS` holds the contact settings of each)."""

@@ -22,13 +22,12 @@ Bullet joint limits, which we keep engaged under load (`_hold_foot_stops`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from operator import itemgetter
-from typing import ClassVar
 
 import numpy as np
 
-from ..robot.design import GRAVITY_M_PER_S2, Design, check_range
+from ..config import SimConfig
+from ..robot.design import GRAVITY_M_PER_S2, Design
 from ..robot.urdf import design_to_urdf
 from . import laws
 from .bullet import pb
@@ -43,115 +42,6 @@ HIP_COLS, FOOT_COLS = slice(0, None, 2), slice(1, None, 2)
 _FIRST, _SECOND = itemgetter(0), itemgetter(1)
 TOUCH_M = 5e-4
 """A contact point closer than this is touching (`body_contacts`); farther ones are speculative."""
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Numerical settings of the physics model."""
-
-    physics_dt_s: float = 0.002
-    """PyBullet step."""
-    substeps: int = 5
-    """stepSimulation calls per 10 ms control step."""
-    solver_iterations: int = 10
-    """Bullet constraint solver iterations (contacts, limits)."""
-    robot_spacing_m: float = 6.0
-    """Distance between robots' floor patches in one client."""
-    floor_size_m: float = 4.0
-    """Side of each robot's square floor patch."""
-    floor_cell_m: float = 0.1
-    """Height-field resolution (and wavelength of the roughness)."""
-    resolved_omega_dt: float = 0.5
-    """A foot mode with omega x dt above this is deemed unresolved and damped."""
-    unresolved_damping_ratio: float = 0.2
-    """Damping ratio given to unresolved series-spring foot modes."""
-    friction_speed_rad_per_s: float = 0.5
-    """Coulomb friction is linear below this speed (explicit-step stability)."""
-    stop_snap_m: float = 5e-5
-    """A foot slider this close inside one of its stops is put on it (see `RobotGroup._hold_foot_stops`)."""
-    floor: str = "box"
-    """Floor model: "box" (a tilted box for the body and legs, and one plate per foot tangent to the rough floor
-    under it) or "height_field" (tilt and roughness in Bullet's triangles; what the shipped policy trained on,
-    where fast feet sink up to 5 mm and, on rough floors, can fall through). See `for_floor`."""
-    contact_breaking_threshold: float = 0.6
-    """Bullet's `contactBreakingThreshold` factor (x a shape's size: 6 mm ahead of the 6 mm foot at 0.6; the
-    height field's 0.02, PyBullet's default, is 0.2 mm). It is one global of the Bullet library, shared by every
-    client in the process, read when a contact pair first meets: keep one floor kind per process."""
-    contact_erp: float = 0.8
-    """Fraction of a contact's penetration the solver removes per step (`contactERP`; PyBullet's default, and
-    the height field's, is 0.08)."""
-    plate_recentre_m: float = 0.002
-    """Box floors: a foot plate is moved under its foot once the foot is this far (sideways) from where the
-    plate was put; the plate is the plane of the floor's triangle there, so this bounds the error at creases."""
-    plate_reach_m: float = 0.02
-    """Box floors: plates follow only feet whose centre is within this (plus the foot radius) of the floor."""
-
-    FLOOR_CONTACTS: ClassVar[dict[str, dict[str, float]]] = {name: m.CONTACTS for name, m in FLOOR_MODELS.items()}
-    """The contact settings each floor model (`legrepurpose.sim.floors`) is built and tested with (`for_floor`)."""
-
-    @classmethod
-    def for_floor(cls, floor: str, **overrides) -> SimConfig:
-        """The config of a floor model with its contact settings (`FLOOR_CONTACTS`), plus `overrides`.
-
-        "box": convex floors with speculative contacts, where no foot sinks 2 mm
-        under 100 Hz random targets, rough or not (the default). "height_field":
-        Bullet's triangles with PyBullet's contact defaults, what the shipped
-        policy trained on, where fast feet sink up to 5 mm and, on rough floors,
-        can fall through (a foot under a triangle meets nothing from below).
-
-        On a height field a foot more than about 0.2 mm above the floor has no
-        contact, so a foot arriving at 1-3 m/s sinks up to speed x dt (4.5 mm)
-        in one 2 ms step. A larger breaking threshold cannot fix it there: Bullet's
-        sphere-triangle test also reports the neighbouring triangle's edge (a
-        tilted normal), and the contact cache merges points that lie within the
-        threshold of each other, so from about 0.5 on the real contact is replaced
-        and feet sink or fall through (a triangle mesh with internal-edge info
-        does the same). A compound of convex cells does not help either: Bullet
-        tests a compound's child only once the foot's bounding box touches the
-        child's, so there is no contact ahead of the foot (measured: 1.3-3.8 mm).
-        A sphere on a box gives one exact point, found up to the breaking
-        threshold ahead of the foot. So each robot gets a tilted box (what the
-        body and legs meet; at the rough floor's mean height) and each foot a
-        plate, a small box whose top is the plane of the floor's triangle under
-        the foot, moved with the foot (`floors.BoxFloor`). With the
-        threshold at 0.6 (6 mm ahead of the foot) and a contact ERP of 0.8 (at
-        PyBullet's 0.08 a loaded foot keeps sinking for several steps) the deepest
-        foot is under 1.5 mm over 10 s, on 1 cm roughness too
-        (`tests/test_physics.py`, `PENETRATION_AT_2MS_M`).
-        """
-        # An unknown floor gets no contact settings here and is refused by __post_init__.
-        return cls(**{"floor": floor, **cls.FLOOR_CONTACTS.get(floor, {}), **overrides})
-
-    @classmethod
-    def from_dict(cls, d: dict | None) -> SimConfig:
-        """A config from its `asdict` form; one written before floors had a choice (no 'floor', or no sim
-        section at all) is the height field with PyBullet's contacts, the only floor model then."""
-        d = dict(d or {})
-        if "floor" not in d:
-            d = {"floor": "height_field", **cls.FLOOR_CONTACTS["height_field"], **d}
-        return cls(**d)
-
-    def __post_init__(self):
-        """Refuse values outside what the model is built and tested for, naming the field and the range."""
-        ranges = {
-            "physics_dt_s": (1e-4, 0.01), "substeps": (1, 100), "solver_iterations": (1, 1000),
-            "floor_size_m": (0.5, 100.0), "robot_spacing_m": (self.floor_size_m, 1000.0),
-            "floor_cell_m": (0.005, self.floor_size_m / 2), "resolved_omega_dt": (0.0, 2.0),
-            "unresolved_damping_ratio": (0.0, 2.0), "friction_speed_rad_per_s": (1e-3, 100.0),
-            "stop_snap_m": (0.0, 1e-3), "contact_breaking_threshold": (1e-3, 0.6), "contact_erp": (0.0, 1.0),
-            "plate_recentre_m": (1e-4, 0.01), "plate_reach_m": (0.0, 0.1),
-        }
-        for name, (low, high) in ranges.items():
-            check_range("sim config", name, getattr(self, name), low, high, error=ValueError)
-        if self.floor not in self.FLOOR_CONTACTS:
-            raise ValueError(f"sim config: field 'floor' is {self.floor!r}; allowed: {', '.join(self.FLOOR_CONTACTS)}")
-        if int(self.substeps) != self.substeps or int(self.solver_iterations) != self.solver_iterations:
-            raise ValueError("sim config: fields 'substeps' and 'solver_iterations' must be whole numbers")
-
-    @property
-    def control_dt_s(self) -> float:
-        """Duration of one control step."""
-        return self.physics_dt_s * self.substeps
 
 
 def series_damping_ns_per_m(k_n_per_m: float, foot_mass_kg: float, cfg: SimConfig) -> float:

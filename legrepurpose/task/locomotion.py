@@ -8,9 +8,9 @@ curriculum and the performance maps score.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+
+from ..config import TaskRanges, Termination
 
 REWARD_WEIGHTS: dict[str, float] = {
     "r_v": 1.0,
@@ -59,32 +59,9 @@ def reward_terms(*, vx, wz, vz, vel_cmd, action, last_action, dt_s, floor_normal
     }
 
 
-UNLOCK_THRESHOLD_RV = 1.21
-"""EMA of episode-mean r_v (max 2) above which a curriculum cell unlocks its neighbours (paper II-B.2); the
-reports and the training figure read it from here. The paper prints 1.21; the study's code uses
-2 exp(-25 (0.1^2 + 0.1^2)) = 1.2131, `velocity_reward` at a 0.1 m/s and 0.1 rad/s tracking error."""
-
-
 def weighted_terms(terms: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Each term times its weight, clipped to +-TERM_CLIP."""
     return {k: np.clip(REWARD_WEIGHTS[k] * v, -TERM_CLIP, TERM_CLIP) for k, v in terms.items()}
-
-
-INPUT_LIMITS: dict[str, float] = {"vx": 0.3, "wz": 0.3, "px": 0.15, "pz": 0.075, "fx": 4.0, "fz": 4.0}
-"""Largest magnitude of each task input (m/s, rad/s, m, m, N, N): the box a reset samples from, the curriculum's
-command range, and so what the policy was trained on. The rollout and hardware input checks read it."""
-INPUT_UNITS: dict[str, str] = {"vx": "m/s", "wz": "rad/s", "px": "m", "pz": "m", "fx": "N", "fz": "N"}
-"""Unit of each task input in INPUT_LIMITS."""
-
-
-@dataclass(frozen=True)
-class TaskRanges:
-    """Ranges of the task inputs a reset samples when none are given."""
-
-    force_box: tuple[float, float, float, float] = tuple(INPUT_LIMITS[k] for k in ("px", "pz", "fx", "fz"))
-    """Half-widths of the uniform box of [px, pz, fx, fz] (m, m, N, N)."""
-    vx_max_m_per_s: float = INPUT_LIMITS["vx"]
-    wz_max_rad_per_s: float = INPUT_LIMITS["wz"]
 
 
 def velocity_command_for(fx: np.ndarray, rng: np.random.Generator, ranges: TaskRanges = TaskRanges()) -> np.ndarray:
@@ -101,53 +78,6 @@ def sample_task(n: int, n_designs: int, rng: np.random.Generator, ranges: TaskRa
     design = rng.integers(0, n_designs, n)
     force = rng.uniform(-1, 1, (n, 4)) * np.asarray(ranges.force_box)
     return design, force, velocity_command_for(force[:, 2], rng, ranges)
-
-
-@dataclass(frozen=True)
-class Randomization:
-    """Domain randomisation ranges (the study's, legrepurpose/data/reference/README.md)."""
-
-    floor_friction: tuple[float, float] = (0.4, 1.0)
-    max_tilt_rad: float = float(np.deg2rad(5.0))
-    max_roughness_m: float = 0.01
-    servo_scale: tuple[float, float] = (0.9, 1.1)
-    latency_s: tuple[float, float] = (0.030, 0.070)
-    latency_jitter_s: float = 0.005
-    disturbance_fraction: float = 0.1
-    """Disturbance wrench: uniform up to this fraction of the applied force and moment, per axis, every step."""
-    sensor_noise: bool = True
-    random_yaw: bool = True
-    terrain: bool = True
-    """Re-draw floor friction, tilt and roughness at each reset."""
-
-    @staticmethod
-    def none() -> Randomization:
-        """No randomisation at all (tests, deterministic demos)."""
-        return Randomization((0.8, 0.8), 0.0, 0.0, (1.0, 1.0), (0.0, 0.0), 0.0, 0.0, False, False, False)
-
-
-@dataclass(frozen=True)
-class Termination:
-    """When an episode ends before its time limit.
-
-    As in the study, an episode is *terminated* only when the simulation has
-    failed (NaN state, a hip far beyond its limit). A flipped robot is not a
-    failure: it lies there, penalised for each body contact, until the time
-    limit. Ending it early would pay whenever the per-step reward is negative,
-    as it is under the study's initial action noise (std 1: the action-rate
-    term alone is about -0.8 per step), and would teach the policy to flip;
-    our third laptop run showed exactly that. Leaving the robot's floor patch
-    *truncates* the episode (bootstrapped), like the study's out-of-bounds.
-    """
-
-    max_hip_excess_rad: float = 0.3
-    """A hip this far beyond its limit: the simulation has failed."""
-    end_on_flip: bool = False
-    """Also terminate a flipped robot (body z axis' world-up component below `min_up_z`)."""
-    min_up_z: float = 0.0
-    """Flip threshold used when `end_on_flip` is set."""
-    max_patch_radius_m: float = 1.8
-    """Leaving the robot's own floor patch (4 m square) truncates the episode."""
 
 
 def failed(base_pos, up_z, hip, hip_limit, cfg: Termination = Termination()) -> np.ndarray:
