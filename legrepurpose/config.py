@@ -295,6 +295,7 @@ class CurriculumConfig:
                                            "mean r_v, as the study's code does.")
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if len(self.grid_shape) != 4 or min(self.grid_shape) < 1:
             raise ValueError(f"grid_shape must be 4 positive ints, got {self.grid_shape}")
         if np.any(self.steps <= 0):
@@ -304,7 +305,6 @@ class CurriculumConfig:
         cells = np.asarray(self.start_cells, dtype=np.int64).reshape(-1, 4)
         if len(cells) == 0 or np.any(cells < 0) or np.any(cells >= np.asarray(self.grid_shape)):
             raise ValueError(f"start_cells must be non-empty and inside {self.grid_shape}, got {self.start_cells}")
-        check_fields(self)
 
     @property
     def steps(self) -> np.ndarray:
