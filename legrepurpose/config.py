@@ -1,10 +1,10 @@
 """Every run config of the package, each field declared once, and their JSON form (numpy only: no torch, no
 PyBullet, so the command line builds its flags from here without loading them).
 
-A field is `param(default, doc, low=, high=, choices=)`: its default, its docstring and its allowed range or
-choices live in the dataclass field's metadata. `check_fields` (called by each config's `__post_init__`) refuses
-a value outside them, naming the config, the field and the range; rules that tie two fields together are small
-explicit checks beside it. The command line's flags are generated from the same metadata
+A field is `param(default, doc, low=, high=, choices=)` (`legrepurpose.fields`): its default, its docstring and
+its allowed range or choices live in the dataclass field's metadata. `check_fields` (called by each config's
+`__post_init__`) refuses a value outside them, naming the config, the field and the range; rules that tie two
+fields together are small explicit checks beside it. The command line's flags are generated from the same metadata
 (`legrepurpose.argcheck.add_config_flags`).
 
 JSON form: `to_dict(cfg)` is `{"version": CONFIG_VERSION, ...fields}`, nested configs as nested objects;
@@ -20,64 +20,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import re
 import typing
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from .robot.design import check_range
+from .fields import check_fields, check_range, owner_name, param
 from .task.limits import INPUT_LIMITS, UNLOCK_THRESHOLD_RV
 from .task.metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S
 
 CONFIG_VERSION = 1
 """Version of the JSON form `to_dict` writes (`MIGRATIONS` upgrades older ones)."""
-
-
-# ---------------------------------------------------------------- declaration and validation
-
-def param(default=None, doc: str = "", *, low: float | None = None, high: float | None = None,
-          choices: tuple | None = None, factory=None):
-    """A config field declared once: its default (or `factory` for a nested config), its docstring, and its
-    allowed closed range [low, high] or its allowed `choices`."""
-    meta = {"doc": doc, "low": low, "high": high, "choices": None if choices is None else tuple(choices)}
-    if factory is not None:
-        return field(default_factory=factory, metadata=meta)
-    return field(default=default, metadata=meta)
-
-
-def owner_name(cls) -> str:
-    """How messages name a config class: 'SimConfig' -> 'sim config', 'WarmStartConfig' -> 'warm start config'."""
-    return re.sub(r"(?<!^)(?=[A-Z])", " ", cls.__name__).lower()
-
-
-def field_doc(cls, name: str) -> str:
-    """The docstring declared with field `name` of config class `cls`."""
-    return next(f for f in fields(cls) if f.name == name).metadata.get("doc", "")
-
-
-def field_choices(cls, name: str) -> tuple:
-    """The allowed values declared for field `name` of config class `cls` (empty: not a choice)."""
-    return next(f for f in fields(cls) if f.name == name).metadata.get("choices") or ()
-
-
-def check_fields(cfg) -> None:
-    """Raise ValueError naming the config, the field and its allowed range or choices for any value outside its
-    declaration (`param`); a whole-number field must hold a whole number."""
-    owner = owner_name(type(cfg))
-    hints = typing.get_type_hints(type(cfg))
-    for f in fields(cfg):
-        value, meta = getattr(cfg, f.name), f.metadata
-        choices = meta.get("choices")
-        if choices is not None and value not in choices:
-            raise ValueError(f"{owner}: field '{f.name}' is {value!r}; allowed: {', '.join(map(str, choices))}")
-        if meta.get("low") is not None or meta.get("high") is not None:
-            low = -np.inf if meta.get("low") is None else meta["low"]
-            high = np.inf if meta.get("high") is None else meta["high"]
-            check_range(owner, f.name, value, low, high, error=ValueError)
-        if hints.get(f.name) is int and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
-            if not (isinstance(value, float) and value.is_integer()):
-                raise ValueError(f"{owner}: field '{f.name}' = {value!r} must be a whole number")
 
 
 # ---------------------------------------------------------------- physics

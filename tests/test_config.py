@@ -27,20 +27,31 @@ from legrepurpose.config import (
     to_dict,
     with_overrides,
 )
+from legrepurpose.fields import field_choices, owner_name
+from legrepurpose.hardware.link import LinkConfig
 
 REPO = Path(__file__).resolve().parents[1]
-RANGED = [(cls, f) for cls in RUN_CONFIGS for f in dataclasses.fields(cls)
+DECLARED = (*RUN_CONFIGS, LinkConfig)
+"""Every config declared with `fields.param`: the run configs and the hardware link's."""
+RANGED = [(cls, f) for cls in DECLARED for f in dataclasses.fields(cls)
           if f.metadata.get("high") is not None or f.metadata.get("low") is not None]
 """Every field with a declared bound."""
-CHOICES = [(cls, f) for cls in RUN_CONFIGS for f in dataclasses.fields(cls) if f.metadata.get("choices")]
+CHOICES = [(cls, f) for cls in DECLARED for f in dataclasses.fields(cls) if f.metadata.get("choices")]
 """Every field with declared choices."""
+REQUIRED = {LinkConfig: {"url": "loop://"}}
+"""The values of fields without a default."""
+
+
+def _default(cls):
+    """The config with its defaults (and REQUIRED values)."""
+    return cls(**REQUIRED.get(cls, {}))
 
 
 def _id(case) -> str:
     return f"{case[0].__name__}.{case[1].name}"
 
 
-@pytest.mark.parametrize("cls", RUN_CONFIGS, ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", DECLARED, ids=lambda c: c.__name__)
 def test_every_field_is_declared_with_a_docstring(cls):
     """Declaration: every field of every run config carries its docstring in its metadata (the flag help reads it)."""
     for f in dataclasses.fields(cls):
@@ -109,17 +120,17 @@ def test_every_declared_range_is_enforced(case):
     beyond = [] if high is None else [high + 1 if is_int else high + max(1.0, abs(high))]
     beyond += [] if low is None else [low - 1 if is_int else low - max(1.0, abs(low))]
     for value in beyond:
-        with pytest.raises(ValueError, match=rf"{config.owner_name(cls)}: field '{f.name}' = .* outside the allowed "
+        with pytest.raises(ValueError, match=rf"{owner_name(cls)}: field '{f.name}' = .* outside the allowed "
                                              r"range \["):
-            dataclasses.replace(cls(), **{f.name: value})
+            dataclasses.replace(_default(cls), **{f.name: value})
     for bound in (low, high):
         if bound is None:
             continue
         if (cls.__name__, f.name, bound) in TIED_BOUNDS:
             with pytest.raises(ValueError, match="outside the allowed range|must be in"):
-                dataclasses.replace(cls(), **{f.name: bound})
+                dataclasses.replace(_default(cls), **{f.name: bound})
         else:
-            assert getattr(dataclasses.replace(cls(), **{f.name: bound}), f.name) == bound
+            assert getattr(dataclasses.replace(_default(cls), **{f.name: bound}), f.name) == bound
 
 
 TIED_BOUNDS = {("SimConfig", "robot_spacing_m", 0.5), ("SimConfig", "floor_cell_m", 50.0),
@@ -135,7 +146,7 @@ def test_every_declared_choice_is_enforced(case):
     """Validation: a value outside a field's declared choices is refused naming the field and the choices."""
     cls, f = case
     with pytest.raises(ValueError, match=rf"field '{f.name}' is 'nonsense'; allowed: "):
-        dataclasses.replace(cls(), **{f.name: "nonsense"})
+        dataclasses.replace(_default(cls), **{f.name: "nonsense"})
 
 
 def test_whole_number_fields_refuse_fractions():
@@ -149,7 +160,7 @@ def test_the_floor_choices_are_the_floor_models():
     settings."""
     from legrepurpose.sim.floors import FLOOR_MODELS
 
-    assert config.field_choices(SimConfig, "floor") == tuple(FLOOR_MODELS) == tuple(config.FLOOR_CONTACTS)
+    assert field_choices(SimConfig, "floor") == tuple(FLOOR_MODELS) == tuple(config.FLOOR_CONTACTS)
 
 
 def _other_value(cls, path: str):

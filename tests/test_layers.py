@@ -16,7 +16,8 @@ NUMPY_ONLY = ["legrepurpose.robot.design", "legrepurpose.robot.urdf", "legrepurp
               "legrepurpose.sim.floors", "legrepurpose.sim.robot_group", "legrepurpose.analysis.maps",
               "legrepurpose.analysis.map_analysis", "legrepurpose.task.metrics", "legrepurpose.analysis.select",
               "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing", "legrepurpose.hardware.link",
-              "legrepurpose.hardware.host_policy", "legrepurpose.rl", "legrepurpose.rl.resolve", "legrepurpose.config"]
+              "legrepurpose.hardware.host_policy", "legrepurpose.rl", "legrepurpose.rl.resolve", "legrepurpose.config",
+              "legrepurpose.fields"]
 BELOW_RL = ["legrepurpose.robot.design", "legrepurpose.task.locomotion", "legrepurpose.task.observation",
             "legrepurpose.sim.robot_group", "legrepurpose.envs.leg_env", "legrepurpose.envs.curriculum",
             "legrepurpose.analysis.maps", "legrepurpose.analysis.select"]

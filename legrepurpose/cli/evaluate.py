@@ -4,7 +4,8 @@
 from __future__ import annotations
 
 from ..argcheck import add_config_flags, checkpoint_file, config_overrides, design_index, output_dir
-from ..config import EvalConfig, SimConfig, TrainConfig, field_choices
+from ..config import EvalConfig, SimConfig, TrainConfig
+from ..fields import field_choices
 
 EVAL_FLAGS = ("trials", "cells", "cot_gate", "seconds", "batch_robots", "seed")
 """The EvalConfig fields `legrepurpose evaluate` sets from flags."""

@@ -13,9 +13,9 @@ from ..config import (
     SimConfig,
     TrainConfig,
     WarmStartConfig,
-    field_choices,
     with_overrides,
 )
+from ..fields import field_choices
 
 RESUME_NOTE = " With --resume it changes from there on (see resumes.jsonl)."
 """What the help of a flag that a resume may change adds."""

@@ -31,6 +31,7 @@ from typing import Self
 
 import serial
 
+from legrepurpose.fields import check_fields, param
 from legrepurpose.hardware.framing import DecoderStats, Frame, FrameDecoder
 from legrepurpose.hardware.protocol import (
     N_JOINTS,
@@ -85,14 +86,16 @@ class ProtocolVersionError(RobotLinkError):
 class LinkConfig:
     """How to open the port and how long to wait for the robot."""
 
-    url: str
-    """Anything serial_for_url takes: /dev/ttyACM0, a pty path, socket://h:p, loop://."""
-    baudrate: int = 1_000_000
-    """Line rate, baud; ignored by USB CDC, a real UART needs >= 1 Mbaud for 500 Hz."""
-    read_timeout_s: float = 0.02
-    """Longest a single read blocks, s; bounds how fast close() stops the reader."""
-    write_timeout_s: float = 0.1
-    """Longest a write may block before serial.SerialTimeoutException, s."""
+    url: str = param(doc="Anything serial_for_url takes: /dev/ttyACM0, a pty path, socket://h:p, loop://.")
+    baudrate: int = param(1_000_000, "Line rate, baud; ignored by USB CDC, a real UART needs >= 1 Mbaud for 500 Hz.",
+                          low=300, high=100_000_000)
+    read_timeout_s: float = param(0.02, "Longest a single read blocks, s; bounds how fast close() stops the reader.",
+                                  low=1e-4, high=10.0)
+    write_timeout_s: float = param(0.1, "Longest a write may block before serial.SerialTimeoutException, s.",
+                                   low=1e-4, high=60.0)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,10 @@ import itertools
 import json
 import math
 from dataclasses import asdict, dataclass, field, fields
+from functools import partial
 from pathlib import Path
+
+from ..fields import check_range
 
 GRAVITY_M_PER_S2 = 9.81
 
@@ -23,11 +26,8 @@ class DesignError(ValueError):
     """A leg or design definition that violates a physical or naming rule."""
 
 
-def check_range(owner: str, name: str, value: float, low: float, high: float,
-                error: type[ValueError] = DesignError) -> None:
-    """Raise `error` naming `owner.name` and the allowed range unless value is a finite number in [low, high]."""
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or not low <= value <= high:
-        raise error(f"{owner}: field '{name}' = {value!r} is outside the allowed range [{low}, {high}]")
+_in_range = partial(check_range, error=DesignError)
+"""`fields.check_range` raising DesignError."""
 
 
 @dataclass(frozen=True)
@@ -59,18 +59,18 @@ class Leg:
         owner = f"leg '{self.name}'"
         if not self.name or not isinstance(self.name, str):
             raise DesignError(f"{owner}: field 'name' must be a non-empty string")
-        check_range(owner, "offset_m", self.offset_m, 0.01, 0.30)
-        check_range(owner, "travel_m", self.travel_m, 0.001, 0.20)
+        _in_range(owner, "offset_m", self.offset_m, 0.01, 0.30)
+        _in_range(owner, "travel_m", self.travel_m, 0.001, 0.20)
         if self.travel_m >= self.total_length_m * 0.95:
             raise DesignError(
                 f"{owner}: field 'travel_m' = {self.travel_m} must be shorter than the leg "
                 f"(allowed range (0, {0.95 * self.total_length_m:.4f}] m for total length {self.total_length_m} m)"
             )
-        check_range(owner, "input_range_rad", self.input_range_rad, 0.05, 3.0)
-        check_range(owner, "parallel_stiffness_nm_per_rad", self.parallel_stiffness_nm_per_rad, 0.0, 10.0)
-        check_range(owner, "series_stiffness_nm_per_rad", self.series_stiffness_nm_per_rad, 1e-3, 50.0)
-        check_range(owner, "leg_mass_kg", self.leg_mass_kg, 0.001, 0.5)
-        check_range(owner, "foot_mass_kg", self.foot_mass_kg, 0.001, self.leg_mass_kg)
+        _in_range(owner, "input_range_rad", self.input_range_rad, 0.05, 3.0)
+        _in_range(owner, "parallel_stiffness_nm_per_rad", self.parallel_stiffness_nm_per_rad, 0.0, 10.0)
+        _in_range(owner, "series_stiffness_nm_per_rad", self.series_stiffness_nm_per_rad, 1e-3, 50.0)
+        _in_range(owner, "leg_mass_kg", self.leg_mass_kg, 0.001, 0.5)
+        _in_range(owner, "foot_mass_kg", self.foot_mass_kg, 0.001, self.leg_mass_kg)
 
     @property
     def total_length_m(self) -> float:
