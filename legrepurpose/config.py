@@ -407,8 +407,8 @@ SETTLE_STEPS = 100
 class WarmStartConfig:
     """Settings of `warm_start` (the `legrepurpose warmstart` command)."""
 
-    gait_clock_hz: float = param(6.0, "At 6 Hz a trot of amplitude 0.3 walks about as fast as at 4 Hz with a "
-                                 "quarter of the yaw wobble.", low=0.5, high=10.0)
+    gait_clock_hz: float = param(6.0, "Gait clock of the trot and the actor, Hz. At 6 Hz a trot of amplitude 0.3 "
+                                 "walks about as fast as at 4 Hz with a quarter of the yaw wobble.", low=0.5, high=10.0)
     grid_points: int = param(9, "Amplitudes per side in the calibration sweep, evenly over [-AMPLITUDE_MAX, "
                              "AMPLITUDE_MAX].", low=3, high=33)
     calibration_repeats: int = param(2, "Trials per design and amplitude pair.", low=1, high=100)
