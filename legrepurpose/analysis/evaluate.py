@@ -40,7 +40,6 @@ TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", 
 def checkpoint_cells(ckpt_state: dict, mode: str, n_designs: int, path=None) -> list[np.ndarray]:
     """Per design, the [k, 4] cell indices to evaluate; 'unlocked' reads them from a policy file's contents
     (a deployable policy or a training checkpoint: `rl.policy_file.unlocked_cells`)."""
-
     cfg = CurriculumConfig()
     if mode == "start":
         return [np.array(cfg.start_cells, dtype=int) for _ in range(n_designs)]
