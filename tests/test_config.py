@@ -29,10 +29,11 @@ from legrepurpose.config import (
 )
 from legrepurpose.fields import field_choices, owner_name
 from legrepurpose.hardware.link import LinkConfig
+from legrepurpose.hardware.virtual_config import Faults, VirtualRobotConfig
 
 REPO = Path(__file__).resolve().parents[1]
-DECLARED = (*RUN_CONFIGS, LinkConfig)
-"""Every config declared with `fields.param`: the run configs and the hardware link's."""
+DECLARED = (*RUN_CONFIGS, LinkConfig, VirtualRobotConfig, Faults)
+"""Every config declared with `fields.param`: the run configs and the hardware's (link, virtual robot)."""
 RANGED = [(cls, f) for cls in DECLARED for f in dataclasses.fields(cls)
           if f.metadata.get("high") is not None or f.metadata.get("low") is not None]
 """Every field with a declared bound."""

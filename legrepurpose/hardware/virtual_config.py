@@ -6,7 +6,7 @@ and `Faults` (corrupted bytes, dropped telemetry, a disconnect) are what
 `TorqueRun` (one torque-on period, as a stopwatch and a tape measure see
 it) and `VirtualRobotStats` (what it received and sent) are what it keeps.
 The robot-id range lets the host (`deploy`) tell a virtual robot from
-hardware by its INFO frame. Standard library and `legrepurpose.robot.design` only:
+hardware by its INFO frame. Standard library, `legrepurpose.fields` and `legrepurpose.robot.design` only:
 no PyBullet, no serial port.
 """
 
@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from legrepurpose.fields import check_fields, param
 from legrepurpose.robot.design import get_design
 
 VIRTUAL_ROBOT_ID_BASE = 0xF000
@@ -40,14 +41,14 @@ def _check_fraction(name: str, value: float) -> None:
 class Faults:
     """Faults the virtual robot injects into its side of the link."""
 
-    corrupt_fraction: float = 0.0
-    """Fraction of outgoing bytes replaced by another byte value."""
-    drop_fraction: float = 0.0
-    """Fraction of telemetry frames not sent (their sequence numbers are still used)."""
-    disconnect_after_s: float | None = None
-    """Close the port this long after start (simulated seconds in lockstep); None: never."""
+    corrupt_fraction: float = param(0.0, "Fraction of outgoing bytes replaced by another byte value.")
+    drop_fraction: float = param(0.0, "Fraction of telemetry frames not sent (their sequence numbers are still "
+                                 "used).")
+    disconnect_after_s: float | None = param(None, "Close the port this long after start (simulated seconds in "
+                                             "lockstep); None: never.")
 
     def __post_init__(self) -> None:
+        check_fields(self)
         _check_fraction("corrupt_fraction", self.corrupt_fraction)
         _check_fraction("drop_fraction", self.drop_fraction)
         if self.disconnect_after_s is not None and not self.disconnect_after_s > 0:
@@ -58,29 +59,22 @@ class Faults:
 class VirtualRobotConfig:
     """What the virtual robot is and how it runs."""
 
-    design_index: int = 2
-    """Index into DESIGNS of the robot's legs."""
-    fx_n: float = 0.0
-    """Horizontal load at the body centre, heading frame, N (negative: pulls backward)."""
-    fz_n: float = 0.0
-    """Vertical load at the body centre, N (negative: a payload's weight)."""
-    realtime: bool = True
-    """Pace by the wall clock; False: one physics step per TARGETS frame (lockstep)."""
-    faults: Faults = field(default_factory=Faults)
-    """Injected link faults."""
-    seed: int = 0
-    """Seed of the fault injection's random generator."""
-    place_on_enable: bool = True
-    """ENABLE 1 with torque off places the robot standing on the start mark (the operator's job)."""
-    battery_start_v: float = 7.4
-    """Battery voltage at boot, V (2S LiPo)."""
-    battery_decay_v_per_s: float = 2e-4
-    """Slow discharge of the battery, V per second."""
-    battery_resistance_ohm: float = 0.1
-    """Internal resistance: the voltage sags by this times the summed |motor current|."""
+    design_index: int = param(2, "Index into DESIGNS of the robot's legs.")
+    fx_n: float = param(0.0, "Horizontal load at the body centre, heading frame, N (negative: pulls backward).")
+    fz_n: float = param(0.0, "Vertical load at the body centre, N (negative: a payload's weight).")
+    realtime: bool = param(True, "Pace by the wall clock; False: one physics step per TARGETS frame (lockstep).")
+    faults: Faults = param(doc="Injected link faults.", factory=Faults)
+    seed: int = param(0, "Seed of the fault injection's random generator.")
+    place_on_enable: bool = param(True, "ENABLE 1 with torque off places the robot standing on the start mark (the "
+                                  "operator's job).")
+    battery_start_v: float = param(7.4, "Battery voltage at boot, V (2S LiPo).")
+    battery_decay_v_per_s: float = param(2e-4, "Slow discharge of the battery, V per second.")
+    battery_resistance_ohm: float = param(0.1, "Internal resistance: the voltage sags by this times the summed |motor "
+                                          "current|.")
 
     def __post_init__(self) -> None:
         get_design(self.design_index)  # DesignError names the allowed range
+        check_fields(self)
 
 
 @dataclass
