@@ -83,6 +83,19 @@ def test_resumed_evaluation_gives_the_same_table(tmp_path):
     assert resumed.read_text() == full.read_text()
 
 
+def test_a_sweep_written_before_configs_had_a_version_resumes(tmp_path):
+    """Compatibility: a sweep folder whose meta.json holds its config and sim in the unversioned form (as every
+    sweep under results/ does) resumes with the same arguments: it is not taken for one with other arguments,
+    and the finished design's part is kept."""
+    first = evaluate("zero", tmp_path, TINY, designs=[1], progress=False).read_text()
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["config"].pop("version") == meta["sim"].pop("version") == 1
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    part = (tmp_path / "parts" / "design_01.csv").read_bytes()
+    assert evaluate("zero", tmp_path, TINY, designs=[1], progress=False).read_text() == first
+    assert (tmp_path / "parts" / "design_01.csv").read_bytes() == part
+
+
 def test_evaluation_refuses_other_arguments_in_the_same_folder(tmp_path):
     """No lost data: re-using a results folder with different arguments is refused, naming the problem."""
     evaluate("zero", tmp_path, TINY, designs=[0], progress=False)
