@@ -44,8 +44,18 @@ TORQUE_COLUMNS = tuple(f"mean_abs_torque_{j}" for j in JOINT_NAMES)
 MAP_COLUMNS = ("design", "ix", "iz", "ifx", "ifz", "px_m", "pz_m", "fx_N", "fz_N", "velocity_reward", "cot",
                *TORQUE_COLUMNS)
 """Columns of the paper's reference maps (package data `data/reference/paper_maps.csv`), in order."""
-EXTRA_COLUMNS = ("n_trials", "n_cot_trials", "velocity_reward_std", "velocity_reward_ci95")
-"""Columns `save_maps` appends after MAP_COLUMNS (absent from the paper's file)."""
+INTERVAL_COLUMNS = ("velocity_reward_ci95_low", "velocity_reward_ci95_high", "cot_median", "cot_ci95_low",
+                    "cot_ci95_high", "n_flipped", "mean_vx_m_per_s")
+"""Columns of the trial statistics (`PerformanceMap`'s fields of the same names; the r_v bounds are derived)."""
+EXTRA_COLUMNS = ("n_trials", "n_cot_trials", "velocity_reward_std", "velocity_reward_ci95", *INTERVAL_COLUMNS)
+"""Columns `save_maps` appends after MAP_COLUMNS (absent from the paper's file; older files of ours stop after
+velocity_reward_ci95, and read with the later ones unknown)."""
+CONFIDENCE = 0.95
+"""Level of every interval in a map: r_v's Student-t interval and COT's order-statistic interval of the median."""
+
+
+OPTIONAL_FIELDS = ("cot_median", "cot_ci95_low", "cot_ci95_high", "n_flipped", "mean_vx_m_per_s")
+"""`PerformanceMap` fields that default to NaN (unknown) and are stored under their own names."""
 
 
 def paper_maps_path() -> Path:
@@ -83,14 +93,29 @@ class PerformanceMap:
     """'paper' for the reference data, 'ours' for our evaluation."""
     meta: dict = field(default_factory=dict, compare=False)
     """Free-form provenance (file read, etc.)."""
+    cot_median: np.ndarray | None = None
+    """(n,) median COT over the trials where it was counted (flipped trials left out); None: all NaN (unknown)."""
+    cot_ci95_low: np.ndarray | None = None
+    """(n,) lower end of the distribution-free 95 % interval of the median COT (`median_interval`); NaN when fewer
+    than 6 trials counted (no order-statistic interval reaches 95 % below that) or unknown."""
+    cot_ci95_high: np.ndarray | None = None
+    """(n,) upper end of that interval."""
+    n_flipped: np.ndarray | None = None
+    """(n,) float trials whose robot flipped (body up axis below the termination's threshold at some step); NaN
+    where the trials did not record it (tables from before the `flipped` column, the paper's)."""
+    mean_vx_m_per_s: np.ndarray | None = None
+    """(n,) mean heading-frame speed over the trials whose robot did not flip (m/s); NaN when unknown or none."""
 
     def __post_init__(self) -> None:
         n = len(self.design)
+        for name in OPTIONAL_FIELDS:
+            value = getattr(self, name)
+            object.__setattr__(self, name, np.full(n, np.nan) if value is None else np.asarray(value, float))
         if self.cell.shape != (n, 4) or self.mean_abs_torque_nm.shape != (n, 8):
             raise ValueError(f"PerformanceMap: cell {self.cell.shape} / torque {self.mean_abs_torque_nm.shape} "
                              f"do not match {n} rows (expected ({n}, 4) and ({n}, 8))")
         for name in ("velocity_reward", "cot", "n_trials", "n_cot_trials", "velocity_reward_std",
-                     "velocity_reward_ci95"):
+                     "velocity_reward_ci95", *OPTIONAL_FIELDS):
             if getattr(self, name).shape != (n,):
                 shape = getattr(self, name).shape
                 raise ValueError(f"PerformanceMap: field '{name}' has shape {shape}, expected ({n},)")
@@ -122,6 +147,16 @@ class PerformanceMap:
         return self.cell[:, 2] < N_FORWARD_FX_CELLS
 
     @property
+    def velocity_reward_ci95_low(self) -> np.ndarray:
+        """(n,) lower end of the 95 % interval of the mean r_v (mean - half-width); NaN when unknown."""
+        return self.velocity_reward - self.velocity_reward_ci95
+
+    @property
+    def velocity_reward_ci95_high(self) -> np.ndarray:
+        """(n,) upper end of the 95 % interval of the mean r_v; NaN when unknown."""
+        return self.velocity_reward + self.velocity_reward_ci95
+
+    @property
     def designs(self) -> list[int]:
         """Design indices present, ascending."""
         return sorted(int(d) for d in np.unique(self.design))
@@ -138,7 +173,8 @@ class PerformanceMap:
         """The rows where `mask` is true, same source."""
         return PerformanceMap(self.design[mask], self.cell[mask], self.velocity_reward[mask], self.cot[mask],
                               self.mean_abs_torque_nm[mask], self.n_trials[mask], self.n_cot_trials[mask],
-                              self.velocity_reward_std[mask], self.velocity_reward_ci95[mask], self.source, self.meta)
+                              self.velocity_reward_std[mask], self.velocity_reward_ci95[mask], self.source, self.meta,
+                              **{k: getattr(self, k)[mask] for k in OPTIONAL_FIELDS})
 
     def grid(self, design: int, values: np.ndarray | str = "velocity_reward") -> np.ndarray:
         """(3, 3, 8, 8) array [ix, iz, ifx, ifz] of one design's values (field name or (n,) array), NaN elsewhere."""
@@ -197,6 +233,7 @@ def load_maps(path: str | Path, source: str = "ours") -> PerformanceMap:
         velocity_reward_ci95=opt("velocity_reward_ci95", math.nan),
         source=source,
         meta={"path": str(path)},
+        **{k: opt(k, math.nan) for k in OPTIONAL_FIELDS},
     )
 
 
@@ -205,14 +242,62 @@ def load_paper_maps(path: str | Path | None = None) -> PerformanceMap:
     return load_maps(paper_maps_path() if path is None else path, source="paper")
 
 
+def t_halfwidth(std: np.ndarray, n: np.ndarray, confidence: float = CONFIDENCE) -> np.ndarray:
+    """Half-width t(1 - alpha/2, n - 1) std / sqrt(n) of the Student-t interval of a mean; NaN where n < 2."""
+    n = np.asarray(n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        half = stats.t.ppf(0.5 + confidence / 2, np.maximum(n - 1, 1)) * std / np.sqrt(n)
+    return np.where(n > 1, half, np.nan)
+
+
+def median_interval(values, confidence: float = CONFIDENCE) -> tuple[float, float, float]:
+    """(median, low, high) of finite `values`, with the distribution-free order-statistic interval of the median.
+
+    The interval [x_(k), x_(n+1-k)] of the sorted values covers the true
+    median with probability 1 - 2 P(B <= k - 1), B ~ Binomial(n, 1/2); k is
+    the largest that keeps that at or above `confidence`. At 95 % it needs
+    n >= 6 (n = 5 covers at most 94 %): below that low and high are NaN. NaN
+    throughout for no values.
+    """
+    x = np.sort(np.asarray(values, float)[np.isfinite(values)])
+    n = len(x)
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    tail = stats.binom.cdf(np.arange(n), n, 0.5)  # P(B <= j), j = k - 1
+    ok = np.flatnonzero(2 * tail <= 1 - confidence + 1e-12)
+    if not len(ok):
+        return float(np.median(x)), math.nan, math.nan
+    k = int(ok[-1]) + 1
+    return float(np.median(x)), float(x[k - 1]), float(x[n - k])
+
+
+def _cell_medians(cot: np.ndarray, inv: np.ndarray, n_cells: int) -> np.ndarray:
+    """(n_cells, 3) median, low, high of each cell's COT values (`median_interval`)."""
+    order = np.argsort(inv, kind="stable")
+    bounds = np.searchsorted(inv[order], np.arange(n_cells + 1))
+    return np.array([median_interval(cot[order[a:b]]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)])
+
+
+def _flags(rows: list[dict], name: str) -> np.ndarray | None:
+    """A 0/1 trial column as bool, or None where the table has no such column (older tables)."""
+    if rows[0].get(name) in (None, ""):
+        return None
+    return np.array([bool(int(float(r[name]))) for r in rows])
+
+
 def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
     """Aggregate one-row-per-trial results into cells.
 
-    Per (design, ix, iz, ifx, ifz): mean r_v, its sample std and 95 % CI
-    half-width t(0.975, n-1) std / sqrt(n); mean COT over the trials whose
-    `cot` is non-empty (NaN if none); mean of each torque column over all
-    trials. Trial columns needed: design, ix, iz, ifx, ifz, r_v, cot and the
-    eight mean_abs_torque_* columns.
+    Per (design, ix, iz, ifx, ifz): mean r_v over all trials, its sample std
+    and Student-t 95 % interval (`t_halfwidth`); a flipped trial counts here
+    as the failure it is. COT and speed leave flipped trials out (a robot on
+    its back has no gait to score): mean COT over the others whose `cot` is
+    non-empty (NaN if none), their median COT with its order-statistic 95 %
+    interval (`median_interval`), and their mean vx. Mean of each torque
+    column over all trials. Trial columns needed: design, ix, iz, ifx, ifz,
+    r_v, cot and the eight mean_abs_torque_* columns; `flipped` and `mean_vx`
+    are used where present (without `flipped`, n_flipped is NaN and no trial
+    is left out).
     """
     path = Path(trials_csv)
     rows = _read_rows(path)
@@ -221,7 +306,10 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
         raise ValueError(f"{path}: missing column(s) {sorted(missing)}")
     keys = np.array([[_design_index(r["design"])] + [int(r[k]) for k in ("ix", "iz", "ifx", "ifz")] for r in rows])
     rv = np.array([float(r["r_v"]) for r in rows])
-    cot = np.array([_float(r["cot"]) for r in rows])
+    flipped = _flags(rows, "flipped")
+    kept = np.ones(len(rows), bool) if flipped is None else ~flipped
+    cot = np.where(kept, [_float(r["cot"]) for r in rows], np.nan)
+    vx = np.where(kept, [_float(r.get("mean_vx")) for r in rows], np.nan)
     tau = np.array([[float(r[k]) for k in TORQUE_COLUMNS] for r in rows])
     cells, inv = np.unique(keys, axis=0, return_inverse=True)
     inv = inv.ravel()
@@ -230,13 +318,19 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
     with np.errstate(invalid="ignore", divide="ignore"):
         var = np.bincount(inv, (rv - mean_rv[inv]) ** 2) / (n - 1)
         std = np.where(n > 1, np.sqrt(var), np.nan)
-        ci = np.where(n > 1, stats.t.ppf(0.975, np.maximum(n - 1, 1)) * std / np.sqrt(n), np.nan)
         counted = np.isfinite(cot)
         n_cot = np.bincount(inv, counted.astype(float)).astype(int)
         mean_cot = np.where(n_cot > 0, np.bincount(inv, np.where(counted, cot, 0.0)) / n_cot, np.nan)
+        moving = np.isfinite(vx)
+        n_vx = np.bincount(inv, moving.astype(float))
+        mean_vx = np.where(n_vx > 0, np.bincount(inv, np.where(moving, vx, 0.0)) / n_vx, np.nan)
+    medians = _cell_medians(cot, inv, len(cells))
+    n_flipped = np.full(len(cells), np.nan) if flipped is None else np.bincount(inv, flipped.astype(float))
     mean_tau = np.stack([np.bincount(inv, tau[:, j]) / n for j in range(8)], axis=1)
-    return PerformanceMap(cells[:, 0], cells[:, 1:], mean_rv, mean_cot, mean_tau, n, n_cot, std, ci,
-                          source="ours", meta={"path": str(table_path(path)), "n_trial_rows": len(rows)})
+    return PerformanceMap(cells[:, 0], cells[:, 1:], mean_rv, mean_cot, mean_tau, n, n_cot, std, t_halfwidth(std, n),
+                          source="ours", meta={"path": str(table_path(path)), "n_trial_rows": len(rows)},
+                          cot_median=medians[:, 0], cot_ci95_low=medians[:, 1], cot_ci95_high=medians[:, 2],
+                          n_flipped=n_flipped, mean_vx_m_per_s=mean_vx)
 
 
 def load_maps_dir(results_dir: str | Path, source: str = "ours") -> PerformanceMap:
@@ -267,8 +361,12 @@ def save_maps(pmap: PerformanceMap, path: str | Path, extra: bool = True) -> Pat
                   f"{pmap.px_m[i]:g}", f"{pmap.pz_m[i]:g}", f"{pmap.fx_n[i]:g}", f"{pmap.fz_n[i]:g}",
                   _fmt(pmap.velocity_reward[i]), _fmt(pmap.cot[i]), *map(_fmt, pmap.mean_abs_torque_nm[i])]
         if extra:
+            flips = pmap.n_flipped[i]
             values += [int(pmap.n_trials[i]), int(pmap.n_cot_trials[i]), _fmt(pmap.velocity_reward_std[i]),
-                       _fmt(pmap.velocity_reward_ci95[i])]
+                       _fmt(pmap.velocity_reward_ci95[i]), _fmt(pmap.velocity_reward_ci95_low[i]),
+                       _fmt(pmap.velocity_reward_ci95_high[i]), _fmt(pmap.cot_median[i]), _fmt(pmap.cot_ci95_low[i]),
+                       _fmt(pmap.cot_ci95_high[i]), int(flips) if math.isfinite(flips) else "",
+                       _fmt(pmap.mean_vx_m_per_s[i])]
         return dict(zip(columns, values, strict=True))
 
     return write_table(path, (row(i) for i in range(len(pmap))), columns)
