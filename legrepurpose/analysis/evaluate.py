@@ -8,7 +8,11 @@ COT = mean positive mechanical power / (m g |mean vx|) (`legrepurpose.task.metri
 where the commanded |vx| > 0.1 m/s (the paper's rule, our default,
 `cot_gate="command"`); the study's code gated on the measured speed instead
 (`cot_gate="measured"`). A robot that fails (terminates) in a trial scores
-r_v = 0 for the rest of it and gets no COT.
+r_v = 0 for the rest of it and gets no COT. Each trial also records its gait
+(`legrepurpose.analysis.gait`): whether the robot flipped (a flipped robot is
+not terminated, so its r_v counts and the maps leave its COT and speed out),
+swing foot clearance, the stance load carried by slipping feet and each
+joint's share of steps at its action limit.
 
 Results: `DIR/trials.csv` (one row per trial), `DIR/maps.csv` (per cell, via
 `legrepurpose.analysis.maps`), `DIR/meta.json`. Resumable: each design's rows are
@@ -29,10 +33,13 @@ import numpy as np
 from ..robot.design import DESIGNS, JOINT_NAMES
 from ..tables import read_table, write_table
 from ..task.metrics import COT_MIN_SPEED_M_PER_S, SETTLE_S, settle_steps, trial_metrics
+from .gait import GAIT_COLUMNS, SLIP_SPEED_M_PER_S, GaitRecorder
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
                  "cot", "mean_vx", "mean_wz", "mean_power_w", "terminated"] + [
-                     f"mean_abs_torque_{j}" for j in JOINT_NAMES]
+                     f"mean_abs_torque_{j}" for j in JOINT_NAMES] + list(GAIT_COLUMNS)
+"""One row per trial; the gait columns (`legrepurpose.analysis.gait`) come last: tables written before them stop at
+the torques, and `maps.maps_from_trials` reads both."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +57,8 @@ class EvalConfig:
     cot_gate: str = "command"
     """'command': COT where |vx_cmd| > 0.1 m/s (paper); 'measured': where |mean vx| > 0.1 m/s (study code)."""
     cot_min_speed_m_per_s: float = COT_MIN_SPEED_M_PER_S
+    slip_speed_m_per_s: float = SLIP_SPEED_M_PER_S
+    """A loaded foot moving faster than this horizontally counts as slipping (gait metric `slip_load_share`)."""
     batch_robots: int = 64
     """Robots simulated at once."""
     seed: int = 0
@@ -64,6 +73,8 @@ class EvalConfig:
             raise ValueError(f"evaluate: field 'cells' = {self.cells!r}; allowed: 'unlocked', 'all', 'start'")
         if self.cot_gate not in ("command", "measured"):
             raise ValueError(f"evaluate: field 'cot_gate' = {self.cot_gate!r}; allowed: 'command', 'measured'")
+        if not (np.isfinite(self.slip_speed_m_per_s) and 0 < self.slip_speed_m_per_s <= 10):
+            raise ValueError(f"evaluate: field 'slip_speed_m_per_s' = {self.slip_speed_m_per_s} is outside (0, 10] m/s")
         if not 1 <= self.batch_robots <= 4096:
             raise ValueError(f"evaluate: field 'batch_robots' = {self.batch_robots} is outside [1, 4096]")
         return self
@@ -97,7 +108,8 @@ def load_policy_fn(policy: str):
 # ----- running trials ----------------------------------------------------------------------------
 def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarray, commands: np.ndarray,
                cfg: EvalConfig, seed: int) -> dict:
-    """Simulate len(cells) trials of one design at once (len <= env batch); returns per-trial metrics."""
+    """Simulate len(cells) trials of one design at once (len <= env batch); returns per-trial metrics, the gait
+    metrics of `gait.GaitRecorder.metrics` included."""
     import torch
     from tensordict import TensorDict
 
@@ -116,9 +128,11 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
     torque = np.zeros((n_env, 8))
     alive = np.ones(n_env, bool)
     settle = settle_steps(cfg.settle_seconds, env.cfg.sim.control_dt_s)
+    gait = GaitRecorder(env, steps, cfg.slip_speed_m_per_s)
     for t in range(steps):
         td["action"] = torch.as_tensor(policy_fn(td["observation"].numpy()), dtype=torch.float32)
         out = env.step(td)
+        gait.record(t, td["action"].numpy())
         nxt = out["next"]
         alive &= ~nxt["terminated"].numpy().reshape(-1)
         series["r_v"][:, t] = nxt["reward_terms", "r_v"].numpy().reshape(-1)
@@ -133,6 +147,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
     m = trial_metrics(series["r_v"][:k], series["vx"][:k], series["power"][:k], series["alive"][:k], settle,
                       commands[:, 0], mass, cfg.cot_gate, cfg.cot_min_speed_m_per_s, wz=series["wz"][:k])
     m["mean_abs_torque"] = torque[:k] / max(steps - settle, 1)
+    m.update({key: value[:k] for key, value in gait.metrics(settle).items()})
     return m
 
 
@@ -158,10 +173,22 @@ def design_trials(env, policy_fn, design: int, cells: np.ndarray, cfg: EvalConfi
                    "mean_wz": m["mean_wz"][j],
                    "mean_power_w": m["mean_power_w"][j], "terminated": int(m["terminated"][j])}
             row.update({f"mean_abs_torque_{name}": m["mean_abs_torque"][j, q] for q, name in enumerate(JOINT_NAMES)})
+            row.update(_gait_fields(m, j))
             rows.append(row)
         if on_batch:
             on_batch((sl.stop - sl.start) / cfg.trials)
     return rows
+
+
+def _gait_fields(m: dict, j: int) -> dict:
+    """Trial j's gait columns (GAIT_COLUMNS) from `run_trials`' metrics; an undefined metric is an empty field."""
+    def num(x):
+        return "" if not np.isfinite(x) else x
+
+    row = {"flipped": int(m["flipped"][j]), "min_up_z": m["min_up_z"][j],
+           "swing_clearance_m": num(m["swing_clearance_m"][j]), "slip_load_share": num(m["slip_load_share"][j])}
+    row.update({f"action_limit_share_{name}": num(m["action_limit_share"][j, q]) for q, name in enumerate(JOINT_NAMES)})
+    return row
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:
