@@ -15,6 +15,7 @@ NUMPY_ONLY = ["legrepurpose.robot.design", "legrepurpose.robot.urdf", "legrepurp
               "legrepurpose.task.locomotion", "legrepurpose.task.observation", "legrepurpose.sim.bullet",
               "legrepurpose.sim.floors", "legrepurpose.sim.robot_group", "legrepurpose.analysis.maps",
               "legrepurpose.analysis.map_analysis", "legrepurpose.task.metrics", "legrepurpose.analysis.select",
+              "legrepurpose.analysis.gait", "legrepurpose.analysis.reliability", "legrepurpose.analysis.agreement",
               "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing", "legrepurpose.hardware.link",
               "legrepurpose.hardware.host_policy", "legrepurpose.rl", "legrepurpose.rl.resolve"]
 BELOW_RL = ["legrepurpose.robot.design", "legrepurpose.task.locomotion", "legrepurpose.task.observation",

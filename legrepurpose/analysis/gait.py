@@ -29,7 +29,6 @@ import math
 import numpy as np
 
 from ..robot.design import JOINT_NAMES
-from ..sim.floors import FOOT_LINKS
 
 SLIP_SPEED_M_PER_S = 0.1
 """A loaded foot whose centre moves faster than this horizontally is slipping (a third of the top commanded speed;
@@ -121,6 +120,8 @@ class GaitRecorder:
 
     def _foot_loads(self) -> np.ndarray:
         """[n, 4] normal force (N) on each foot from Bullet's contact points (one query per robot)."""
+        from ..sim.floors import FOOT_LINKS  # here: summarising a trials table needs no simulator installed
+
         column = {link: k for k, link in enumerate(FOOT_LINKS)}
         out = np.zeros((self.env.n, 4))
         i = 0

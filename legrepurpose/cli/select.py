@@ -26,25 +26,66 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         write_table(path, rows, list(rows[0]))
 
 
+def _trials_next_to(path: Path) -> Path | None:
+    """The trials table behind a maps folder or file (DIR/trials.csv[.gz], or the file itself), or None."""
+    from ..tables import table_exists
+
+    if path.is_file():
+        return path if path.name.startswith("trials") else None
+    return path / "trials.csv" if table_exists(path / "trials.csv") else None
+
+
+def _trial_sections(trials: Path) -> tuple[str, list[dict]]:
+    """The report's reliability and per-design gait lines from a trials table, and the gait rows."""
+    import numpy as np
+
+    from ..analysis import gait, map_analysis, reliability
+    from ..tables import read_table
+
+    rows = read_table(trials)
+    text = reliability.format_reliability(
+        reliability.split_half_reliability(reliability.TrialValues.from_rows(rows), np.random.default_rng(0)))
+    if "flipped" not in rows[0]:
+        return text + "\n\n(the trials table predates the gait columns: no flip or gait summary)", []
+    summary = gait.design_gait_summary(rows)
+    return text + "\n\nGait per design (trial means; swing clearance in mm):\n" + map_analysis.format_table(summary), \
+        summary
+
+
 def cmd_analyze(args) -> int:
     from ..analysis import map_analysis, maps
 
     if (args.maps is None) == (args.source != "paper"):
         raise ValueError("analyze: give exactly one of --maps DIR (our maps) and --source paper (the paper's)")
+    if args.against == "paper" and args.maps is None:
+        raise ValueError("analyze: --against paper compares our maps with the paper's; give --maps DIR")
     pmap = maps.load_paper_maps() if args.source == "paper" else maps.load_maps_dir(args.maps)
     report = map_analysis.format_report(pmap)
+    gait_rows: list[dict] = []
+    trials = None if args.maps is None else _trials_next_to(Path(args.maps))
+    if trials is not None:
+        section, gait_rows = _trial_sections(trials)
+        report += "\n\n" + section
     if args.source != "paper":
         agreement = map_analysis.rank_agreement(pmap, maps.load_paper_maps())
         report += "\n\nAgreement with the paper's maps (reference data):\n" + "\n".join(
             f"  {k}: {v}" for k, v in agreement.items())
     print(report)
+    if args.against == "paper":
+        from ..analysis.agreement import write_agreement
+
+        where = Path(args.out) if args.out else (Path(args.maps) if Path(args.maps).is_dir() else Path(args.maps).parent)
+        md, js = write_agreement(pmap, maps.load_paper_maps(), where)
+        print(f"wrote {md} and {js.name}")
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "analysis.txt").write_text(report + "\n")
         _write_csv(out / "design_totals.csv", map_analysis.design_totals(pmap))
         _write_csv(out / "symmetric_parent_prediction.csv", map_analysis.symmetric_parent_prediction(pmap))
-        print(f"wrote {out / 'analysis.txt'}, design_totals.csv, symmetric_parent_prediction.csv")
+        _write_csv(out / "design_gait.csv", gait_rows)
+        print(f"wrote {out / 'analysis.txt'}, design_totals.csv, symmetric_parent_prediction.csv"
+              + (", design_gait.csv" if gait_rows else ""))
     return 0
 
 
@@ -68,4 +109,7 @@ def register(sub, add) -> None:
                                          "agreement with the paper")
     p.add_argument("--maps", type=existing_path, help="our results folder (maps.csv or trials.csv)")
     p.add_argument("--source", choices=["ours", "paper"], default="ours")
-    p.add_argument("--out", type=output_dir, help="folder for analysis.txt and the tables")
+    p.add_argument("--out", type=output_dir, help="folder for analysis.txt and the tables (and, with --against, "
+                                                  "agreement.md; default for that: next to the maps)")
+    p.add_argument("--against", choices=["paper"], default=None,
+                   help="write agreement.md and agreement.json: our maps (--maps) against the paper's")

@@ -1,0 +1,246 @@
+"""How far our performance maps agree with the paper's: coverage, ranks, cells, Table II, Section III-A numbers.
+
+`agreement(ours, paper)` compares two maps kept apart (never averaged
+together). Coverage is counted per design against the paper's unlocked
+cells; every value comparison is made over the cells both maps have
+(common cells), so that a design's coverage does not masquerade as its
+performance. The Section III-A numbers (friction-cone ratio, parent-average
+prediction) are those of `map_analysis`, computed on each map in full.
+Targets (`TARGETS`) are stated met or not. `write_agreement` writes
+agreement.md and agreement.json. Numpy and scipy only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from ..resources import reference_path
+from ..tables import read_table
+from .map_analysis import design_label, friction_cone_ratio, symmetric_parent_prediction
+from .maps import F_CENTRES_N, PerformanceMap
+
+TARGETS = {"spearman_design_total_velocity_reward": 0.6, "spearman_design_median_cot": 0.8,
+           "cell_pearson_velocity_reward": 0.6}
+"""Agreement we aim for: Spearman of the designs' r_v totals and median COT, Pearson of the cells' r_v."""
+COVERAGE_TARGET = 0.9
+"""A design covers the paper's map where it has at least this share of the paper's unlocked cells."""
+TABLE2_DESIGNS = (2, 8, 11)
+"""The designs of the paper's Table II."""
+FX_REGIONS_N = tuple(float(f) for f in np.unique(np.abs(F_CENTRES_N)))
+"""|fx| cell centres (N) that name the force regions: 0.5, 1.5, 2.5, 3.5."""
+
+
+def common_rows(ours: PerformanceMap, paper: PerformanceMap) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices (i into ours, j into paper) of the (design, cell) pairs both maps have, in ours' order."""
+    pairs = [(i, paper.row_of(d, *c)) for i, (d, c) in enumerate(zip(ours.design, ours.cell, strict=True))]
+    pairs = np.array([(i, j) for i, j in pairs if j is not None], dtype=int).reshape(-1, 2)
+    return pairs[:, 0], pairs[:, 1]
+
+
+def _spearman(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    if ok.sum() < 3 or np.ptp(a[ok]) == 0 or np.ptp(b[ok]) == 0:
+        return math.nan
+    return float(stats.spearmanr(a[ok], b[ok]).statistic)
+
+
+def _pearson(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    if ok.sum() < 3 or np.ptp(a[ok]) == 0 or np.ptp(b[ok]) == 0:
+        return math.nan
+    return float(stats.pearsonr(a[ok], b[ok]).statistic)
+
+
+def _median(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.median(x)) if len(x) else math.nan
+
+
+def coverage_by_design(ours: PerformanceMap, paper: PerformanceMap) -> list[dict]:
+    """Per design of the paper's map: our and the paper's unlocked-cell counts, the cells in both, and the share of
+    the paper's cells we have (meets: share >= COVERAGE_TARGET)."""
+    i, _ = common_rows(ours, paper)
+    rows = []
+    for d in paper.designs:
+        n_paper, n_ours = int((paper.design == d).sum()), int((ours.design == d).sum())
+        n_common = int((ours.design[i] == d).sum())
+        share = n_common / n_paper if n_paper else math.nan
+        rows.append({"design": d, "label": design_label(d), "ours_cells": n_ours, "paper_cells": n_paper,
+                     "common_cells": n_common, "share_of_paper": share, "meets": bool(share >= COVERAGE_TARGET)})
+    return rows
+
+
+def _per_design(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: np.ndarray) -> list[dict]:
+    """Per design over the common cells: totals and median COT of both maps, and the r_v difference."""
+    rows = []
+    for d in sorted(set(ours.design[i].tolist())):
+        m = ours.design[i] == d
+        a, b = ours.velocity_reward[i[m]], paper.velocity_reward[j[m]]
+        rows.append({"design": d, "label": design_label(d), "common_cells": int(m.sum()),
+                     "ours_total_velocity_reward": float(a.sum()), "paper_total_velocity_reward": float(b.sum()),
+                     "ours_average_cot": _mean_finite(ours.cot[i[m]]), "paper_average_cot": _mean_finite(paper.cot[j[m]]),
+                     "ours_median_cot": _median(ours.cot[i[m]]), "paper_median_cot": _median(paper.cot[j[m]]),
+                     "mean_velocity_reward_difference": float((a - b).mean()),
+                     "mean_abs_velocity_reward_difference": float(np.abs(a - b).mean())})
+    return rows
+
+
+def _mean_finite(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if len(x) else math.nan
+
+
+def _by_force_region(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: np.ndarray) -> list[dict]:
+    """Mean r_v difference (ours - paper) over the common cells of each |fx| region."""
+    diff = ours.velocity_reward[i] - paper.velocity_reward[j]
+    absfx = np.abs(ours.fx_n[i])
+    rows = []
+    for f in FX_REGIONS_N:
+        m = np.isclose(absfx, f)
+        rows.append({"abs_fx_N": f, "common_cells": int(m.sum()),
+                     "mean_velocity_reward_difference": float(diff[m].mean()) if m.any() else math.nan})
+    return rows
+
+
+def _table2(per_design: list[dict]) -> list[dict]:
+    """Table II's designs over the common cells, beside the paper's published simulation columns."""
+    published = {int(r["design"]): r for r in read_table(reference_path("paper_table2.csv"))}
+    by = {r["design"]: r for r in per_design}
+    rows = []
+    for d in TABLE2_DESIGNS:
+        r, p = by.get(d, {}), published[d]
+        rows.append({"design": d, "label": design_label(d), "common_cells": r.get("common_cells", 0),
+                     "ours_total_velocity_reward": r.get("ours_total_velocity_reward", math.nan),
+                     "paper_maps_total_velocity_reward": r.get("paper_total_velocity_reward", math.nan),
+                     "table2_total_velocity_reward": float(p["sim_total_velocity_reward"]),
+                     "ours_average_cot": r.get("ours_average_cot", math.nan),
+                     "paper_maps_average_cot": r.get("paper_average_cot", math.nan),
+                     "table2_average_cot": float(p["sim_average_cot"])})
+    return rows
+
+
+def _section3(pmap: PerformanceMap) -> dict:
+    """Friction-cone ratio range and parent-average prediction errors of one map (`map_analysis`)."""
+    cones = np.array([friction_cone_ratio(pmap, d) for d in pmap.designs])
+    pred = symmetric_parent_prediction(pmap)
+
+    def mean(key):
+        return float(np.mean([p[key] for p in pred])) if pred else math.nan
+
+    return {"friction_cone_ratio_min": float(np.nanmin(cones)) if np.isfinite(cones).any() else math.nan,
+            "friction_cone_ratio_max": float(np.nanmax(cones)) if np.isfinite(cones).any() else math.nan,
+            "friction_cone_ratio_mean": float(np.nanmean(cones)) if np.isfinite(cones).any() else math.nan,
+            "parent_prediction_designs": len(pred),
+            "parent_prediction_velocity_relative_error": mean("total_velocity_reward_relative_error"),
+            "parent_prediction_cot_relative_error": mean("average_cot_relative_error")}
+
+
+def agreement(ours: PerformanceMap, paper: PerformanceMap) -> dict:
+    """Every agreement number of ours with the paper's maps (see the module docstring); JSON-ready but for NaN."""
+    i, j = common_rows(ours, paper)
+    coverage = coverage_by_design(ours, paper)
+    per_design = _per_design(ours, paper, i, j)
+    out = {
+        "ours": ours.meta.get("path", ours.source), "paper": paper.meta.get("path", paper.source),
+        "common_cells": len(i), "ours_cells": len(ours), "paper_cells": len(paper),
+        "coverage": coverage, "designs_meeting_coverage": sum(r["meets"] for r in coverage),
+        "spearman_design_total_velocity_reward": _spearman([r["ours_total_velocity_reward"] for r in per_design],
+                                                           [r["paper_total_velocity_reward"] for r in per_design]),
+        "spearman_design_median_cot": _spearman([r["ours_median_cot"] for r in per_design],
+                                                [r["paper_median_cot"] for r in per_design]),
+        "cell_pearson_velocity_reward": _pearson(ours.velocity_reward[i], paper.velocity_reward[j]),
+        "cell_spearman_velocity_reward": _spearman(ours.velocity_reward[i], paper.velocity_reward[j]),
+        "per_design": per_design, "table2": _table2(per_design),
+        "section3_ours": _section3(ours), "section3_paper": _section3(paper),
+        "by_force_region": _by_force_region(ours, paper, i, j),
+        "designs_differing_most": [r["design"] for r in sorted(
+            per_design, key=lambda r: -r["mean_abs_velocity_reward_difference"])][:3],
+    }
+    out["targets"] = {k: {"target": t, "value": out[k], "met": bool(out[k] >= t)} for k, t in TARGETS.items()}
+    return out
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _md_table(rows: list[dict], columns: list[str], floatfmt: str = ".3f") -> str:
+    def cell(v):
+        if isinstance(v, (float, np.floating)):
+            return "-" if not math.isfinite(v) else format(float(v), floatfmt)
+        return str(v)
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + " --- |" * len(columns)]
+    lines += ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def format_agreement(a: dict) -> str:
+    """agreement.md: the numbers of `agreement` as Markdown, targets stated met or not."""
+    t = a["targets"]
+
+    def verdict(key):
+        return f"{t[key]['value']:.3f} (target >= {t[key]['target']}: {'met' if t[key]['met'] else 'not met'})"
+
+    s3o, s3p = a["section3_ours"], a["section3_paper"]
+    n_designs = len(a["coverage"])
+    return "\n".join([
+        "# Agreement of our performance maps with the paper's (reference data)", "",
+        f"Ours: `{a['ours']}` ({a['ours_cells']} cells); the paper's: `{a['paper']}` ({a['paper_cells']} cells); "
+        f"{a['common_cells']} cells in both. Values are compared over the cells in both; the paper's numbers are "
+        "its own (MuJoCo, 200 trials per cell), never mixed with ours.", "",
+        "## Targets", "",
+        f"- Spearman of the designs' total r_v: {verdict('spearman_design_total_velocity_reward')}",
+        f"- Spearman of the designs' median COT: {verdict('spearman_design_median_cot')}",
+        f"- Pearson of the cells' r_v: {verdict('cell_pearson_velocity_reward')} "
+        f"(Spearman {a['cell_spearman_velocity_reward']:.3f})", "",
+        "## Coverage per design", "",
+        f"{a['designs_meeting_coverage']} of {n_designs} designs have at least {COVERAGE_TARGET:.0%} of the paper's "
+        "unlocked cells.", "",
+        _md_table(a["coverage"], ["label", "ours_cells", "paper_cells", "common_cells", "share_of_paper", "meets"]),
+        "", "## Per design over the common cells", "",
+        _md_table(a["per_design"], ["label", "common_cells", "ours_total_velocity_reward",
+                                    "paper_total_velocity_reward", "ours_median_cot", "paper_median_cot",
+                                    "mean_velocity_reward_difference", "mean_abs_velocity_reward_difference"]),
+        "", "Designs that differ most (mean |r_v difference|): "
+        + ", ".join(design_label(d) for d in a["designs_differing_most"]) + ".", "",
+        "## Table II over the common cells", "",
+        "Simulation columns; `table2_*` are the paper's published values over its full maps.", "",
+        _md_table(a["table2"], ["label", "common_cells", "ours_total_velocity_reward",
+                                "paper_maps_total_velocity_reward", "table2_total_velocity_reward", "ours_average_cot",
+                                "paper_maps_average_cot", "table2_average_cot"]),
+        "", "## Mean r_v difference (ours - paper) by force region", "",
+        _md_table(a["by_force_region"], ["abs_fx_N", "common_cells", "mean_velocity_reward_difference"]),
+        "", "## Section III-A numbers, each map in full", "",
+        _md_table([{"map": "ours", **s3o}, {"map": "paper", **s3p}],
+                  ["map", "friction_cone_ratio_min", "friction_cone_ratio_max", "parent_prediction_designs",
+                   "parent_prediction_velocity_relative_error", "parent_prediction_cot_relative_error"]),
+        "",
+    ])
+
+
+def write_agreement(ours: PerformanceMap, paper: PerformanceMap, out_dir) -> tuple[Path, Path]:
+    """Write agreement.md and agreement.json into `out_dir`; returns their paths."""
+    a = agreement(ours, paper)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    md, js = out / "agreement.md", out / "agreement.json"
+    md.write_text(format_agreement(a))
+    js.write_text(json.dumps(_jsonable(a), indent=2, allow_nan=False) + "\n")
+    return md, js
+
