@@ -16,7 +16,7 @@ def make_map(entries) -> PerformanceMap:
     e = np.array(entries, dtype=float).reshape(-1, 7)
     n = len(e)
     return PerformanceMap(e[:, 0].astype(int), e[:, 1:5].astype(int), e[:, 5], e[:, 6], np.zeros((n, 8)),
-                          np.full(n, 10), np.full(n, 10), np.full(n, 0.1), np.full(n, 0.05), "ours")
+                          np.full(n, 20), np.full(n, 20), np.full(n, 0.1), np.full(n, 0.05), "ours")
 
 
 def test_pull_cells():

@@ -5,11 +5,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..argcheck import existing_path, finite_in_range, output_dir
+from ..argcheck import existing_path, finite_in_range, integer_in_range, output_dir
 from ..tables import write_table
 
 FORCE_RANGE_N = (0.0, 20.0)
 """Allowed task force and payload, N (the maps' grid ends at 4 N; beyond it the answer is that no map covers it)."""
+MIN_TRIALS_COVERED = 16
+"""`select --min-trials` default: `analysis.select.MIN_TRIALS_COVERED` (kept here so the parser imports no analysis;
+a test checks they agree)."""
 SPEED_RANGE_M_PER_S = (-1.0, 1.0)
 """Allowed desired speed, m/s (the maps were made with commands up to 0.3 m/s; faster is answered with a note)."""
 
@@ -104,6 +107,8 @@ def register(sub, add) -> None:
     p.add_argument("--maps", type=existing_path,
                    help="folder with maps.csv or trials.csv (default: the shipped policy's maps)")
     p.add_argument("--source", choices=["ours", "paper"], default="ours")
+    p.add_argument("--min-trials", type=integer_in_range(1, 100_000), default=MIN_TRIALS_COVERED,
+                   help="trials a cell needs to count as covered (default %(default)s)")
 
     p = add(sub, "analyze", cmd_analyze, "totals, heading differences, friction cones, parent predictions, "
                                          "agreement with the paper")
