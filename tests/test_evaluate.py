@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from legrepurpose.analysis.evaluate import TRIAL_COLUMNS, EvalConfig, evaluate
-from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2
+from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2, JOINT_NAMES
 from legrepurpose.task.metrics import cost_of_transport, trial_metrics
 
 TINY = EvalConfig(trials=2, cells="start", batch_robots=8, seconds=0.3, settle_seconds=0.1, seed=3)
@@ -66,6 +66,21 @@ def test_evaluation_is_deterministic_and_complete(tmp_path):
     meta = json.loads((tmp_path / "a" / "meta.json").read_text())
     assert meta["designs"] == [0, 11] and "versions" in meta
     assert (tmp_path / "a" / "maps.csv").exists()
+
+
+def test_evaluation_records_flips_and_gait(tmp_path):
+    """The zero-action robot standing on the start cells: it never flips (its up axis stays near vertical), no joint
+    is ever at its action limit (every action is 0), its feet carry load (a slip share is defined, in [0, 1]), and
+    the maps record the cells' flip counts (0) and COT medians."""
+    from legrepurpose.analysis.maps import load_maps
+
+    rows = _read(evaluate("zero", tmp_path, TINY, designs=[4], progress=False))
+    for r in rows:
+        assert r["flipped"] == "0" and float(r["min_up_z"]) > 0.5
+        assert all(float(r[f"action_limit_share_{j}"]) == 0 for j in JOINT_NAMES)
+        assert r["slip_load_share"] != "" and 0 <= float(r["slip_load_share"]) <= 1
+    m = load_maps(tmp_path / "maps.csv")
+    assert (m.n_flipped == 0).all() and len(m) == 4
 
 
 def test_resumed_evaluation_gives_the_same_table(tmp_path):

@@ -23,9 +23,11 @@ from legrepurpose.analysis.maps import (
     load_maps,
     load_paper_maps,
     maps_from_trials,
+    median_interval,
     paper_maps_path,
     save_maps,
 )
+from legrepurpose.analysis.reliability import TrialValues, spearman_brown, split_half_reliability
 from legrepurpose.resources import reference_path
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v", "cot",
@@ -191,3 +193,76 @@ def test_analyze_cli_prints_and_saves_the_paper_analyses(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "374.9" in text and "Friction-cone ratio" in text
     assert (tmp_path / "analysis.txt").exists() and (tmp_path / "design_totals.csv").exists()
+
+
+def write_flip_trials(path, rows) -> None:
+    """rows: (design, ix, iz, ifx, ifz, r_v, cot-or-'', mean_vx, flipped) tuples, written with the newer columns."""
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["design", "ix", "iz", "ifx", "ifz", "r_v", "cot", "mean_vx", "flipped", *TORQUE_COLUMNS])
+        for d, ix, iz, ifx, ifz, rv, cot, vx, flip in rows:
+            w.writerow([d, ix, iz, ifx, ifz, rv, cot, vx, flip, *[0.1] * 8])
+
+
+def test_flipped_trials_count_in_r_v_but_not_in_cot_or_speed(tmp_path):
+    """A flipped trial's r_v enters the cell mean (a flip fails the task); its COT and speed do not."""
+    p = tmp_path / "trials.csv"
+    write_flip_trials(p, [(0, 1, 1, 3, 3, 1.6, "2.0", 0.2, 0), (0, 1, 1, 3, 3, 0.0, "50.0", 0.01, 1),
+                          (0, 1, 1, 3, 3, 1.4, "4.0", 0.1, 0)])
+    m = maps_from_trials(p)
+    assert m.velocity_reward[0] == pytest.approx(1.0) and m.n_trials[0] == 3
+    assert m.n_flipped[0] == 1 and m.n_cot_trials[0] == 2
+    assert m.cot[0] == pytest.approx(3.0) and m.cot_median[0] == pytest.approx(3.0)
+    assert m.mean_vx_m_per_s[0] == pytest.approx(0.15)
+
+
+def test_median_interval_is_the_order_statistic_interval():
+    """The 95 % interval of the median: none below 6 values (5 cover 94 %); [x1, x6] for 6 (coverage 1 - 2/64);
+    [x10, x23] for 32 (binomial tail P(B <= 9) = 0.010 <= 0.025 < P(B <= 10) = 0.025)."""
+    assert np.isnan(median_interval(np.arange(1, 6))[1])
+    assert median_interval(np.arange(1, 7)) == (3.5, 1.0, 6.0)
+    med, lo, hi = median_interval(np.arange(1, 33))
+    assert (med, lo, hi) == (16.5, 10.0, 23.0)
+    assert 2 * stats.binom.cdf(9, 32, 0.5) <= 0.05 < 2 * stats.binom.cdf(10, 32, 0.5)
+
+
+def test_new_columns_round_trip_and_old_files_read_as_unknown(tmp_path):
+    """save_maps writes the interval and flip columns and load_maps reads them back; a file of the older layout
+    (without them) loads with those fields NaN."""
+    p = tmp_path / "trials.csv"
+    write_flip_trials(p, [(0, 1, 1, 3, 3, 1.0 + 0.1 * k, str(1.0 + k), 0.1, int(k == 0)) for k in range(8)])
+    m = maps_from_trials(p)
+    back = load_maps(save_maps(m, tmp_path / "maps.csv"))
+    for name in ("cot_median", "cot_ci95_low", "cot_ci95_high", "n_flipped", "mean_vx_m_per_s",
+                 "velocity_reward_ci95_low"):
+        assert np.allclose(getattr(back, name), getattr(m, name), atol=1e-6, equal_nan=True), name
+    assert back.cot_ci95_low[0] == pytest.approx(2.0) and back.cot_ci95_high[0] == pytest.approx(8.0)
+    old = load_maps(save_maps(m, tmp_path / "old.csv", extra=False))
+    assert np.isnan(old.cot_median).all() and np.isnan(old.n_flipped).all()
+
+
+def test_split_half_reliability_is_one_for_noiseless_cells_and_near_zero_for_pure_noise():
+    """Cells whose trials all equal the cell's value repeat exactly (reliability 1); cells whose trials are noise
+    around one shared value have split-half reliability near 0 (|mean| < 0.1 over 200 cells)."""
+    rng = np.random.default_rng(0)
+    cell = np.repeat(np.arange(200), 8)
+    keys = np.array([[0, 1, 1, c // 8, c % 8] for c in range(200)]) % np.array([15, 3, 3, 8, 8])
+    value = rng.uniform(0.5, 2.0, 200)[cell]
+    exact = TrialValues(cell, keys, value, value + 1.0)
+    r = split_half_reliability(exact, np.random.default_rng(1), n_splits=5)
+    assert r["cell_velocity_reward"] == pytest.approx(1.0) and r["cell_cot_median"] == pytest.approx(1.0)
+    noise = TrialValues(cell, keys, rng.normal(1.0, 0.3, len(cell)), rng.normal(2.0, 0.3, len(cell)))
+    r = split_half_reliability(noise, np.random.default_rng(1), n_splits=20)
+    assert abs(r["cell_velocity_reward"]) < 0.1 and r["n_cells"] == 200
+
+
+def test_split_half_reliability_matches_spearman_brown_of_the_known_signal_share():
+    """Cell value = signal (var s2) + trial noise (var e2): the reliability of a mean of n trials is
+    s2 / (s2 + e2 / n); with s2 = e2 and n = 8 that is 8/9."""
+    rng = np.random.default_rng(3)
+    cell = np.repeat(np.arange(2000), 8)
+    keys = np.stack([np.zeros(2000, int), *np.unravel_index(np.arange(2000) % 576, (3, 3, 8, 8))], 1)
+    rv = rng.normal(0, 1, 2000)[cell] + rng.normal(0, 1, len(cell))
+    r = split_half_reliability(TrialValues(cell, keys, rv, np.full(len(cell), np.nan)), np.random.default_rng(4), 10)
+    assert r["cell_velocity_reward"] == pytest.approx(8 / 9, abs=0.02)
+    assert spearman_brown(0.5) == pytest.approx(2 / 3)

@@ -84,3 +84,42 @@ def test_select_cli_sources(tmp_path, capsys):
     assert "maps: ours" in out and "reference" not in out and "δ0" in out
     assert select_cli(argparse.Namespace(task="pull", force=1, speed=0.2, maps=str(tmp_path / "none"),
                                          source="ours")) == 2
+
+
+def test_ranking_uses_the_lower_95_percent_bound():
+    """A design with a higher mean but a wide interval ranks below one whose lower bound is higher."""
+    c = (1, 1, 2, 3)
+    m = make_map([(0, *c, 1.6, 1.0), (1, *c, 1.5, 1.0)])
+    m = PerformanceMap(m.design, m.cell, m.velocity_reward, m.cot, m.mean_abs_torque_nm, m.n_trials, m.n_cot_trials,
+                       m.velocity_reward_std, np.array([0.4, 0.1]), "ours")
+    rows = rank_designs(m, [c])
+    assert [r["design"] for r in rows] == [1, 0]
+    assert rows[0]["velocity_reward_low95"] == pytest.approx(1.4) and rows[1]["velocity_reward_low95"] == pytest.approx(1.2)
+
+
+def test_a_cell_with_too_few_trials_is_not_covered():
+    """With the default minimum (16) a 10-trial cell does not count: the design reads 'too few trials', ranks after a
+    covered one whatever its value, and the verdict says no design covers the task; min_trials=10 covers it."""
+    from legrepurpose.analysis.select import MIN_TRIALS_COVERED
+
+    c = (1, 1, 2, 3)
+    m = make_map([(0, *c, 1.9, 1.0), (1, *c, 1.0, 1.0)])
+    n = np.array([10, 20])
+    m = PerformanceMap(m.design, m.cell, m.velocity_reward, m.cot, m.mean_abs_torque_nm, n, n,
+                       m.velocity_reward_std, m.velocity_reward_ci95, "ours")
+    rows = rank_designs(m, [c])
+    assert MIN_TRIALS_COVERED == 16 and [(r["design"], r["coverage"]) for r in rows] == [(1, "covered"),
+                                                                                        (0, "too few trials")]
+    alone = rank_designs(m, [c], designs=[0])
+    q = task_cells("pull", 1.5, 0.2)
+    text = format_selection(q, alone, "ours")
+    assert "No design's map covers this task with at least 16 trials" in text and "at least 16 trials" in text
+    assert rank_designs(m, [c], min_trials=10)[0]["design"] == 0
+
+
+def test_cli_default_min_trials_is_the_library_default():
+    """`select --min-trials` defaults to analysis.select.MIN_TRIALS_COVERED."""
+    from legrepurpose.analysis.select import MIN_TRIALS_COVERED
+    from legrepurpose.cli.select import MIN_TRIALS_COVERED as CLI_DEFAULT
+
+    assert CLI_DEFAULT == MIN_TRIALS_COVERED
