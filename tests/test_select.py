@@ -94,7 +94,8 @@ def test_ranking_uses_the_lower_95_percent_bound():
                        m.velocity_reward_std, np.array([0.4, 0.1]), "ours")
     rows = rank_designs(m, [c])
     assert [r["design"] for r in rows] == [1, 0]
-    assert rows[0]["velocity_reward_low95"] == pytest.approx(1.4) and rows[1]["velocity_reward_low95"] == pytest.approx(1.2)
+    assert rows[0]["velocity_reward_low95"] == pytest.approx(1.4)
+    assert rows[1]["velocity_reward_low95"] == pytest.approx(1.2)
 
 
 def test_a_cell_with_too_few_trials_is_not_covered():

@@ -85,7 +85,8 @@ def _per_design(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: n
         a, b = ours.velocity_reward[i[m]], paper.velocity_reward[j[m]]
         rows.append({"design": d, "label": design_label(d), "common_cells": int(m.sum()),
                      "ours_total_velocity_reward": float(a.sum()), "paper_total_velocity_reward": float(b.sum()),
-                     "ours_average_cot": _mean_finite(ours.cot[i[m]]), "paper_average_cot": _mean_finite(paper.cot[j[m]]),
+                     "ours_average_cot": _mean_finite(ours.cot[i[m]]),
+                     "paper_average_cot": _mean_finite(paper.cot[j[m]]),
                      "ours_median_cot": _median(ours.cot[i[m]]), "paper_median_cot": _median(paper.cot[j[m]]),
                      "mean_velocity_reward_difference": float((a - b).mean()),
                      "mean_abs_velocity_reward_difference": float(np.abs(a - b).mean())})

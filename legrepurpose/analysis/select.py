@@ -179,7 +179,8 @@ def _verdict(query: TaskQuery, rows: list[dict], min_trials: int) -> str:
     covered = [r for r in rows if r["coverage"] == "covered"]
     if covered:
         b = covered[0]
-        return (f"Best: {b['label']} (r_v {b['velocity_reward']:.3f}, lower 95 % bound {b['velocity_reward_low95']:.3f}, "
+        return (f"Best: {b['label']} (r_v {b['velocity_reward']:.3f}, "
+                f"lower 95 % bound {b['velocity_reward_low95']:.3f}, "
                 f"COT {b['cot']:.2f}); {len(covered)} of {len(rows)} designs cover the task.")
     partial = [r for r in rows if r["coverage"] == "partial"]
     few = [r for r in rows if r["coverage"] == "too few trials"]
@@ -212,8 +213,8 @@ def format_selection(query: TaskQuery, rows: list[dict], source_label: str,
                     "this speed is beyond them")
     if abs(query.speed_m_per_s) <= COT_MIN_SPEED_M_PER_S:
         head.append(f"  note: COT was only counted above {COT_MIN_SPEED_M_PER_S} m/s")
-    cols = ["rank", "label", "coverage", "cells_covered", "cells_in_map", "min_trials", "velocity_reward", "velocity_reward_ci95",
-            "velocity_reward_low95", "speed_error_m_per_s", "cot", "mass_kg"]
+    cols = ["rank", "label", "coverage", "cells_covered", "cells_in_map", "min_trials", "velocity_reward",
+            "velocity_reward_ci95", "velocity_reward_low95", "speed_error_m_per_s", "cot", "mass_kg"]
     return "\n".join([*head, "", format_table(rows, cols), "", _verdict(query, rows, min_trials)])
 
 

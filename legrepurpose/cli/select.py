@@ -77,7 +77,8 @@ def cmd_analyze(args) -> int:
     if args.against == "paper":
         from ..analysis.agreement import write_agreement
 
-        where = Path(args.out) if args.out else (Path(args.maps) if Path(args.maps).is_dir() else Path(args.maps).parent)
+        maps_path = Path(args.maps)
+        where = Path(args.out) if args.out else (maps_path if maps_path.is_dir() else maps_path.parent)
         md, js = write_agreement(pmap, maps.load_paper_maps(), where)
         print(f"wrote {md} and {js.name}")
     if args.out:
