@@ -9,7 +9,10 @@ while walking forward) and ifx >= 4 backward (paper III-A).
 
 Sources: the paper's reference maps (`load_paper_maps`, labelled "paper") and
 our own evaluation, aggregated from one row per trial (`maps_from_trials`,
-labelled "ours"). The analyses (`legrepurpose.analysis.map_analysis`) reproduce the
+labelled "ours"). Our cells also carry their trial count, the Student-t 95 %
+interval of the mean r_v, the median COT with its order-statistic 95 %
+interval, the number of flipped trials (counted in r_v, left out of COT and
+speed) and the mean speed. The analyses (`legrepurpose.analysis.map_analysis`) reproduce the
 paper's Section III-A numbers on the reference data; they never mix the two sources.
 
 Numpy, scipy and the csv module only: no torch, no pybullet.
