@@ -441,6 +441,8 @@ class EvalConfig:
                           "> 0.1 m/s (study code).", choices=("command", "measured"))
     cot_min_speed_m_per_s: float = param(COT_MIN_SPEED_M_PER_S, "COT is counted above this speed (`cot_gate`).",
                                          low=0.0, high=10.0)
+    slip_speed_m_per_s: float = param(0.1, "A loaded foot moving faster than this horizontally counts as slipping "
+                                      "(gait metric `slip_load_share`).", low=1e-3, high=10.0)
     batch_robots: int = param(64, "Robots simulated at once.", low=1, high=4096)
     seed: int = param(0, "Seed of the sampled forces and commands and of the env.")
 
