@@ -29,10 +29,12 @@ def standing_checks(design, seconds: float) -> dict:
                      for j in FOOT])
     foot_weight = np.array([leg.foot_mass_kg for leg in design.legs]) * GRAVITY_M_PER_S2
     load = (force * axes).sum(1) - foot_weight * axes[:, 2]
-    deflection = g.joint_pos[0, FOOT] - g.moment_arm[0] * g.knee[0]
-    expected = load / g.k_series[0]
-    return {"height_spread_mm": 1e3 * (last.max() - last.min()), "series_deflection_mm": 1e3 * deflection,
-            "load_over_k_mm": 1e3 * expected, "penetration_mm": 1e3 * g.foot_penetration_m()[0]}
+    # The series flexure twists by (crank - knee) = J F / k, J = ds/dtheta at the crank (docs/model.md, "The leg").
+    crank = g.crank_angle()
+    deflection = crank[0] - g.knee[0]
+    expected = g.travel_jacobian_m_per_rad(crank)[0] * load / g.k_series_rot[0]
+    return {"height_spread_mm": 1e3 * (last.max() - last.min()), "series_twist_mrad": 1e3 * deflection,
+            "jf_over_k_mrad": 1e3 * expected, "penetration_mm": 1e3 * g.foot_penetration_m()[0]}
 
 
 def random_target_check(design, seconds: float, seed: int = 0) -> dict:
@@ -55,12 +57,12 @@ def run_physics_check(design_index, seconds: float = 2.0) -> bool:
     design = get_design(design_index)
     stand = standing_checks(design, seconds)
     rand = random_target_check(design, seconds)
-    err = np.abs(stand["series_deflection_mm"] - stand["load_over_k_mm"]) / np.maximum(stand["load_over_k_mm"], 1e-9)
+    err = np.abs(stand["series_twist_mrad"] - stand["jf_over_k_mrad"]) / np.maximum(stand["jf_over_k_mrad"], 1e-9)
     checks = [
         ("standing body height spread < 1 mm", stand["height_spread_mm"] < 1.0, f"{stand['height_spread_mm']:.3f} mm"),
-        ("series spring deflection = F/k within 5 %", bool((err < 0.05).all()),
-         "deflection " + np.array2string(stand["series_deflection_mm"], precision=3) + " mm vs F/k "
-         + np.array2string(stand["load_over_k_mm"], precision=3) + " mm"),
+        ("series flexure twist = J F / k within 5 %", bool((err < 0.05).all()),
+         "twist " + np.array2string(stand["series_twist_mrad"], precision=3) + " mrad vs J F / k "
+         + np.array2string(stand["jf_over_k_mrad"], precision=3) + " mrad"),
         ("standing foot penetration < 2 mm", stand["penetration_mm"] < 2.0, f"{stand['penetration_mm']:.3f} mm"),
         ("random targets: state finite", rand["finite"], str(rand["finite"])),
         ("random targets: penetration < 2 mm", rand["max_penetration_mm"] < 2.0,

@@ -11,20 +11,27 @@ import numpy as np
 
 
 def servo_torque(q_des, q, dq, gain, limit, damping, friction, friction_speed):
-    """Position-servo output torque (N m), all arrays broadcastable to [n, j].
+    """Position-servo output torque (N m) with regularised friction, all arrays broadcastable to [n, j].
 
     tau = clip(gain (q_des - q), +-limit) - damping dq - friction sat(dq / friction_speed).
-    The damping sits outside the saturation, so the no-load speed is limit / damping.
-    Coulomb friction is regularised below `friction_speed` (rad/s) to keep an
-    explicit step stable.
+    The simulator applies friction exactly instead (`servo_drive_torque`, `step_knee_rotor` and the hips'
+    friction motors); this form is kept as the reference law of the servo datasheet model.
+    """
+    return servo_drive_torque(q_des, q, dq, gain, limit, damping) - friction * np.clip(dq / friction_speed, -1, 1)
+
+
+def servo_drive_torque(q_des, q, dq, gain, limit, damping):
+    """Position-servo torque (N m) before Coulomb friction, arrays broadcastable to [n, j].
+
+    tau = clip(gain (q_des - q), +-limit) - damping dq. The damping sits outside
+    the saturation, so the no-load speed is limit / damping.
     """
     # np.minimum(np.maximum(x, lo), hi) is np.clip's result at half its call cost (this runs every substep).
-    drive = np.minimum(np.maximum(gain * (q_des - q), -limit), limit)
-    return drive - damping * dq - friction * np.minimum(np.maximum(dq / friction_speed, -1.0), 1.0)
+    return np.minimum(np.maximum(gain * (q_des - q), -limit), limit) - damping * dq
 
 
 def series_spring_force(foot_retraction_m, carriage_retraction_m, foot_speed, carriage_speed, k_n_per_m, c_ns_per_m):
-    """Force (N) that the series spring applies to the foot along +retraction.
+    """Force (N) that a linear series spring applies to the foot along +retraction.
 
     Compressed (foot retracted beyond the carriage) pushes the foot out:
     F = -k (s_f - s_c) - c (v_f - v_c). The carriage feels -F.
@@ -32,17 +39,55 @@ def series_spring_force(foot_retraction_m, carriage_retraction_m, foot_speed, ca
     return -k_n_per_m * (foot_retraction_m - carriage_retraction_m) - c_ns_per_m * (foot_speed - carriage_speed)
 
 
+def crank_series_spring(knee_rad, knee_speed, crank_rad, jacobian_m_per_rad, foot_speed, k_nm_per_rad, c_ns_per_m):
+    """(force on the foot along +retraction (N), torque on the knee (N m)) of a torsional series flexure.
+
+    The flexure joins the servo horn (knee angle) to the crank (crank_rad, the
+    angle the foot's position implies through the linkage): torsion
+    k (knee - crank) plus a damper c on the relative travel speed J knee_speed - v_f.
+    The foot gets torsion / J (virtual work through the rigid linkage past the
+    crank), the knee the reaction -J f. Shapes broadcast ([n, 4]).
+    """
+    force = (k_nm_per_rad * (knee_rad - crank_rad) / jacobian_m_per_rad
+             + c_ns_per_m * (jacobian_m_per_rad * knee_speed - foot_speed))
+    return force, -jacobian_m_per_rad * force
+
+
 def parallel_spring_torque(knee_angle_rad, k_nm_per_rad):
-    """Torque (N m) of the parallel spring on the knee: resists retraction, zero at full extension."""
+    """Torque (N m) of a linear parallel spring on the knee: resists retraction, zero at full extension."""
     return -k_nm_per_rad * knee_angle_rad
 
 
-def step_knee_rotor(theta, omega, tau_net, inertia, dt, upper):
-    """Semi-implicit Euler step of the knee rotor with hard stops at [0, upper] (inelastic).
+def polyval_rows(coeffs, x):
+    """Per-element polynomials: coeffs [d + 1, ...] highest power first, x [...]; Horner's rule, vectorised."""
+    out = coeffs[0] * x
+    for c in coeffs[1:-1]:
+        out += c
+        out *= x
+    out += coeffs[-1]
+    return out
 
-    Returns (theta, omega) after dt. Shapes [n, 4].
+
+def step_knee_rotor(theta, omega, tau_net, inertia, dt, upper, friction=0.0):
+    """Semi-implicit Euler step of the knee rotor with Coulomb friction, stiction and hard stops at [0, upper].
+
+    tau_net: every torque but friction (N m); friction: its magnitude (N m).
+    A rotor at rest stays at rest while |tau_net| <= friction; a moving one is
+    slowed by friction against its motion; where the step would reverse it, it
+    stops if |tau_net| <= friction, else turns back with friction now against the
+    new motion for the rest of the step (piecewise-constant torque, exactly). The
+    stops are inelastic. Returns (theta, omega) after dt. Shapes [n, 4].
     """
-    omega = omega + dt * tau_net / inertia
+    moving = omega != 0.0
+    direction = np.where(moving, np.sign(omega), np.sign(tau_net))
+    new_omega = omega + dt * (tau_net - friction * direction) / inertia
+    reversed_ = moving & (new_omega * omega < 0.0)
+    if np.count_nonzero(reversed_):
+        # Time to come to rest, then the remaining time under tau + friction (friction now opposes -direction).
+        t_rest = np.abs(omega) * inertia / (np.abs(tau_net) + friction)
+        new_omega = np.where(reversed_, (dt - t_rest) * (tau_net + friction * direction) / inertia, new_omega)
+    sticks = (reversed_ | ~moving) & (np.abs(tau_net) <= friction)
+    omega = np.where(sticks, 0.0, new_omega)
     theta = theta + dt * omega
     low, high = theta < 0.0, theta > upper
     if np.count_nonzero(low | high):  # rare: the stops are only checked in full when one is reached

@@ -10,13 +10,20 @@ step is `SimConfig.substeps` separate `stepSimulation` calls of
 over all robots and applied with TORQUE_CONTROL (the default motors are off),
 and the external wrench is re-applied (PyBullet clears it after each call).
 
-Leg model: the hip is a PyBullet revolute joint driven by the hip servo law.
-The knee servo's rotor is integrated here in numpy; it drives a massless
-carriage (retraction = knee angle x moment arm) against the parallel spring,
-and the carriage pulls the foot (a PyBullet prismatic joint) through the
-series spring. Series springs whose foot mode the step cannot resolve get a
-damper (see `series_damping_ns_per_m`). The foot slider's travel ends on
-Bullet joint limits, which we keep engaged under load (`_hold_foot_stops`).
+Leg model (docs/model.md, "The leg"): the hip is a PyBullet revolute joint
+driven by the hip servo law, its Coulomb friction a PyBullet velocity motor
+(target 0, force = friction: exact stiction in the solver). The knee servo's
+rotor is integrated here in numpy, with exact stiction
+(`laws.step_knee_rotor`); it drives the leg's four-bar linkage through the
+torsional series flexure at the crank, against the parallel flexure's concave
+torque curve. The linkage past the crank is rigid and massless: the foot (a
+PyBullet prismatic joint along the leg axis) sits at s(crank angle), so the
+crank angle follows from the foot's position and the flexure's torsion
+reaches the foot as torsion / (ds/dtheta) (`laws.crank_series_spring`). The
+curves are `legrepurpose.robot.linkage`'s polynomial fits (`LegCurves`).
+Series springs whose foot mode the step cannot resolve get a damper (see
+`series_damping_ns_per_m`). The foot slider's travel ends on Bullet joint
+limits, which we keep engaged under load (`_hold_foot_stops`).
 """
 
 from __future__ import annotations
@@ -28,7 +35,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..robot.design import GRAVITY_M_PER_S2, Design, check_range
+from ..robot.design import GRAVITY_M_PER_S2, Design, Leg, check_range
+from ..robot.linkage import leg_curves
 from ..robot.urdf import design_to_urdf
 from . import laws
 from .bullet import pb
@@ -66,7 +74,8 @@ class SimConfig:
     unresolved_damping_ratio: float = 0.2
     """Damping ratio given to unresolved series-spring foot modes."""
     friction_speed_rad_per_s: float = 0.5
-    """Coulomb friction is linear below this speed (explicit-step stability)."""
+    """Unused by the simulator since friction is exact (stiction); kept so that configs written before load.
+    `laws.servo_torque` (the regularised reference law) takes it as an argument."""
     stop_snap_m: float = 5e-5
     """A foot slider this close inside one of its stops is put on it (see `RobotGroup._hold_foot_stops`)."""
     floor: str = "box"
@@ -154,6 +163,15 @@ class SimConfig:
         return self.physics_dt_s * self.substeps
 
 
+def series_stiffness_range_n_per_m(leg: Leg) -> tuple[float, float]:
+    """(least, greatest) stiffness (N/m) of the leg's series flexure along the foot's travel: k / (ds/dtheta)^2
+    over the input range (Table I's linear leg: k / moment arm^2 at both ends)."""
+    curves = leg_curves(leg)
+    jac = np.polyval(curves.jacobian, np.linspace(0.0, leg.input_range_rad, 101))
+    k = curves.series_k_nm_per_rad / jac**2
+    return float(k.min()), float(k.max())
+
+
 def series_damping_ns_per_m(k_n_per_m: float, foot_mass_kg: float, cfg: SimConfig) -> float:
     """Damper (N s/m) beside a series spring, zero where the 2 ms step resolves its foot mode.
 
@@ -212,6 +230,7 @@ class RobotGroup:
         self.bodies = [self._load(i, d, o) for i, (d, o) in enumerate(zip(self.designs, self.origins))]
         self._init_leg_arrays()
         self.servo = ServoParams(n, self.designs[0].body.servo)
+        self.set_hip_friction(np.arange(n))
         self.floor.build()
         self.q_des = np.zeros((n, N_JOINTS))
         self.wrench_force = np.zeros((n, 3))
@@ -252,9 +271,19 @@ class RobotGroup:
         self.input_range = np.array([[lg.input_range_rad for lg in ls] for ls in legs])
         self.travel = np.array([[lg.travel_m for lg in ls] for ls in legs])
         self.k_series = np.array([[lg.series_stiffness_n_per_m for lg in ls] for ls in legs])
+        """Table I's linear series stiffness along the travel (N/m); the flexure's varies about it."""
         self.k_parallel_rot = np.array([[lg.parallel_stiffness_nm_per_rad for lg in ls] for ls in legs])
-        self.c_series = np.array([[series_damping_ns_per_m(lg.series_stiffness_n_per_m, lg.foot_mass_kg, self.cfg)
-                                   for lg in ls] for ls in legs])
+        """Table I's linear parallel stiffness (N m/rad); the flexure's torque is `_parallel_poly`'s curve."""
+        # The flexure's stiffest point along the travel decides whether the step resolves the foot mode.
+        self.c_series = np.array([[series_damping_ns_per_m(series_stiffness_range_n_per_m(lg)[1], lg.foot_mass_kg,
+                                                           self.cfg) for lg in ls] for ls in legs])
+        curves = [[leg_curves(lg) for lg in ls] for ls in legs]
+        # Per-leg polynomial coefficients as [degree + 1, n, 4], for `laws.polyval_rows`.
+        self._travel_poly, self._jacobian_poly, self._crank_poly, self._parallel_poly = (
+            np.moveaxis(np.array([[getattr(c, name) for c in cs] for cs in curves]), -1, 0)
+            for name in ("travel", "jacobian", "crank_angle", "parallel_torque"))
+        self.k_series_rot = np.array([[c.series_k_nm_per_rad for c in cs] for cs in curves])
+        """Torsional stiffness of each series flexure at its crank (N m/rad)."""
         self.mass = np.array([d.total_mass_kg for d in self.designs])
         # Foot kinematics (`feet_world`): hip joint origins in the body frame (the body's COM is its origin) and the
         # slider's zero, the full leg length below the hip.
@@ -284,6 +313,7 @@ class RobotGroup:
         self.designs[i] = design
         self.bodies[i] = self._load(i, design, self.origins[i])
         self._init_leg_arrays()
+        self.set_hip_friction([i])
 
     # ----- state --------------------------------------------------------------------------------
     def _read_state(self) -> None:
@@ -387,19 +417,35 @@ class RobotGroup:
         self.wrench_moment = np.asarray(moment_world, float)
 
     # ----- stepping -----------------------------------------------------------------------------
+    def crank_angle(self) -> np.ndarray:
+        """[n, 4] crank angle (rad) the foot sliders' positions imply through each leg's linkage."""
+        return laws.polyval_rows(self._crank_poly, self.joint_pos[:, FOOT_COLS])
+
+    def carriage_retraction_m(self) -> np.ndarray:
+        """[n, 4] where the foot would be with the series flexure relaxed: s(knee angle) (m)."""
+        return laws.polyval_rows(self._travel_poly, self.knee)
+
+    def travel_jacobian_m_per_rad(self, angle_rad: np.ndarray) -> np.ndarray:
+        """[n, 4] ds/dtheta (m/rad) of each leg's linkage at `angle_rad` [n, 4]."""
+        return laws.polyval_rows(self._jacobian_poly, angle_rad)
+
     def _substep_forces(self) -> np.ndarray:
-        """Servo and spring laws for one substep; advances the knee rotor. Returns PyBullet joint efforts [n, 8]."""
+        """Servo and spring laws for one substep; advances the knee rotor. Returns PyBullet joint efforts [n, 8].
+
+        Friction is not in the torques: the hips' is a PyBullet motor (`set_hip_friction`), the knees' is
+        applied with stiction by the rotor step.
+        """
         s, dt = self.servo, self.cfg.physics_dt_s
         q, dq = self.servo_angles, self.servo_speeds
-        tau = laws.servo_torque(self.q_des, q, dq, s.gain, s.limit, s.damping, s.friction,
-                                self.cfg.friction_speed_rad_per_s)
-        s_f, v_f = self.joint_pos[:, FOOT_COLS], self.joint_vel[:, FOOT_COLS]
-        r = self.moment_arm
-        f_series = laws.series_spring_force(s_f, r * self.knee, v_f, r * self.knee_speed,
-                                            self.k_series, self.c_series)
-        tau_knee = tau[:, FOOT_COLS] + laws.parallel_spring_torque(self.knee, self.k_parallel_rot) - r * f_series
+        tau = laws.servo_drive_torque(self.q_des, q, dq, s.gain, s.limit, s.damping)
+        crank = self.crank_angle()
+        f_series, tau_series = laws.crank_series_spring(
+            self.knee, self.knee_speed, crank, self.travel_jacobian_m_per_rad(crank),
+            self.joint_vel[:, FOOT_COLS], self.k_series_rot, self.c_series)
+        tau_knee = tau[:, FOOT_COLS] + laws.polyval_rows(self._parallel_poly, self.knee) + tau_series
         self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
-                                                          s.rotor_inertia[:, FOOT_COLS], dt, self.input_range)
+                                                          s.rotor_inertia[:, FOOT_COLS], dt, self.input_range,
+                                                          s.friction[:, FOOT_COLS])
         efforts = tau.copy()
         efforts[:, FOOT_COLS] = f_series
         self.torque = tau
@@ -472,7 +518,8 @@ class RobotGroup:
         tan(pitch) = (L_rear - L_front) / (2 hip_x).
         """
         d = self.designs[i]
-        length = np.array([lg.total_length_m for lg in d.legs]) - self.moment_arm[i] * self.nominal[i, FOOT]
+        retraction = laws.polyval_rows(self._travel_poly[:, i], self.nominal[i, FOOT])
+        length = np.array([lg.total_length_m for lg in d.legs]) - retraction
         hx, hy = d.body.hip_x_m, d.body.hip_y_m
         pitch = np.arctan2(0.5 * (length[2] + length[3] - length[0] - length[1]), 2 * hx)
         feet = np.array([[hx, hy, -length[0]], [hx, -hy, -length[1]], [-hx, hy, -length[2]], [-hx, -hy, -length[3]]])
@@ -500,13 +547,31 @@ class RobotGroup:
             self.c.resetBasePositionAndOrientation(b, pos.tolist(), quat)
             self.c.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0])
             self.knee[i], self.knee_speed[i] = self.nominal[i, FOOT], 0.0
+            # Each foot where the relaxed series flexure puts it.
+            feet_s = laws.polyval_rows(self._travel_poly[:, i], self.knee[i])
             for leg in range(4):
                 self.c.resetJointState(b, int(HIP[leg]), 0.0, 0.0)
-                self.c.resetJointState(b, int(FOOT[leg]), float(self.moment_arm[i, leg] * self.knee[i, leg]), 0.0)
+                self.c.resetJointState(b, int(FOOT[leg]), float(feet_s[leg]), 0.0)
+        self.set_hip_friction(ids)
         self.q_des[ids] = self.nominal[ids]
         self._read_state()
         self._read_velocities()
         self.floor.after_reset(ids, self.feet_world)
+
+    def set_hip_friction(self, ids) -> None:
+        """Give robots `ids`' hips their Coulomb friction (`servo.friction`) as PyBullet velocity motors.
+
+        A velocity motor with target 0 and maximum force f is a friction joint
+        in Bullet's solver: it holds the hip while the other torques on it stay
+        below f (stiction) and opposes its motion with at most f otherwise. It
+        acts alongside the TORQUE_CONTROL efforts, which do not touch the motor.
+        Called at reset: after a randomiser changes `servo.friction`, call it (or
+        `reset`) again.
+        """
+        hips, mode = HIP.tolist(), pb.VELOCITY_CONTROL
+        for i in np.atleast_1d(ids):
+            self.c.setJointMotorControlArray(self.bodies[i], hips, mode, targetVelocities=[0.0] * len(hips),
+                                             forces=self.servo.friction[i, HIP_COLS].tolist())
 
     def body_contacts(self) -> np.ndarray:
         """[n] number of contact points that are not foot-floor (the body touching anything).
