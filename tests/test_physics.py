@@ -24,18 +24,60 @@ from conftest import (
     run,
 )
 
+from legrepurpose.robot import linkage
 from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2
 from legrepurpose.sim import laws
 from legrepurpose.sim.floors import PLATE_HALF_EXTENTS_M, Terrain
-from legrepurpose.sim.robot_group import FOOT, HIP, SimConfig
+from legrepurpose.sim.robot_group import FOOT, HIP, SimConfig, series_stiffness_range_n_per_m
 
 LEG_NAMES = ("d_vx", "d_wz", "d_COT", "d_h", "d_l", "d_k")
 DT = SUBSTEP.physics_dt_s
 
 
-def series_deflection(group) -> np.ndarray:
-    """[n, 4] series spring compression s_foot - s_carriage (m), the carriage at knee angle x design moment arm."""
-    return group.joint_pos[:, FOOT] - leg_values(group, "moment_arm_m") * group.knee
+def leg_linkage_values(group, fn, angle_rad: np.ndarray) -> np.ndarray:
+    """[n, 4] a closed-form linkage function (`legrepurpose.robot.linkage`) of every leg at angle_rad [n, 4],
+    from the design's published linkage (not the simulator's fitted curves)."""
+    out = np.empty(np.shape(angle_rad))
+    for i, d in enumerate(group.designs):
+        for leg, lg in enumerate(d.legs):
+            out[i, leg] = fn(linkage.authors_linkage(lg.name), angle_rad[i, leg])
+    return out
+
+
+def series_k(group) -> np.ndarray:
+    """[n, 4] torsional stiffness (N m/rad) of each leg's series flexure, from the published model."""
+    return np.array([[linkage.authors_linkage(lg.name).series_flexure_k_nm_per_rad for lg in d.legs]
+                     for d in group.designs])
+
+
+def crank_from_foot(group, foot_m: np.ndarray) -> np.ndarray:
+    """[n, 4] the crank angle (rad) whose closed-form foot travel is foot_m [n, 4] (dense-table inverse)."""
+    out = np.empty(np.shape(foot_m))
+    for i, d in enumerate(group.designs):
+        for leg, lg in enumerate(d.legs):
+            lk = linkage.authors_linkage(lg.name)
+            theta = np.linspace(-0.05, 1.1, 20001) * lk.input_range_rad
+            out[i, leg] = np.interp(foot_m[i, leg], linkage.foot_travel_m(lk, theta), theta)
+    return out
+
+
+def series_twist(group) -> np.ndarray:
+    """[n, 4] twist of each series flexure, crank - knee (rad): positive when the foot is pushed up past where
+    the knee alone would put it."""
+    return crank_from_foot(group, group.joint_pos[:, FOOT]) - group.knee
+
+
+def knee_equilibrium(group, q_des: np.ndarray, foot_force_n: np.ndarray, gain: np.ndarray):
+    """(knee, crank) [n, 4] (rad) where a knee servo of `gain` holding q_des balances the parallel flexure and a
+    foot force F along +retraction carried by the series flexure: k (crank - knee) = J(crank) F and
+    gain (q_des - knee) + tau_p(knee) + k (crank - knee) = 0 (fixed-point iteration on the closed forms)."""
+    k, knee = series_k(group), q_des.copy()
+    crank = knee.copy()
+    for _ in range(200):
+        crank = knee + leg_linkage_values(group, linkage.travel_jacobian_m_per_rad, crank) * foot_force_n / k
+        tau_p = leg_linkage_values(group, linkage.parallel_spring_torque_nm, knee)
+        knee = q_des + (tau_p + k * (crank - knee)) / gain
+    return knee, crank
 
 
 def knee_targets(group) -> np.ndarray:
@@ -43,88 +85,113 @@ def knee_targets(group) -> np.ndarray:
     return design_values(group, "nominal_joint_angles_rad")[:, FOOT]
 
 
-# ---------------------------------------------------------------- (1) series spring and knee servo statics
+def without_friction(group, joints) -> None:
+    """Zero the servo friction of `joints` (HIP or FOOT columns): with stiction a joint stops anywhere within
+    friction / stiffness of its equilibrium (up to 12 mrad at the servo's gain), too coarse for statics tests."""
+    group.servo.friction[:, joints] = 0.0
+    group.set_hip_friction(np.arange(group.n))
+
+
+# ---------------------------------------------------------------- (1) series flexure and knee servo statics
 
 @pytest.fixture(scope="module")
 def loaded_feet():
-    """Symmetric designs (one per leg) welded in the air, gravity off, each foot pushed along its leg.
+    """Symmetric designs (one per leg) welded in the air, gravity off, knee friction off, each foot pushed
+    along its leg.
 
-    The four feet of a robot carry 0.25, 0.5, 0.75 and 1.0 x the leg's largest load, which compresses the series
-    spring by 20 % of the travel. Returns (group, loads [6, 4] N, deflection and knee angle averaged over the
-    last 0.5 s of 1 s). The resolved series springs have no damper, so the foot keeps ringing about its
-    equilibrium; the time average is the static value.
+    The four feet of a robot carry 0.25, 0.5, 0.75 and 1.0 x the leg's largest load, which twists the series
+    flexure by about 20 % of the input range. Returns (group, loads [6, 4] N, twist and knee angle averaged
+    over the last 0.5 s of 1 s). The resolved series springs have no damper, so the foot keeps ringing about
+    its equilibrium; the time average is the static value.
     """
     c = new_client()
     group = make_group(c, [SYMMETRIC[n] for n in LEG_NAMES], SUBSTEP)
     hold_in_air(group)
-    k = leg_values(group, "series_stiffness_n_per_m")
-    loads = 0.2 * leg_values(group, "travel_m") * k * np.array([0.25, 0.5, 0.75, 1.0])
-    rec = run(group, 500, lambda g: np.stack([series_deflection(g), g.knee]), before=foot_load(loads))
+    without_friction(group, FOOT)
+    loads = 0.2 * leg_values(group, "input_range_rad") * series_k(group) / leg_values(group, "moment_arm_m")
+    loads = loads * np.array([0.25, 0.5, 0.75, 1.0])
+    rec = run(group, 500, lambda g: np.stack([series_twist(g), g.knee]), before=foot_load(loads))
     yield group, loads, rec[250:, 0].mean(0), rec[250:, 1].mean(0)
     c.disconnect()
 
 
-def test_series_spring_static_deflection_is_load_over_stiffness(loaded_feet):
-    """Series spring (Hooke): under a foot load F along the leg, s_foot - s_carriage = F / k_series within 2 %
-    for every leg and load (k from 270 N/m for d_l to 4050 N/m for d_k)."""
-    group, loads, deflection, _ = loaded_feet
-    np.testing.assert_allclose(deflection, loads / leg_values(group, "series_stiffness_n_per_m"), rtol=0.02)
+def test_series_flexure_static_twist_is_jacobian_times_load_over_stiffness(loaded_feet):
+    """Series flexure at the crank (Hooke through the linkage): under a foot load F along the leg, the flexure
+    twists by crank - knee = J(crank) F / k, J = ds/dtheta of the closed-form linkage, within 3 %, for every
+    leg and load."""
+    group, loads, twist, _ = loaded_feet
+    _, crank = knee_equilibrium(group, knee_targets(group), loads, group.servo.gain[:, FOOT])
+    expected = leg_linkage_values(group, linkage.travel_jacobian_m_per_rad, crank) * loads / series_k(group)
+    np.testing.assert_allclose(twist, expected, rtol=0.03)
 
 
-def test_knee_servo_static_error_is_load_over_gain(loaded_feet):
-    """Knee servo statics: the foot load reaches the knee as the torque r F, and the held knee settles where
-    gain (q_des - q) - k_parallel q + r F = 0, i.e. q = (gain q_des + r F) / (gain + k_parallel), within 0.5 %."""
+def test_knee_servo_static_error_balances_the_flexures(loaded_feet):
+    """Knee servo statics: the foot load reaches the knee as the flexure's torsion J F, and the held knee
+    settles where gain (q_des - q) + tau_p(q) + J F = 0 with the parallel flexure's closed-form curve, within
+    0.5 %."""
     group, loads, _, knee = loaded_feet
-    gain = group.servo.gain[:, FOOT]
-    r, k_p = leg_values(group, "moment_arm_m"), leg_values(group, "parallel_stiffness_nm_per_rad")
-    expected = (gain * knee_targets(group) + r * loads) / (gain + k_p)
+    expected, _ = knee_equilibrium(group, knee_targets(group), loads, group.servo.gain[:, FOOT])
     assert np.all(expected < leg_values(group, "input_range_rad"))  # the load stays below the knee's stop
     np.testing.assert_allclose(knee, expected, rtol=0.005)
 
 
-# ---------------------------------------------------------------- (2) parallel spring statics
+# ---------------------------------------------------------------- (2) parallel flexure statics
 
-def test_parallel_spring_static_deflection_is_load_over_stiffness(client):
-    """Parallel spring (Hooke): with the knee servo's gain, torque limit and friction zeroed, a foot load F
-    retracts the carriage by F / k_parallel (linear, N/m) within 2 %, for the four legs with k_parallel > 0.
+def test_parallel_flexure_holds_a_foot_load_on_its_curve(client):
+    """Parallel flexure: with the knee servo's gain, torque limit and friction zeroed, a foot load F retracts the
+    knee to where the flexure's closed-form torque balances it, tau_p(q) + J(crank) F = 0 (loads chosen for
+    q at 0.2-0.8 of the input range), within 2 % in q, for all six legs (every leg as built has the flexure,
+    d_h and d_l too, though Table I gives them none).
 
-    The knee's damping is set to critical for its parallel spring and rotor inertia, so the carriage settles in
-    0.1 s instead of the 0.5 s time constant of the servo's own damping.
+    The knee's damping is set to critical for the flexure's local stiffness and rotor inertia, so the knee
+    settles within the run.
     """
-    legs = [n for n in LEG_NAMES if next(lg for lg in DESIGNS[SYMMETRIC[n]].legs).parallel_stiffness_nm_per_rad > 0]
-    assert legs == ["d_vx", "d_wz", "d_COT", "d_k"]
-    group = make_group(client, [SYMMETRIC[n] for n in legs], SUBSTEP)
+    group = make_group(client, [SYMMETRIC[n] for n in LEG_NAMES], SUBSTEP)
     hold_in_air(group)
     s = group.servo
     s.gain[:, FOOT] = s.limit[:, FOOT] = s.friction[:, FOOT] = 0.0
-    r = leg_values(group, "moment_arm_m")
-    s.damping[:, FOOT] = 2.0 * np.sqrt(leg_values(group, "parallel_stiffness_nm_per_rad") * s.rotor_inertia[:, FOOT])
-    k_parallel = leg_values(group, "parallel_stiffness_n_per_m")
-    loads = k_parallel * leg_values(group, "travel_m") * np.array([0.1, 0.2, 0.3, 0.4])
-    rec = run(group, 500, lambda g: np.stack([r * g.knee, series_deflection(g)]), before=foot_load(loads))
-    carriage, deflection = rec[250:, 0].mean(0), rec[250:, 1].mean(0)
-    np.testing.assert_allclose(carriage, loads / k_parallel, rtol=0.02)
-    np.testing.assert_allclose(deflection, loads / leg_values(group, "series_stiffness_n_per_m"), rtol=0.02)
+    q = leg_values(group, "input_range_rad") * np.array([0.2, 0.4, 0.6, 0.8])
+    crank, k = q.copy(), series_k(group)
+    for _ in range(100):  # the load that holds the knee at q, and the crank it twists the flexure to
+        load = -leg_linkage_values(group, linkage.parallel_spring_torque_nm, q) / leg_linkage_values(
+            group, linkage.travel_jacobian_m_per_rad, crank)
+        crank = q + leg_linkage_values(group, linkage.travel_jacobian_m_per_rad, crank) * load / k
+    h = 1e-4
+    slope = (leg_linkage_values(group, linkage.parallel_spring_torque_nm, q - h)
+             - leg_linkage_values(group, linkage.parallel_spring_torque_nm, q + h)) / (2 * h)
+    s.damping[:, FOOT] = 2.0 * np.sqrt(slope * s.rotor_inertia[:, FOOT])
+    rec = run(group, 750, lambda g: g.knee, before=foot_load(load))
+    np.testing.assert_allclose(rec[500:].mean(0), q, rtol=0.02)
 
 
 # ---------------------------------------------------------------- (3) foot vibration
 
-def _released_feet(client, knee_inertia: float | None, steps: int = 250):
-    """Symmetric designs in the air, gravity off, each foot released 10 % of the travel beyond its carriage.
+def foot_mode_stiffness_n_per_m(group) -> np.ndarray:
+    """[n, 4] the series flexure's stiffness along the travel at the nominal knee angle: k / J^2 (N/m)."""
+    return series_k(group) / leg_linkage_values(group, linkage.travel_jacobian_m_per_rad, knee_targets(group))**2
 
-    Returns (group, series deflection [steps, 6] of the FL leg sampled every 2 ms, initial deflection [6]).
-    knee_inertia (kg m^2) replaces the knee rotor's inertia; a huge one holds the carriage still.
+
+def _released_feet(client, knee_inertia: float | None, steps: int = 250, fraction: float = 0.01):
+    """Symmetric designs in the air, gravity off, each foot released `fraction` of the travel beyond where its
+    knee puts it.
+
+    Returns (group, series flexure twist crank - knee [steps, 6] of the FL leg sampled every 2 ms (rad), its
+    value at release [6]). knee_inertia (kg m^2) replaces the knee rotor's inertia; a huge one holds the knee
+    still. The twist is the flexure's own coordinate (its energy is k twist^2 / 2), so a swing conserves its
+    amplitude there; a small release keeps the stiffness along the travel, k / J^2, constant over the swing.
     """
     group = make_group(client, [SYMMETRIC[n] for n in LEG_NAMES], SUBSTEP)
     hold_in_air(group)
     if knee_inertia is not None:
         group.servo.rotor_inertia[:, FOOT] = knee_inertia
-    amplitude, r = 0.1 * leg_values(group, "travel_m"), leg_values(group, "moment_arm_m")
+    rest = group.carriage_retraction_m()
+    release = rest + fraction * leg_values(group, "travel_m")
     for i, b in enumerate(group.bodies):
         for leg, j in enumerate(FOOT):
-            carriage = r[i, leg] * group.knee[i, leg]
-            client.resetJointState(b, int(j), float(carriage + amplitude[i, leg]), 0.0)
-    return group, run(group, steps, series_deflection)[:, :, 0], amplitude[:, 0]
+            client.resetJointState(b, int(j), float(release[i, leg]), 0.0)
+    group._read_state()
+    twist0 = group.crank_angle() - group.knee
+    return group, run(group, steps, lambda g: g.crank_angle() - g.knee)[:, :, 0], twist0[:, 0]
 
 
 def _zero_crossing_omega(x: np.ndarray, dt: float) -> float:
@@ -141,61 +208,66 @@ def _peaks(x: np.ndarray) -> np.ndarray:
     return a[k]
 
 
+RESOLVED = ("d_vx", "d_wz", "d_COT")
+"""Legs whose foot mode the 2 ms step resolves over the whole travel (omega dt <= 0.5 at the flexure's
+stiffest point); d_l's reaches 0.53 (709 N/m on 10 g), d_h's 0.93 and d_k's 1.04."""
+
+
 def test_resolved_foot_modes_ring_at_sqrt_k_over_m(client):
-    """Foot vibration: with the carriage held, a released foot rings at sqrt(k_series / m_foot) within 5 % (the
+    """Foot vibration: with the knee held, a released foot rings at sqrt(k / J^2 / m_foot) within 5 % (the
     semi-implicit step raises it by 2/dt asin(w dt / 2) / w - 1 = 0.5 %) with constant amplitude, for every leg
-    whose foot mode has w dt <= 0.5 (d_vx, d_wz, d_COT, d_l: no damper)."""
+    whose foot mode is resolved over its travel (d_vx, d_wz, d_COT: no damper)."""
     group, x, amplitude = _released_feet(client, knee_inertia=1e6)
-    resolved = 0
+    k = foot_mode_stiffness_n_per_m(group)
     for r, name in enumerate(LEG_NAMES):
-        leg = group.designs[r].front
-        omega = np.sqrt(leg.series_stiffness_n_per_m / leg.foot_mass_kg)
-        if omega * DT > SUBSTEP.resolved_omega_dt:
+        lo, hi = series_stiffness_range_n_per_m(group.designs[r].front)
+        resolved = np.sqrt(hi / group.designs[r].front.foot_mass_kg) * DT <= SUBSTEP.resolved_omega_dt
+        assert resolved == (name in RESOLVED), name
+        assert (group.c_series[r, 0] == 0.0) == resolved, name
+        if not resolved:
             continue
-        resolved += 1
-        assert group.c_series[r, 0] == 0.0, name
+        omega = np.sqrt(k[r, 0] / group.designs[r].front.foot_mass_kg)
         assert _zero_crossing_omega(x[:, r], DT) == pytest.approx(omega, rel=0.05), name
         np.testing.assert_allclose(_peaks(x[:, r]), amplitude[r], rtol=0.05, err_msg=name)
-    assert resolved == 4
 
 
 def test_unresolved_foot_modes_decay(client):
-    """Foot vibration of d_h (1800 N/m on 10 g, w dt = 0.85) and d_k (4050 N/m on 20 g, w dt = 0.9): the 2 ms
-    step cannot resolve them, so their series spring has a damper of ratio 0.2; a released foot's oscillation
-    decays (every peak lower than the one before, below 5 % of the release after 50 ms) and never grows."""
+    """Foot vibration of d_h, d_l and d_k (omega dt 0.53-1.04 at their stiffest): their series flexure has a
+    damper of ratio 0.2 there; a released foot's oscillation decays (every peak lower than the one before,
+    below 5 % of the release after 50 ms for d_h and d_k, 150 ms for d_l) and never grows."""
     group, x, amplitude = _released_feet(client, knee_inertia=1e6)
     for r, name in enumerate(LEG_NAMES):
-        if name not in ("d_h", "d_k"):
+        if name in RESOLVED:
             continue
         assert group.c_series[r, 0] > 0.0, name
         peaks = _peaks(x[:, r])
         peaks = peaks[peaks > 1e-6 * amplitude[r]]  # below that, rounding noise
         assert len(peaks) >= 3, name
         assert np.all(np.diff(peaks) < 0), name
-        assert np.abs(x[25:, r]).max() < 0.05 * amplitude[r], name
+        assert np.abs(x[75 if name == "d_l" else 25:, r]).max() < 0.05 * amplitude[r], name
 
 
 def test_foot_step_is_the_semi_implicit_spring_damper(client):
-    """Foot integration: with the carriage held, the released foot's samples obey exactly the one-step map of a
-    semi-implicit Euler spring-damper, x[n+1] = (2 - w^2 dt^2 - 2 zeta w dt) x[n] - (1 - 2 zeta w dt) x[n-1],
-    with zeta = 0 for resolved legs and the configured 0.2 for d_h and d_k (fit to 1e-6)."""
-    group, x, _ = _released_feet(client, knee_inertia=1e6, steps=60)
+    """Foot integration: with the knee held, the released foot's samples obey the one-step map of a
+    semi-implicit Euler spring-damper, x[n+1] = (2 - w^2 dt^2 - b) x[n] - (1 - b) x[n-1] (+ a constant: the
+    fits' offset of the rest), w^2 = k / J^2 / m at the nominal knee angle and b = c dt / m with the leg's
+    damper (0 where resolved), to 1e-5 on a release of 1e-5 of the travel (over which k / J^2 is constant)."""
+    group, x, _ = _released_feet(client, knee_inertia=1e6, steps=60, fraction=1e-5)
+    k = foot_mode_stiffness_n_per_m(group)
     for r, name in enumerate(LEG_NAMES):
         leg = group.designs[r].front
-        a = leg.series_stiffness_n_per_m / leg.foot_mass_kg * DT**2
-        resolved = np.sqrt(a) <= SUBSTEP.resolved_omega_dt
-        zeta = 0.0 if resolved else SUBSTEP.unresolved_damping_ratio
-        b = 2 * zeta * np.sqrt(a)
+        a = k[r, 0] / leg.foot_mass_kg * DT**2
+        b = group.c_series[r, 0] * DT / leg.foot_mass_kg
         xs = x[1:, r]
-        (alpha, beta), *_ = np.linalg.lstsq(np.stack([xs[1:-1], xs[:-2]], 1), xs[2:], rcond=None)
-        assert (alpha, -beta) == (pytest.approx(2 - a - b, abs=1e-6), pytest.approx(1 - b, abs=1e-6)), name
-        assert resolved == (name not in ("d_h", "d_k")), name
+        basis = np.stack([xs[1:-1], xs[:-2], np.ones(len(xs) - 2)], 1)
+        (alpha, beta, _), *_ = np.linalg.lstsq(basis, xs[2:], rcond=None)
+        assert (alpha, -beta) == (pytest.approx(2 - a - b, abs=1e-5), pytest.approx(1 - b, abs=1e-5)), name
 
 
 def test_foot_oscillation_with_servo_held_knee_never_grows(client):
-    """Stability with the real knee: a released foot on a servo-held knee (rotor inertia and damping in the
-    loop) never swings wider than its release, for every leg."""
-    _, x, amplitude = _released_feet(client, knee_inertia=None)
+    """Stability with the real knee: a foot released 10 % of the travel on a servo-held knee (rotor inertia,
+    damping and stiction in the loop) never swings wider than its release, for every leg."""
+    _, x, amplitude = _released_feet(client, knee_inertia=None, fraction=0.1)
     assert np.all(np.abs(x[5:]).max(0) <= amplitude * 1.02)
     assert np.all(np.abs(x[-50:]).max(0) < amplitude)
 
@@ -203,10 +275,11 @@ def test_foot_oscillation_with_servo_held_knee_never_grows(client):
 # ---------------------------------------------------------------- (4)(5) servo holding, giving way, speed
 
 def test_hip_servo_holds_below_its_torque_limit_and_gives_way_above(client):
-    """Position servo: a constant load torque below the torque limit is held with static error load / gain
-    (within 1 %); a load of 1.25 x the limit drives the hip to its -pi/2 stop."""
+    """Position servo: with hip friction off, a constant load torque below the torque limit is held with static
+    error load / gain (within 1 %); a load of 1.25 x the limit drives the hip to its -pi/2 stop."""
     group = make_group(client, [0, 12, 10, 14], SUBSTEP)
     hold_in_air(group)
+    without_friction(group, HIP)
     limit, gain = group.servo.limit[0, 0], group.servo.gain[0, 0]
     load = np.array([0.5, 0.9, -0.9, 1.25]) * limit
     # A world torque +load about y on the FL thigh: the hip axis is -y, so it drives the hip angle negative.
@@ -222,45 +295,49 @@ def test_hip_servo_holds_below_its_torque_limit_and_gives_way_above(client):
 
 
 def test_knee_servo_holds_below_its_torque_limit_and_gives_way_above(client):
-    """Position servo: with the knee's torque limit lowered to 0.1 N m, foot loads whose knee torque r F is
-    0.5 and 0.9 x the limit are held with static error r F / gain (1 %), while 2 and 3 x the limit push
-    the knee far past limit / gain, until the foot sits on its retracted stop, which takes the excess.
-
-    (At the nominal 0.577 N m a foot load cannot saturate the knee: the foot reaches its stop first; see
-    test_foot_stop_carries_a_load_beyond_the_travel.) Legs without parallel spring: d_h and d_l.
+    """Position servo: with the knee's torque limit lowered to 0.1 N m and its friction off, foot loads whose
+    knee torque J F is 0.5 and 0.9 x the limit are held where gain (q_des - q) + tau_p(q) + J F = 0 (1 %),
+    while 2 and 3 x the limit push the knee far past limit / gain, until the foot sits on its retracted stop,
+    which takes the excess. (At the nominal 0.577 N m a foot load cannot saturate the knee: the foot reaches
+    its stop first; see test_foot_stop_carries_a_load_beyond_the_travel.) Legs d_h and d_l (the softest
+    parallel flexures).
     """
     group = make_group(client, [SYMMETRIC["d_h"], SYMMETRIC["d_l"]], SUBSTEP)
     hold_in_air(group)
+    without_friction(group, FOOT)
     limit = 0.1
     group.servo.limit[:, FOOT] = limit
-    gain = group.servo.gain[0, 1]
-    r = leg_values(group, "moment_arm_m")
-    loads = np.array([0.5, 0.9, 2.0, 3.0]) * limit / r
+    gain = group.servo.gain[:, FOOT]
+    jac = leg_linkage_values(group, linkage.travel_jacobian_m_per_rad, knee_targets(group))
+    loads = np.array([0.5, 0.9, 2.0, 3.0]) * limit / jac
     run(group, 500, before=foot_load(loads))
-    error = group.knee - knee_targets(group)
-    np.testing.assert_allclose(error[:, :2], r[:, :2] * loads[:, :2] / gain, rtol=0.01)
-    assert np.all(error[:, 2:] > 3 * limit / gain)
+    expected, _ = knee_equilibrium(group, knee_targets(group), loads, gain)
+    np.testing.assert_allclose(group.knee[:, :2], expected[:, :2], rtol=0.01)
+    assert np.all(group.knee[:, 2:] - knee_targets(group)[:, 2:] > 3 * limit / gain[:, 2:])
     np.testing.assert_allclose(group.joint_pos[:, FOOT][:, 2:], leg_values(group, "travel_m")[:, 2:], atol=5e-4)
 
 
 STOP_EXCESS_N = np.array([1.0, 2.0, 3.0, 5.0])
-"""Load bearing on each foot's retracted stop, beyond what its series spring carries there."""
+"""Load bearing on each foot's retracted stop, beyond what its series flexure carries there."""
 
 
 def _feet_on_stop(cfg):
-    """Symmetric designs welded in the air, gravity off, each foot loaded STOP_EXCESS_N beyond what its series
-    spring can carry once the foot sits on its retracted stop (i.e. that much bears on the stop).
+    """Symmetric designs welded in the air, gravity off, knee friction off, each foot loaded STOP_EXCESS_N beyond
+    what its series flexure can carry once the foot sits on its retracted stop (i.e. that much bears on the stop).
 
     Returns (the expected knee angle [6, 4], records [1000, 2, 6, 4] of (slider - travel, knee)).
     """
     c = new_client()
     group = make_group(c, [SYMMETRIC[n] for n in LEG_NAMES], cfg)
     hold_in_air(group)
-    gain, r = group.servo.gain[:, FOOT], leg_values(group, "moment_arm_m")
-    k = leg_values(group, "series_stiffness_n_per_m")
-    travel, k_p = leg_values(group, "travel_m"), leg_values(group, "parallel_stiffness_nm_per_rad")
-    knee = (gain * knee_targets(group) + r * k * travel) / (gain + k_p + r**2 * k)
-    spring = k * (travel - r * knee)  # what the spring carries once the foot is on its stop
+    without_friction(group, FOOT)
+    gain, k, q_des = group.servo.gain[:, FOOT], series_k(group), knee_targets(group)
+    travel = leg_values(group, "travel_m")
+    crank = crank_from_foot(group, travel)  # the crank with the foot on its stop
+    knee = q_des.copy()
+    for _ in range(200):  # gain (q_des - q) + tau_p(q) + k (crank - q) = 0
+        knee = q_des + (leg_linkage_values(group, linkage.parallel_spring_torque_nm, knee) + k * (crank - knee)) / gain
+    spring = k * (crank - knee) / leg_linkage_values(group, linkage.travel_jacobian_m_per_rad, crank)
     rec = run(group, 1000, lambda g: np.stack([g.joint_pos[:, FOOT] - travel, g.knee]),
               before=foot_load(spring + STOP_EXCESS_N))
     c.disconnect()
@@ -273,10 +350,10 @@ def feet_on_stop():
 
 
 def test_foot_stop_carries_a_load_beyond_the_travel(feet_on_stop):
-    """Foot stop statics: a load that would compress the series spring past the travel puts the foot on its
-    retracted stop (within 0.01 mm at every step of the last second); the spring then carries only
-    k (travel - s_c), and the knee settles where gain (q - q_des) + k_parallel q = r k (travel - r q), i.e.
-    q = (gain q_des + r k travel) / (gain + k_p + r^2 k) (within 0.1 %), for every leg."""
+    """Foot stop statics: a load that would push the foot past the travel puts it on its retracted stop (within
+    0.01 mm at every step of the last second); the crank then sits at s^-1(travel), the series flexure carries
+    only k (crank - q) / J(crank), and the knee settles where gain (q - q_des) = tau_p(q) + k (crank - q)
+    (within 0.1 %), for every leg."""
     knee, rec = feet_on_stop
     np.testing.assert_allclose(rec[500:, 0], 0.0, atol=1e-5)
     np.testing.assert_allclose(rec[500:, 1], np.broadcast_to(knee, rec[500:, 1].shape), rtol=1e-3)

@@ -418,8 +418,14 @@ class RobotGroup:
 
     # ----- stepping -----------------------------------------------------------------------------
     def crank_angle(self) -> np.ndarray:
-        """[n, 4] crank angle (rad) the foot sliders' positions imply through each leg's linkage."""
-        return laws.polyval_rows(self._crank_poly, self.joint_pos[:, FOOT_COLS])
+        """[n, 4] crank angle (rad) the foot sliders' positions imply through each leg's linkage.
+
+        The inverse fit's guess, refined by one Newton step on the travel fit, so that crank_angle is the
+        exact inverse of `carriage_retraction_m` (to 1e-7 rad): a foot put at s(knee) loads no flexure.
+        """
+        s_f = self.joint_pos[:, FOOT_COLS]
+        guess = laws.polyval_rows(self._crank_poly, s_f)
+        return guess + (s_f - laws.polyval_rows(self._travel_poly, guess)) / self.travel_jacobian_m_per_rad(guess)
 
     def carriage_retraction_m(self) -> np.ndarray:
         """[n, 4] where the foot would be with the series flexure relaxed: s(knee angle) (m)."""
