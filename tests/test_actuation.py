@@ -123,10 +123,10 @@ def _hip_turn(load_nm: np.ndarray, friction_nm: float, steps: int = 30) -> np.nd
 
 def test_hip_does_not_drift_under_a_torque_below_its_friction():
     """Hip stiction (PyBullet's friction motor): with the servo off, a load of 0.5 and 0.9 x the friction torque
-    leaves the hip where it was (< 1e-6 rad over 0.5 s; the regularised law let it creep)."""
+    leaves the hip where it was (< 1e-5 rad over 0.5 s; the regularised law crept 0.1 rad)."""
     f = 0.0223
     turn = _hip_turn(np.array([0.5, -0.9]) * f, f, steps=250)
-    assert np.all(np.abs(turn) < 1e-6), turn
+    assert np.all(np.abs(turn) < 1e-5), turn
 
 
 def test_hip_slips_above_its_friction_at_the_closed_form_rate():

@@ -104,8 +104,9 @@ def test_parallel_flexure_is_concave_and_stiffer_than_table_one_at_nominal():
 @pytest.mark.parametrize("name", sorted(LEGS))
 def test_polynomial_fits_stay_close_to_the_closed_form(name):
     """The simulator's fits over the input range: travel within 0.01 mm, ds/dtheta within 1 % of its largest
-    value, parallel torque within 0.2 % of its largest value, and the inverse (crank angle from foot position,
-    out to Table I's travel) within 1 mrad."""
+    value, parallel torque within 0.2 % of its largest value, and, from the foot's position out to Table I's
+    travel, the crank angle within 1 mrad and ds/dtheta there within 1 % (the worst, d_l's, 0.5 mrad and 0.7 %;
+    the others' 3 urad and 0.01 %)."""
     leg, lk = LEGS[name], linkage.authors_linkage(name)
     c = linkage.leg_curves(leg)
     theta = np.linspace(0, lk.input_range_rad, 1001)
@@ -116,7 +117,12 @@ def test_polynomial_fits_stay_close_to_the_closed_form(name):
     assert np.abs(np.polyval(c.parallel_torque, theta) - torque).max() < 2e-3 * np.abs(torque).max()
     wide = np.linspace(0, max(1.0, leg.travel_m / s[-1]) * lk.input_range_rad, 500)
     wide = wide[linkage.foot_travel_m(lk, wide) <= leg.travel_m + 1e-9]
-    assert np.abs(np.polyval(c.crank_angle, linkage.foot_travel_m(lk, wide)) - wide).max() < 1e-3
+    s_wide = linkage.foot_travel_m(lk, wide)
+    assert np.abs(np.polyval(c.crank_angle, s_wide) - wide).max() < 1e-3
+    jac_wide = linkage.travel_jacobian_m_per_rad(lk, wide)
+    assert np.abs(np.polyval(c.crank_jacobian, s_wide) - jac_wide).max() < 0.01 * jac_wide.max()
+    if name != "d_l":
+        assert np.abs(np.polyval(c.crank_angle, s_wide) - wide).max() < 1e-5
 
 
 def test_a_leg_the_study_did_not_build_gets_table_one_linear_curves_exactly():
@@ -129,6 +135,7 @@ def test_a_leg_the_study_did_not_build_gets_table_one_linear_curves_exactly():
     np.testing.assert_allclose(np.polyval(c.jacobian, theta), leg.moment_arm_m, atol=1e-15)
     np.testing.assert_allclose(np.polyval(c.parallel_torque, theta), -0.15 * theta, atol=1e-15)
     np.testing.assert_allclose(np.polyval(c.crank_angle, leg.moment_arm_m * theta), theta, atol=1e-12)
+    np.testing.assert_allclose(np.polyval(c.crank_jacobian, leg.moment_arm_m * theta), leg.moment_arm_m, atol=1e-15)
     assert c.series_k_nm_per_rad == 1.5
 
 

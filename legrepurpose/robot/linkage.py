@@ -190,17 +190,21 @@ def parallel_spring_torque_nm(lk: LinkageDesign, theta) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LegCurves:
-    """Polynomial fits of one leg's curves on [0, input range], for vectorised evaluation in the hot loop.
+    """Polynomial fits of one leg's curves, for vectorised evaluation in the hot loop.
 
-    Coefficients are highest power first (numpy.polyval's order), all of length `DEGREE + 1`.
+    Coefficients are highest power first (numpy.polyval's order), all of length `DEGREE + 1`. The curves of
+    theta cover [0, input range]; those of s cover the foot slider's travel [0, Table I's travel] (s(range)
+    falls 0-2 % either side of it).
     """
 
     travel: tuple[float, ...]
     """s(theta) (m) from theta (rad)."""
     jacobian: tuple[float, ...]
-    """ds/dtheta (m/rad): the derivative of `travel`'s polynomial (exactly, so work balances)."""
+    """ds/dtheta (m/rad) from theta: the derivative of `travel`'s polynomial."""
     crank_angle: tuple[float, ...]
-    """theta (rad) from s (m): the inverse of the travel curve."""
+    """theta (rad) from s (m): the inverse of the travel curve (the crank angle a foot position implies)."""
+    crank_jacobian: tuple[float, ...]
+    """ds/dtheta (m/rad) at the crank angle `crank_angle` gives, from s (m)."""
     parallel_torque: tuple[float, ...]
     """Parallel spring torque on the knee (N m) from theta (rad)."""
     series_k_nm_per_rad: float
@@ -217,18 +221,19 @@ def leg_curves(leg) -> LegCurves:
     """The fitted curves of a `design.Leg`: its published linkage if the study built it, else Table I's
     linear leg (s = moment arm x theta, parallel torque = -k theta), exactly."""
     deg, lk = LegCurves.DEGREE, authors_linkage(leg.name)
-    pad = np.zeros(deg - 1)
+    pad = (0.0,) * (deg - 1)
     if lk is None or abs(lk.input_range_rad - leg.input_range_rad) > 1e-9:
         r, k = leg.moment_arm_m, leg.parallel_stiffness_nm_per_rad
-        return LegCurves((*pad, r, 0.0), (*pad, 0.0, r), (*pad, 1.0 / r, 0.0), (*pad, -k, 0.0),
+        return LegCurves((*pad, r, 0.0), (*pad, 0.0, r), (*pad, 1.0 / r, 0.0), (*pad, 0.0, r), (*pad, -k, 0.0),
                          leg.series_stiffness_nm_per_rad)
     # Chebyshev nodes: the least-squares fit is then close to the minimax one.
     theta = 0.5 * lk.input_range_rad * (1 - np.cos(np.linspace(0, np.pi, 200)))
     travel = _fit(theta, foot_travel_m(lk, theta), deg)
-    jac = tuple(np.polyder(np.array(travel)).tolist())
-    # The foot slider reaches Table I's travel, a little past s(range): fit the inverse out to there.
-    wide = np.linspace(-0.05, 1.1, 300) * lk.input_range_rad
+    jacobian = (0.0, *np.polyder(np.array(travel)).tolist())
+    # The foot slider reaches Table I's travel, up to 2 % past s(range): fit the inverse out beyond there.
+    wide = np.linspace(-0.05, 1.1, 400) * lk.input_range_rad
     s_wide = foot_travel_m(lk, wide)
     crank = _fit(s_wide, wide, deg)
+    crank_jacobian = _fit(s_wide, travel_jacobian_m_per_rad(lk, wide), deg)
     torque = _fit(theta, parallel_spring_torque_nm(lk, theta), deg)
-    return LegCurves(travel, (0.0, *jac), crank, torque, lk.series_flexure_k_nm_per_rad)
+    return LegCurves(travel, jacobian, crank, crank_jacobian, torque, lk.series_flexure_k_nm_per_rad)

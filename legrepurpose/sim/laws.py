@@ -78,16 +78,19 @@ def step_knee_rotor(theta, omega, tau_net, inertia, dt, upper, friction=0.0):
     new motion for the rest of the step (piecewise-constant torque, exactly). The
     stops are inelastic. Returns (theta, omega) after dt. Shapes [n, 4].
     """
-    moving = omega != 0.0
-    direction = np.where(moving, np.sign(omega), np.sign(tau_net))
-    new_omega = omega + dt * (tau_net - friction * direction) / inertia
-    reversed_ = moving & (new_omega * omega < 0.0)
+    sign = np.sign(omega)
+    at_rest = sign == 0.0
+    direction = np.where(at_rest, np.sign(tau_net), sign)
+    new_omega = omega + (tau_net - friction * direction) * (dt / inertia)
+    reversed_ = new_omega * omega < 0.0  # never where at rest
     if np.count_nonzero(reversed_):
         # Time to come to rest, then the remaining time under tau + friction (friction now opposes -direction).
         t_rest = np.abs(omega) * inertia / (np.abs(tau_net) + friction)
         new_omega = np.where(reversed_, (dt - t_rest) * (tau_net + friction * direction) / inertia, new_omega)
-    sticks = (reversed_ | ~moving) & (np.abs(tau_net) <= friction)
-    omega = np.where(sticks, 0.0, new_omega)
+    weak = np.abs(tau_net) <= friction
+    if np.count_nonzero(weak):
+        new_omega = np.where(weak & (reversed_ | at_rest), 0.0, new_omega)
+    omega = new_omega
     theta = theta + dt * omega
     low, high = theta < 0.0, theta > upper
     if np.count_nonzero(low | high):  # rare: the stops are only checked in full when one is reached

@@ -279,9 +279,11 @@ class RobotGroup:
                                                            self.cfg) for lg in ls] for ls in legs])
         curves = [[leg_curves(lg) for lg in ls] for ls in legs]
         # Per-leg polynomial coefficients as [degree + 1, n, 4], for `laws.polyval_rows`.
-        self._travel_poly, self._jacobian_poly, self._crank_poly, self._parallel_poly = (
+        self._travel_poly, self._jacobian_poly, self._crank_poly, self._crank_jacobian_poly, self._parallel_poly = (
             np.moveaxis(np.array([[getattr(c, name) for c in cs] for cs in curves]), -1, 0)
-            for name in ("travel", "jacobian", "crank_angle", "parallel_torque"))
+            for name in ("travel", "jacobian", "crank_angle", "crank_jacobian", "parallel_torque"))
+        self._hot_poly = np.stack((self._crank_poly, self._crank_jacobian_poly, self._parallel_poly), 1)
+        """[degree + 1, 3, n, 4]: the substep's three curves (`_substep_forces`)."""
         self.k_series_rot = np.array([[c.series_k_nm_per_rad for c in cs] for cs in curves])
         """Torsional stiffness of each series flexure at its crank (N m/rad)."""
         self.mass = np.array([d.total_mass_kg for d in self.designs])
@@ -418,18 +420,18 @@ class RobotGroup:
 
     # ----- stepping -----------------------------------------------------------------------------
     def crank_angle(self) -> np.ndarray:
-        """[n, 4] crank angle (rad) the foot sliders' positions imply through each leg's linkage.
+        """[n, 4] crank angle (rad) the foot sliders' positions imply through each leg's linkage."""
+        return laws.polyval_rows(self._crank_poly, self.joint_pos[:, FOOT_COLS])
 
-        The inverse fit's guess, refined by one Newton step on the travel fit, so that crank_angle is the
-        exact inverse of `carriage_retraction_m` (to 1e-7 rad): a foot put at s(knee) loads no flexure.
-        """
-        s_f = self.joint_pos[:, FOOT_COLS]
-        guess = laws.polyval_rows(self._crank_poly, s_f)
-        return guess + (s_f - laws.polyval_rows(self._travel_poly, guess)) / self.travel_jacobian_m_per_rad(guess)
-
-    def carriage_retraction_m(self) -> np.ndarray:
-        """[n, 4] where the foot would be with the series flexure relaxed: s(knee angle) (m)."""
-        return laws.polyval_rows(self._travel_poly, self.knee)
+    def carriage_retraction_m(self, knee_rad: np.ndarray | None = None) -> np.ndarray:
+        """[n, 4] where each foot sits with its series flexure relaxed, s(knee) (m), for knee_rad [n, 4] (default
+        the knees' angles now): the exact inverse of `crank_angle`'s fit (Newton from the travel fit), so that
+        a foot put there loads no flexure."""
+        knee = self.knee if knee_rad is None else knee_rad
+        s = laws.polyval_rows(self._travel_poly, knee)
+        for _ in range(3):
+            s = s - (laws.polyval_rows(self._crank_poly, s) - knee) * laws.polyval_rows(self._crank_jacobian_poly, s)
+        return s
 
     def travel_jacobian_m_per_rad(self, angle_rad: np.ndarray) -> np.ndarray:
         """[n, 4] ds/dtheta (m/rad) of each leg's linkage at `angle_rad` [n, 4]."""
@@ -444,11 +446,14 @@ class RobotGroup:
         s, dt = self.servo, self.cfg.physics_dt_s
         q, dq = self.servo_angles, self.servo_speeds
         tau = laws.servo_drive_torque(self.q_des, q, dq, s.gain, s.limit, s.damping)
-        crank = self.crank_angle()
-        f_series, tau_series = laws.crank_series_spring(
-            self.knee, self.knee_speed, crank, self.travel_jacobian_m_per_rad(crank),
-            self.joint_vel[:, FOOT_COLS], self.k_series_rot, self.c_series)
-        tau_knee = tau[:, FOOT_COLS] + laws.polyval_rows(self._parallel_poly, self.knee) + tau_series
+        # The three curves in one vectorised Horner pass: crank angle and ds/dtheta from the foot's position,
+        # the parallel flexure's torque from the knee's angle.
+        s_f = self.joint_pos[:, FOOT_COLS]
+        crank, jacobian, tau_parallel = laws.polyval_rows(self._hot_poly, np.stack((s_f, s_f, self.knee)))
+        f_series, tau_series = laws.crank_series_spring(self.knee, self.knee_speed, crank, jacobian,
+                                                        self.joint_vel[:, FOOT_COLS], self.k_series_rot,
+                                                        self.c_series)
+        tau_knee = tau[:, FOOT_COLS] + tau_parallel + tau_series
         self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
                                                           s.rotor_inertia[:, FOOT_COLS], dt, self.input_range,
                                                           s.friction[:, FOOT_COLS])
@@ -524,7 +529,7 @@ class RobotGroup:
         tan(pitch) = (L_rear - L_front) / (2 hip_x).
         """
         d = self.designs[i]
-        retraction = laws.polyval_rows(self._travel_poly[:, i], self.nominal[i, FOOT])
+        retraction = self.carriage_retraction_m(self.nominal[:, FOOT])[i]
         length = np.array([lg.total_length_m for lg in d.legs]) - retraction
         hx, hy = d.body.hip_x_m, d.body.hip_y_m
         pitch = np.arctan2(0.5 * (length[2] + length[3] - length[0] - length[1]), 2 * hx)
@@ -553,11 +558,13 @@ class RobotGroup:
             self.c.resetBasePositionAndOrientation(b, pos.tolist(), quat)
             self.c.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0])
             self.knee[i], self.knee_speed[i] = self.nominal[i, FOOT], 0.0
-            # Each foot where the relaxed series flexure puts it.
-            feet_s = laws.polyval_rows(self._travel_poly[:, i], self.knee[i])
+        # Each foot where the relaxed series flexure puts it.
+        feet_s = self.carriage_retraction_m()
+        for i in ids:
+            b = self.bodies[i]
             for leg in range(4):
                 self.c.resetJointState(b, int(HIP[leg]), 0.0, 0.0)
-                self.c.resetJointState(b, int(FOOT[leg]), float(feet_s[leg]), 0.0)
+                self.c.resetJointState(b, int(FOOT[leg]), float(feet_s[i, leg]), 0.0)
         self.set_hip_friction(ids)
         self.q_des[ids] = self.nominal[ids]
         self._read_state()
