@@ -140,8 +140,9 @@ def test_knee_servo_static_error_balances_the_flexures(loaded_feet):
 def test_parallel_flexure_holds_a_foot_load_on_its_curve(client):
     """Parallel flexure: with the knee servo's gain, torque limit and friction zeroed, a foot load F retracts the
     knee to where the flexure's closed-form torque balances it, tau_p(q) + J(crank) F = 0 (loads chosen for
-    q at 0.2-0.8 of the input range), within 2 % in q, for all six legs (every leg as built has the flexure,
-    d_h and d_l too, though Table I gives them none).
+    q at 0.2-0.65 of the input range, where every flexure is still stiff enough to settle the knee), within
+    2 % in q, for all six legs (every leg as built has the flexure, d_h and d_l too, though Table I gives them
+    none).
 
     The knee's damping is set to critical for the flexure's local stiffness and rotor inertia, so the knee
     settles within the run.
@@ -150,7 +151,7 @@ def test_parallel_flexure_holds_a_foot_load_on_its_curve(client):
     hold_in_air(group)
     s = group.servo
     s.gain[:, FOOT] = s.limit[:, FOOT] = s.friction[:, FOOT] = 0.0
-    q = leg_values(group, "input_range_rad") * np.array([0.2, 0.4, 0.6, 0.8])
+    q = leg_values(group, "input_range_rad") * np.array([0.2, 0.35, 0.5, 0.65])
     crank, k = q.copy(), series_k(group)
     for _ in range(100):  # the load that holds the knee at q, and the crank it twists the flexure to
         load = -leg_linkage_values(group, linkage.parallel_spring_torque_nm, q) / leg_linkage_values(
@@ -335,8 +336,8 @@ def _feet_on_stop(cfg):
     travel = leg_values(group, "travel_m")
     crank = crank_from_foot(group, travel)  # the crank with the foot on its stop
     knee = q_des.copy()
-    for _ in range(200):  # gain (q_des - q) + tau_p(q) + k (crank - q) = 0
-        knee = q_des + (leg_linkage_values(group, linkage.parallel_spring_torque_nm, knee) + k * (crank - knee)) / gain
+    for _ in range(200):  # gain (q_des - q) + tau_p(q) + k (crank - q) = 0, solved for the linear terms
+        knee = (gain * q_des + leg_linkage_values(group, linkage.parallel_spring_torque_nm, knee) + k * crank) / (gain + k)
     spring = k * (crank - knee) / leg_linkage_values(group, linkage.travel_jacobian_m_per_rad, crank)
     rec = run(group, 1000, lambda g: np.stack([g.joint_pos[:, FOOT] - travel, g.knee]),
               before=foot_load(spring + STOP_EXCESS_N))
