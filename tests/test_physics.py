@@ -337,7 +337,8 @@ def _feet_on_stop(cfg):
     crank = crank_from_foot(group, travel)  # the crank with the foot on its stop
     knee = q_des.copy()
     for _ in range(200):  # gain (q_des - q) + tau_p(q) + k (crank - q) = 0, solved for the linear terms
-        knee = (gain * q_des + leg_linkage_values(group, linkage.parallel_spring_torque_nm, knee) + k * crank) / (gain + k)
+        tau_p = leg_linkage_values(group, linkage.parallel_spring_torque_nm, knee)
+        knee = (gain * q_des + tau_p + k * crank) / (gain + k)
     spring = k * (crank - knee) / leg_linkage_values(group, linkage.travel_jacobian_m_per_rad, crank)
     rec = run(group, 1000, lambda g: np.stack([g.joint_pos[:, FOOT] - travel, g.knee]),
               before=foot_load(spring + STOP_EXCESS_N))
