@@ -150,3 +150,93 @@ def test_knee_holds_against_a_flexure_weaker_than_its_friction_and_slips_against
     run(group, 500)
     np.testing.assert_array_equal(group.knee[0], knee0[0])
     assert np.all(group.knee[1] < knee0[1] - 0.1)
+
+
+# ---------------------------------------------------------------- backlash
+
+def test_hip_backlash_of_zero_is_the_rigid_servo_law_exactly():
+    """Band 0: the torque reaching the joint is drive - damping x speed, bit for bit, and the gap stays 0."""
+    rng = np.random.default_rng(1)
+    drive, speed = rng.uniform(-0.6, 0.6, (5, 8)), rng.normal(0, 3, (5, 8))
+    torque, gap = laws.hip_backlash(np.zeros((5, 8)), speed, drive, 0.05, 0.0, DT)
+    np.testing.assert_array_equal(torque, drive - 0.05 * speed)
+    np.testing.assert_array_equal(gap, 0.0)
+
+
+def test_a_hip_released_from_contact_drifts_over_the_band_then_engages():
+    """Backlash: a joint moving at v0 away from a servo holding its target gets no torque while it crosses the
+    band (b / 2 from the centred gap: b / (2 v0) = 50 ms here, to two steps), then the servo engages at the
+    band's edge and brakes it with the rigid law's torque."""
+    band, v0, gain, damping, steps = 0.02, 0.2, 1.822, 0.0508, 60
+    q_des = joint = gap = 0.0
+    torques = []
+    for _ in range(steps):
+        drive = np.clip(gain * (q_des - (joint + gap)), -0.577, 0.577)
+        torque, gap = laws.hip_backlash(np.array(gap), np.array(v0), np.array(drive), damping, band, DT)
+        torques.append(float(torque))
+        joint += v0 * DT
+    torques = np.array(torques)
+    first = int(np.flatnonzero(torques != 0.0)[0])
+    assert abs(first * DT - 0.5 * band / v0) <= 2 * DT
+    assert np.all(torques[first:] < 0.0)
+    # Engaged with the servo still at its target: the first torque is the damping's, -damping v0 (to one step).
+    assert torques[first] == pytest.approx(-damping * v0, abs=gain * v0 * DT)
+
+
+def test_knee_backlash_holds_the_joint_side_within_half_a_band_of_the_rotor():
+    """Knee backlash: the massless joint side sits where its flexures put it while that is within b / 2 of the
+    rotor (not engaged: the springs' torque does not reach the rotor), else at the band's edge (engaged);
+    band 0 ties it to the rotor, always engaged."""
+    rotor, band = np.full(5, 0.5), 0.04
+    free = 0.5 + np.array([-0.05, -0.01, 0.0, 0.015, 0.03])
+    gap, engaged = laws.knee_backlash(rotor, free, band)
+    np.testing.assert_allclose(rotor - gap, np.clip(free, 0.48, 0.52))
+    np.testing.assert_array_equal(engaged, [True, False, False, False, True])
+    gap0, engaged0 = laws.knee_backlash(rotor, free, 0.0)
+    np.testing.assert_array_equal(gap0, 0.0)
+    assert np.all(engaged0)
+
+
+def test_a_band_of_zero_leaves_a_robots_trajectory_bit_identical():
+    """The dead-band path with every band of a robot at 0 gives that robot the rigid path's trajectory bit for bit
+    (a second robot with 0.05 rad bands puts the group on the dead-band path)."""
+
+    def trajectory(other_band: float) -> np.ndarray:
+        client = new_client()
+        group = make_group(client, [0, 0])
+        group.servo.backlash_rad[1] = other_band
+        rng, out = np.random.default_rng(0), []
+        for _ in range(60):
+            group.set_targets(group.nominal + 0.4 * rng.uniform(-1, 1, (2, 8)))
+            group.step()
+            out.append(np.concatenate([group.base_pos[0], group.joint_pos[0], group.knee[0], group.torque[0]]))
+        client.disconnect()
+        return np.array(out)
+
+    np.testing.assert_array_equal(trajectory(0.05), trajectory(0.0))
+
+
+def test_a_hip_with_backlash_drifts_freely_over_the_band_before_the_servo_holds_it():
+    """Backlash in the simulator: under a constant load of 0.5 x the torque limit, with hip friction off, a hip
+    whose servo has a 0.1 rad band gets no servo torque until it has turned b / 2, then settles b / 2 further
+    than the rigid hip's load / gain (within 1 %)."""
+    band = 0.1
+    client = new_client()
+    group = make_group(client, [0, 0], SUBSTEP)
+    hold_in_air(group)
+    group.servo.friction[:, HIP] = 0.0
+    group.set_hip_friction(np.arange(2))
+    group.servo.backlash_rad[1, HIP] = band
+    load = 0.5 * group.servo.limit[0, 0]
+
+    def push(g):
+        for b in g.bodies:
+            g.c.applyExternalTorque(b, int(HIP[0]), [0.0, float(load), 0.0], pybullet.WORLD_FRAME)
+
+    rec = run(group, 750, lambda g: np.stack([g.joint_pos[:, 0], g.torque[:, 0]]), before=push)
+    client.disconnect()
+    angle, torque = rec[:, 0], rec[:, 1]
+    free = np.abs(angle[:, 1]) < 0.45 * band
+    assert free[:3].all() and np.all(torque[free, 1] == 0.0)
+    np.testing.assert_allclose(angle[-1, 0], -load / group.servo.gain[0, 0], rtol=0.01)
+    np.testing.assert_allclose(angle[-1, 1], -0.5 * band - load / group.servo.gain[0, 0], rtol=0.01)

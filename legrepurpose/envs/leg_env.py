@@ -195,6 +195,8 @@ class LegEnv(EnvBase):
             g.floor.set_terrain(local, terrain, self.rng)
         scales = self.rng.uniform(*r.servo_scale, (k, len(ServoParams.FIELDS), N_JOINTS))
         g.servo.set_scales(local, scales)
+        if r.backlash_rad[1] > 0.0:  # drawn only when asked for, so that the default leaves the stream unchanged
+            g.servo.backlash_rad[local] = self.rng.uniform(*r.backlash_rad, (k, N_JOINTS))
 
     def _reset(self, tensordict: TensorDict | None, **kwargs) -> TensorDict:
         mask = None if tensordict is None else tensordict.get("_reset", None)

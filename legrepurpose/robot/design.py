@@ -142,6 +142,8 @@ class Servo:
     """Coulomb friction torque."""
     torque_constant_nm_per_a: float = 0.60
     """Torque per ampere of motor current (used by the hardware side for power)."""
+    backlash_rad: float = 0.0
+    """Dead band of the gear train between the servo's output and its joint (0: rigid coupling)."""
 
     @property
     def no_load_speed_rad_per_s(self) -> float:

@@ -30,6 +30,33 @@ def servo_drive_torque(q_des, q, dq, gain, limit, damping):
     return np.minimum(np.maximum(gain * (q_des - q), -limit), limit) - damping * dq
 
 
+def hip_backlash(gap_rad, joint_speed, drive_nm, damping, band_rad, dt):
+    """(torque on the joint (N m), gap after dt) of a servo driving its joint through a dead band (backlash).
+
+    gap = servo output angle - joint angle, in [-band / 2, band / 2]; drive_nm is the servo's proportional
+    torque clip(K (q_des - servo angle), +-limit). The output side is massless: at a band edge, pushing into
+    it, the servo is engaged and the joint gets drive - damping joint_speed (the rigid servo law); anywhere
+    else no torque reaches the joint and the output turns at its no-load speed drive / damping while the
+    joint drifts freely, until the gap closes at the other edge. With band 0 the torque is the rigid law's,
+    exactly. Shapes broadcast ([n, j]).
+    """
+    half = 0.5 * band_rad
+    pushing = drive_nm - damping * joint_speed
+    engaged = ((gap_rad >= half) & (pushing > 0)) | ((gap_rad <= -half) & (pushing < 0))
+    # A servo without damping (tests) would turn infinitely fast: cap its no-load speed through a tiny damping.
+    free_gap = np.clip(gap_rad + dt * (drive_nm / np.maximum(damping, 1e-9) - joint_speed), -half, half)
+    return np.where(engaged, pushing, 0.0), np.where(engaged, gap_rad, free_gap)
+
+
+def knee_backlash(rotor_rad, free_joint_rad, band_rad):
+    """(gap = rotor - joint (rad), engaged) of a knee whose massless joint side sits at free_joint_rad (where its
+    springs balance) unless the dead band holds it within band / 2 of the rotor; engaged where it does (then
+    the springs' torque reaches the rotor). With band 0 the joint is the rotor, always engaged."""
+    half = 0.5 * band_rad
+    gap = np.clip(rotor_rad - free_joint_rad, -half, half)
+    return gap, np.abs(gap) >= half
+
+
 def series_spring_force(foot_retraction_m, carriage_retraction_m, foot_speed, carriage_speed, k_n_per_m, c_ns_per_m):
     """Force (N) that a linear series spring applies to the foot along +retraction.
 

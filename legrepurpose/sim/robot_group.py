@@ -199,9 +199,12 @@ class ServoParams:
         self.friction = np.full((n, N_JOINTS), servo.friction_nm)
         self.rotor_inertia = np.full((n, N_JOINTS), servo.rotor_inertia_kgm2)
         self.nominal = {f: getattr(self, f)[0, 0] for f in self.FIELDS}
+        self.backlash_rad = np.full((n, N_JOINTS), servo.backlash_rad)
+        """Dead band of each servo's gear train (rad; 0 = rigid). Not in FIELDS: it is set, not scaled."""
 
     def set_scales(self, ids, scales: np.ndarray) -> None:
-        """Set robots `ids` to nominal x scales; scales [len(ids), 5, 8] in FIELDS order."""
+        """Set robots `ids` to nominal x scales; scales [len(ids), 5, 8] in FIELDS order. The hips' friction
+        reaches PyBullet at the next `RobotGroup.reset` (`set_hip_friction`)."""
         for k, f in enumerate(self.FIELDS):
             getattr(self, f)[ids] = self.nominal[f] * scales[:, k]
 
@@ -237,6 +240,9 @@ class RobotGroup:
         self.wrench_moment = np.zeros((n, 3))
         self.knee = np.zeros((n, 4))
         self.knee_speed = np.zeros((n, 4))
+        self.backlash_gap = np.zeros((n, N_JOINTS))
+        """Servo output angle - joint angle (rad) in each dead band; 0 while every band is 0."""
+        self._tau_parallel = np.zeros((n, 4))
         self._read_state()
         self.torque = np.zeros((n, N_JOINTS))
         self.power_sum = np.zeros((n, N_JOINTS))
@@ -356,9 +362,12 @@ class RobotGroup:
 
     @property
     def servo_angles(self) -> np.ndarray:
-        """[n, 8] servo joint angles in protocol order: hips from PyBullet, knees from the rotor."""
+        """[n, 8] servo angles in protocol order: hips from PyBullet (plus the output's place in its dead band),
+        knees from the rotor."""
         q = np.empty((self.n, N_JOINTS))
         q[:, HIP_COLS], q[:, FOOT_COLS] = self.joint_pos[:, HIP_COLS], self.knee
+        if self._backlash:
+            q[:, HIP_COLS] += self.backlash_gap[:, HIP_COLS]
         return q
 
     @property
@@ -437,6 +446,11 @@ class RobotGroup:
         """[n, 4] ds/dtheta (m/rad) of each leg's linkage at `angle_rad` [n, 4]."""
         return laws.polyval_rows(self._jacobian_poly, angle_rad)
 
+    @property
+    def _backlash(self) -> bool:
+        """Whether any servo has a dead band (else the rigid path runs, unchanged)."""
+        return bool(np.count_nonzero(self.servo.backlash_rad))
+
     def _substep_forces(self) -> np.ndarray:
         """Servo and spring laws for one substep; advances the knee rotor. Returns PyBullet joint efforts [n, 8].
 
@@ -444,6 +458,8 @@ class RobotGroup:
         applied with stiction by the rotor step.
         """
         s, dt = self.servo, self.cfg.physics_dt_s
+        if self._backlash:
+            return self._substep_forces_with_backlash()
         q, dq = self.servo_angles, self.servo_speeds
         tau = laws.servo_drive_torque(self.q_des, q, dq, s.gain, s.limit, s.damping)
         # The three curves in one vectorised Horner pass: crank angle and ds/dtheta from the foot's position,
@@ -454,6 +470,39 @@ class RobotGroup:
                                                         self.joint_vel[:, FOOT_COLS], self.k_series_rot,
                                                         self.c_series)
         tau_knee = tau[:, FOOT_COLS] + tau_parallel + tau_series
+        self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
+                                                          s.rotor_inertia[:, FOOT_COLS], dt, self.input_range,
+                                                          s.friction[:, FOOT_COLS])
+        efforts = tau.copy()
+        efforts[:, FOOT_COLS] = f_series
+        self.torque = tau
+        self.power_sum += laws.positive_power(tau, dq)
+        return efforts
+
+    def _substep_forces_with_backlash(self) -> np.ndarray:
+        """`_substep_forces` with dead bands between the servos and their joints (`laws.hip_backlash`,
+        `laws.knee_backlash`): the hip servos' outputs are massless, the knee's joint side (horn, crank) is;
+        inside a band no torque crosses it."""
+        s, dt, band, gap = self.servo, self.cfg.physics_dt_s, self.servo.backlash_rad, self.backlash_gap
+        q, dq = self.servo_angles, self.servo_speeds
+        drive = laws.servo_drive_torque(self.q_des, q, 0.0, s.gain, s.limit, 0.0)
+        tau = drive - s.damping * dq
+        tau[:, HIP_COLS], gap[:, HIP_COLS] = laws.hip_backlash(gap[:, HIP_COLS], dq[:, HIP_COLS], drive[:, HIP_COLS],
+                                                               s.damping[:, HIP_COLS], band[:, HIP_COLS], dt)
+        s_f = self.joint_pos[:, FOOT_COLS]
+        crank = laws.polyval_rows(self._crank_poly, s_f)
+        # The massless joint side settles where its flexures balance: k (crank - joint) + tau_p(joint) = 0
+        # (tau_p from the last substep), unless the band holds it.
+        free_joint = crank + self._tau_parallel / self.k_series_rot
+        gap[:, FOOT_COLS], engaged = laws.knee_backlash(self.knee, free_joint, band[:, FOOT_COLS])
+        joint = self.knee - gap[:, FOOT_COLS]
+        self._tau_parallel = laws.polyval_rows(self._parallel_poly, joint)
+        f_series, tau_series = laws.crank_series_spring(joint, np.where(engaged, self.knee_speed, 0.0), crank,
+                                                        laws.polyval_rows(self._crank_jacobian_poly, s_f),
+                                                        self.joint_vel[:, FOOT_COLS], self.k_series_rot,
+                                                        self.c_series)
+        # Summed in the rigid path's order, so that a band of 0 gives its result bit for bit.
+        tau_knee = tau[:, FOOT_COLS] + np.where(engaged, self._tau_parallel, 0.0) + np.where(engaged, tau_series, 0.0)
         self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
                                                           s.rotor_inertia[:, FOOT_COLS], dt, self.input_range,
                                                           s.friction[:, FOOT_COLS])
@@ -558,6 +607,7 @@ class RobotGroup:
             self.c.resetBasePositionAndOrientation(b, pos.tolist(), quat)
             self.c.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0])
             self.knee[i], self.knee_speed[i] = self.nominal[i, FOOT], 0.0
+            self.backlash_gap[i] = 0.0
         # Each foot where the relaxed series flexure puts it.
         feet_s = self.carriage_retraction_m()
         for i in ids:

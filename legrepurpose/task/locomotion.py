@@ -119,6 +119,15 @@ class Randomization:
     random_yaw: bool = True
     terrain: bool = True
     """Re-draw floor friction, tilt and roughness at each reset."""
+    backlash_rad: tuple[float, float] = (0.0, 0.0)
+    """Servo backlash (rad), drawn uniformly per robot and joint at each reset; (0, 0) draws nothing (rigid)."""
+
+    def __post_init__(self) -> None:
+        """Refuse a backlash range outside [0, 0.2] rad or upside down, naming the field."""
+        low, high = self.backlash_rad
+        if not 0.0 <= low <= high <= 0.2:
+            raise ValueError(f"randomization: field 'backlash_rad' = {self.backlash_rad!r} must be (low, high) with "
+                             "0 <= low <= high <= 0.2 rad")
 
     @staticmethod
     def none() -> Randomization:
