@@ -105,19 +105,22 @@ def step_knee_rotor(theta, omega, tau_net, inertia, dt, upper, friction=0.0):
     new motion for the rest of the step (piecewise-constant torque, exactly). The
     stops are inelastic. Returns (theta, omega) after dt. Shapes [n, 4].
     """
-    sign = np.sign(omega)
-    at_rest = sign == 0.0
-    direction = np.where(at_rest, np.sign(tau_net), sign)
-    new_omega = omega + (tau_net - friction * direction) * (dt / inertia)
-    reversed_ = new_omega * omega < 0.0  # never where at rest
-    if np.count_nonzero(reversed_):
+    # Every substep: the rare cases (at rest, reversing) are fixed up only where they occur.
+    direction = np.sign(omega)
+    at_rest = direction == 0.0
+    resting = np.count_nonzero(at_rest)
+    if resting:
+        direction = np.where(at_rest, np.sign(tau_net), direction)
+    omega_new = omega + (tau_net - friction * direction) * (dt / inertia)
+    reversed_ = omega_new * omega < 0.0  # never where at rest
+    reversing = np.count_nonzero(reversed_)
+    if reversing:
         # Time to come to rest, then the remaining time under tau + friction (friction now opposes -direction).
         t_rest = np.abs(omega) * inertia / (np.abs(tau_net) + friction)
-        new_omega = np.where(reversed_, (dt - t_rest) * (tau_net + friction * direction) / inertia, new_omega)
-    weak = np.abs(tau_net) <= friction
-    if np.count_nonzero(weak):
-        new_omega = np.where(weak & (reversed_ | at_rest), 0.0, new_omega)
-    omega = new_omega
+        omega_new = np.where(reversed_, (dt - t_rest) * (tau_net + friction * direction) / inertia, omega_new)
+    if resting or reversing:
+        omega_new = np.where((at_rest | reversed_) & (np.abs(tau_net) <= friction), 0.0, omega_new)
+    omega = omega_new
     theta = theta + dt * omega
     low, high = theta < 0.0, theta > upper
     if np.count_nonzero(low | high):  # rare: the stops are only checked in full when one is reached
