@@ -5,7 +5,9 @@ observation, figures, hardware) reads its numbers from here.
 
 Units are in the field names. Leg conventions follow the robot protocol: knee
 angle 0 is the foot at full extension, positive retracts the foot towards the
-hip, and the foot's linear retraction is knee angle x moment arm.
+hip. Table I's linear leg (retraction = knee angle x moment arm) gives the
+design parameters; the leg as built, its four-bar linkage and flexures, is
+`legrepurpose.robot.linkage`.
 """
 
 from __future__ import annotations
