@@ -214,27 +214,35 @@ RESOLVED = ("d_vx", "d_wz", "d_COT")
 stiffest point); d_l's reaches 0.53 (709 N/m on 10 g), d_h's 0.93 and d_k's 1.04."""
 
 
-def test_resolved_foot_modes_ring_at_sqrt_k_over_m(client):
+def test_resolved_foot_modes_ring_at_sqrt_k_over_m_and_decay_at_the_flexure_damping(client):
     """Foot vibration: with the knee held, a released foot rings at sqrt(k / J^2 / m_foot) within 5 % (the
-    semi-implicit step raises it by 2/dt asin(w dt / 2) / w - 1 = 0.5 %) with constant amplitude, for every leg
-    whose foot mode is resolved over its travel (d_vx, d_wz, d_COT: no damper)."""
+    semi-implicit step raises it by 2/dt asin(w dt / 2) / w - 1 = 0.5 %, the damping lowers it by 0.5 %), and its
+    peaks fall as exp(-c t / 2 m) with the laminate's damper c (ratio `flexure_damping_ratio` at the flexure's
+    stiffest point) within 10 % in rate, for every leg whose foot mode is resolved over its travel (d_vx, d_wz,
+    d_COT)."""
     group, x, amplitude = _released_feet(client, knee_inertia=1e6)
     k = foot_mode_stiffness_n_per_m(group)
     for r, name in enumerate(LEG_NAMES):
-        lo, hi = series_stiffness_range_n_per_m(group.designs[r].front)
-        resolved = np.sqrt(hi / group.designs[r].front.foot_mass_kg) * DT <= SUBSTEP.resolved_omega_dt
+        leg = group.designs[r].front
+        lo, hi = series_stiffness_range_n_per_m(leg)
+        resolved = np.sqrt(hi / leg.foot_mass_kg) * DT <= SUBSTEP.resolved_omega_dt
         assert resolved == (name in RESOLVED), name
-        assert (group.c_series[r, 0] == 0.0) == resolved, name
         if not resolved:
             continue
-        omega = np.sqrt(k[r, 0] / group.designs[r].front.foot_mass_kg)
+        c = 2 * SUBSTEP.flexure_damping_ratio * np.sqrt(hi * leg.foot_mass_kg)
+        assert group.c_series[r, 0] == pytest.approx(c, rel=1e-12), name
+        omega = np.sqrt(k[r, 0] / leg.foot_mass_kg)
         assert _zero_crossing_omega(x[:, r], DT) == pytest.approx(omega, rel=0.05), name
-        np.testing.assert_allclose(_peaks(x[:, r]), amplitude[r], rtol=0.05, err_msg=name)
+        a = np.abs(x[:, r])
+        at = np.flatnonzero((a[1:-1] >= a[:-2]) & (a[1:-1] > a[2:])) + 1
+        rate = -np.polyfit(at * DT, np.log(a[at]), 1)[0]
+        assert rate == pytest.approx(c / (2 * leg.foot_mass_kg), rel=0.10), name
+        assert a[at[0]] < amplitude[r]
 
 
 def test_unresolved_foot_modes_decay(client):
     """Foot vibration of d_h, d_l and d_k (omega dt 0.53-1.04 at their stiffest): their series flexure has a
-    damper of ratio 0.2 there; a released foot's oscillation decays (every peak lower than the one before,
+    damper of ratio 0.2 (`unresolved_damping_ratio`) there; a released foot's oscillation decays (every peak lower than the one before,
     below 5 % of the release after 50 ms for d_h and d_k, 150 ms for d_l) and never grows."""
     group, x, amplitude = _released_feet(client, knee_inertia=1e6)
     for r, name in enumerate(LEG_NAMES):
@@ -251,10 +259,15 @@ def test_unresolved_foot_modes_decay(client):
 def test_foot_step_is_the_semi_implicit_spring_damper(client):
     """Foot integration: with the knee held, the released foot's samples obey the one-step map of a
     semi-implicit Euler spring-damper, x[n+1] = (2 - w^2 dt^2 - b) x[n] - (1 - b) x[n-1] (+ a constant: the
-    fits' offset of the rest), w^2 = k / J^2 / m at the nominal knee angle and b = c dt / m with the leg's
-    damper (0 where resolved), to 1e-5 on a release of 1e-5 of the travel (over which k / J^2 is constant)."""
+    fits' offset of the rest), w^2 = k_s / m with the stiffness of the simulator's own force law there,
+    k_s = k (dtheta_c/ds) / J of its fitted curves (`linkage.leg_curves`; the closed form's k / J^2 is checked
+    by the frequency test), and b = c dt / m with the leg's damper, to 1e-6 on a release
+    of 1e-5 of the travel (over which k_s is constant)."""
     group, x, _ = _released_feet(client, knee_inertia=1e6, steps=60, fraction=1e-5)
-    k = foot_mode_stiffness_n_per_m(group)
+    s, k_rot = group.joint_pos[:, FOOT], series_k(group)
+    k = np.array([[k_rot[i, leg] * np.polyval(np.polyder(c.crank_angle), s[i, leg]) / np.polyval(c.crank_jacobian,
+                                                                                                s[i, leg])
+                   for leg, c in enumerate(map(linkage.leg_curves, d.legs))] for i, d in enumerate(group.designs)])
     for r, name in enumerate(LEG_NAMES):
         leg = group.designs[r].front
         a = k[r, 0] / leg.foot_mass_kg * DT**2
@@ -262,7 +275,7 @@ def test_foot_step_is_the_semi_implicit_spring_damper(client):
         xs = x[1:, r]
         basis = np.stack([xs[1:-1], xs[:-2], np.ones(len(xs) - 2)], 1)
         (alpha, beta, _), *_ = np.linalg.lstsq(basis, xs[2:], rcond=None)
-        assert (alpha, -beta) == (pytest.approx(2 - a - b, abs=1e-5), pytest.approx(1 - b, abs=1e-5)), name
+        assert (alpha, -beta) == (pytest.approx(2 - a - b, abs=1e-6), pytest.approx(1 - b, abs=1e-6)), name
 
 
 def test_foot_oscillation_with_servo_held_knee_never_grows(client):

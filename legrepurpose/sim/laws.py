@@ -116,7 +116,7 @@ def step_knee_rotor(theta, omega, tau_net, inertia, dt, upper, friction=0.0):
     reversing = np.count_nonzero(reversed_)
     if reversing:
         # Time to come to rest, then the remaining time under tau + friction (friction now opposes -direction).
-        t_rest = np.abs(omega) * inertia / (np.abs(tau_net) + friction)
+        t_rest = np.abs(omega) * inertia / np.where(reversed_, np.abs(tau_net) + friction, 1.0)
         omega_new = np.where(reversed_, (dt - t_rest) * (tau_net + friction * direction) / inertia, omega_new)
     if resting or reversing:
         omega_new = np.where((at_rest | reversed_) & (np.abs(tau_net) <= friction), 0.0, omega_new)

@@ -94,6 +94,9 @@ class SimConfig:
     plate was put; the plate is the plane of the floor's triangle there, so this bounds the error at creases."""
     plate_reach_m: float = 0.02
     """Box floors: plates follow only feet whose centre is within this (plus the foot radius) of the floor."""
+    flexure_damping_ratio: float = 0.1
+    """Damping ratio of every series flexure's foot mode (the laminate's loss; at the flexure's stiffest point).
+    With the knee rotor held by stiction nothing else damps a standing robot's bounce on its flexures."""
 
     FLOOR_CONTACTS: ClassVar[dict[str, dict[str, float]]] = {name: m.CONTACTS for name, m in FLOOR_MODELS.items()}
     """The contact settings each floor model (`legrepurpose.sim.floors`) is built and tested with (`for_floor`)."""
@@ -148,7 +151,7 @@ class SimConfig:
             "floor_cell_m": (0.005, self.floor_size_m / 2), "resolved_omega_dt": (0.0, 2.0),
             "unresolved_damping_ratio": (0.0, 2.0), "friction_speed_rad_per_s": (1e-3, 100.0),
             "stop_snap_m": (0.0, 1e-3), "contact_breaking_threshold": (1e-3, 0.6), "contact_erp": (0.0, 1.0),
-            "plate_recentre_m": (1e-4, 0.01), "plate_reach_m": (0.0, 0.1),
+            "plate_recentre_m": (1e-4, 0.01), "plate_reach_m": (0.0, 0.1), "flexure_damping_ratio": (0.0, 2.0),
         }
         for name, (low, high) in ranges.items():
             check_range("sim config", name, getattr(self, name), low, high, error=ValueError)
@@ -173,18 +176,19 @@ def series_stiffness_range_n_per_m(leg: Leg) -> tuple[float, float]:
 
 
 def series_damping_ns_per_m(k_n_per_m: float, foot_mass_kg: float, cfg: SimConfig) -> float:
-    """Damper (N s/m) beside a series spring, zero where the 2 ms step resolves its foot mode.
+    """Damper (N s/m) beside a series flexure of stiffness k (N/m, at its stiffest) on its foot mass.
 
-    The foot carriage on the stiffest series springs (d_h 1800 N/m, d_k 4050 N/m)
-    vibrates at 420-640 rad/s, omega dt = 0.85-1.3 at 2 ms: near the explicit
-    limit and coupled to contacts it rings. Such modes get a damper of ratio
-    `unresolved_damping_ratio` (the laminate flexure is lossy too); statics (F/k)
+    Every flexure gets the laminate's `flexure_damping_ratio`. The foot carriage
+    on the stiffest (d_h, d_k, and d_l near full extension) vibrates at 266-520
+    rad/s, omega dt = 0.53-1.04 at 2 ms: near the explicit limit and coupled to
+    contacts it rings. Such modes get `unresolved_damping_ratio` instead. Statics
     are unchanged.
     """
     omega = np.sqrt(k_n_per_m / foot_mass_kg)
-    if omega * cfg.physics_dt_s <= cfg.resolved_omega_dt:
-        return 0.0
-    return 2.0 * cfg.unresolved_damping_ratio * np.sqrt(k_n_per_m * foot_mass_kg)
+    ratio = cfg.flexure_damping_ratio
+    if omega * cfg.physics_dt_s > cfg.resolved_omega_dt:
+        ratio = max(ratio, cfg.unresolved_damping_ratio)
+    return 2.0 * ratio * np.sqrt(k_n_per_m * foot_mass_kg)
 
 
 class ServoParams:
