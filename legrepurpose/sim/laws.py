@@ -10,16 +10,6 @@ from __future__ import annotations
 import numpy as np
 
 
-def servo_torque(q_des, q, dq, gain, limit, damping, friction, friction_speed):
-    """Position-servo output torque (N m) with regularised friction, all arrays broadcastable to [n, j].
-
-    tau = clip(gain (q_des - q), +-limit) - damping dq - friction sat(dq / friction_speed).
-    The simulator applies friction exactly instead (`servo_drive_torque`, `step_knee_rotor` and the hips'
-    friction motors); this form is kept as the reference law of the servo datasheet model.
-    """
-    return servo_drive_torque(q_des, q, dq, gain, limit, damping) - friction * np.clip(dq / friction_speed, -1, 1)
-
-
 def servo_drive_torque(q_des, q, dq, gain, limit, damping):
     """Position-servo torque (N m) before Coulomb friction, arrays broadcastable to [n, j].
 

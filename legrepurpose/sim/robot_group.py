@@ -74,8 +74,8 @@ class SimConfig:
     unresolved_damping_ratio: float = 0.2
     """Damping ratio given to unresolved series-spring foot modes."""
     friction_speed_rad_per_s: float = 0.5
-    """Unused by the simulator since friction is exact (stiction); kept so that configs written before load.
-    `laws.servo_torque` (the regularised reference law) takes it as an argument."""
+    """Unused since friction is exact (stiction: hips' PyBullet motors, the knee rotor's step); kept so that
+    configs written with it still load. It was the speed below which friction was linear."""
     stop_snap_m: float = 5e-5
     """A foot slider this close inside one of its stops is put on it (see `RobotGroup._hold_foot_stops`)."""
     floor: str = "box"
