@@ -59,8 +59,10 @@ class SimConfig:
                                      low=0.0, high=2.0)
     unresolved_damping_ratio: float = param(0.2, "Damping ratio given to unresolved series-spring foot modes.",
                                             low=0.0, high=2.0)
-    friction_speed_rad_per_s: float = param(0.5, "Coulomb friction is linear below this speed (explicit-step "
-                                            "stability).", low=1e-3, high=100.0)
+    friction_speed_rad_per_s: float = param(0.5, "Unused since friction is exact (stiction: the hips' PyBullet "
+                                            "motors, the knee rotor's step); kept so that configs written with it "
+                                            "still load. It was the speed below which friction was linear.",
+                                            low=1e-3, high=100.0)
     stop_snap_m: float = param(5e-5, "A foot slider this close inside one of its stops is put on it (see "
                                "`RobotGroup._hold_foot_stops`).", low=0.0, high=1e-3)
     floor: str = param("box", 'Floor model: "box" (a tilted box for the body and legs, and one plate per foot '
@@ -81,6 +83,10 @@ class SimConfig:
                                     low=1e-4, high=0.01)
     plate_reach_m: float = param(0.02, "Box floors: plates follow only feet whose centre is within this (plus the "
                                  "foot radius) of the floor.", low=0.0, high=0.1)
+    flexure_damping_ratio: float = param(0.1, "Damping ratio of every series flexure's foot mode (the laminate's "
+                                         "loss; at the flexure's stiffest point). With the knee rotor held by "
+                                         "stiction nothing else damps a standing robot's bounce on its flexures.",
+                                         low=0.0, high=2.0)
 
     @classmethod
     def for_floor(cls, floor: str, **overrides) -> SimConfig:
@@ -162,9 +168,15 @@ class Randomization:
     sensor_noise: bool = param(True, "Add the study's sensor noise to the observation.")
     random_yaw: bool = param(True, "Start each episode at a random heading.")
     terrain: bool = param(True, "Re-draw floor friction, tilt and roughness at each reset.")
+    backlash_rad: tuple[float, float] = param((0.0, 0.0), "Servo backlash (rad), drawn uniformly per robot and joint "
+                                              "at each reset; (0, 0) draws nothing (rigid).")
 
     def __post_init__(self):
         check_fields(self)
+        low, high = self.backlash_rad
+        if not 0.0 <= low <= high <= 0.2:
+            raise ValueError(f"randomization: field 'backlash_rad' = {self.backlash_rad!r} must be (low, high) with "
+                             "0 <= low <= high <= 0.2 rad")
 
     @staticmethod
     def none() -> Randomization:

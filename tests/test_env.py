@@ -165,7 +165,10 @@ def test_partial_reset_leaves_other_robots_untouched():
 
 
 def test_partial_reset_does_not_change_other_robots_trajectories():
-    """Without randomisation, robots 1-3 move exactly as in a twin env where robot 0 was not reset."""
+    """Without randomisation, robots 1-3 move as in a twin env where robot 0 was not reset: bit for bit, except for
+    the solver's order. Robot 0's new design is a new body; Bullet removes the old one's joint motors by swapping
+    the last motors of the world into their places, so a robot loaded after it has its hips' friction motors
+    solved in another order, which moves it by the solver's tolerance (measured: 1e-7 m, 3e-5 rad in 10 steps)."""
     a, b = make_env(4, config=QUIET), make_env(4, config=QUIET)
     force = np.tile([0.05, 0.0, -1.0, 0.5], (4, 1))
     ta, tb = a.reset(task_td(force=force)), b.reset(task_td(force=force))
@@ -176,8 +179,19 @@ def test_partial_reset_does_not_change_other_robots_trajectories():
     ta = a.reset(reset)
     ra, rb = run(a, ta, actions[10:]), run(b, tb, actions[10:])
     for i in range(1, 4):
-        assert_same_state(sim_state(b, i), sim_state(a, i), f"robot {i} after the twin's partial reset")
-        assert torch.equal(ra[-1]["observation"][i], rb[-1]["observation"][i])
+        sa, sb = sim_state(a, i), sim_state(b, i)
+        if sa["pose"].tolist() == sb["pose"].tolist():
+            assert_same_state(sb, sa, f"robot {i} after the twin's partial reset")
+            assert torch.equal(ra[-1]["observation"][i], rb[-1]["observation"][i])
+            continue
+        # Its motors were reordered (the docstring): the same motion to the solver's tolerance, the rest exact.
+        assert i == 3, f"robot {i}: only the last-loaded robot's motors are reordered"
+        for key, tol in (("pose", 1e-6), ("velocity", 1e-4), ("joints", 1e-3)):
+            np.testing.assert_allclose(sa[key], sb[key], atol=tol, err_msg=f"robot {i}: {key}")
+        for key, tol in (("knee", 1e-6), ("knee_speed", 1e-3)):
+            np.testing.assert_allclose(sa[key], sb[key], atol=tol, err_msg=f"robot {i}: {key}")
+        physical = ("pose", "velocity", "joints", "knee", "knee_speed", "history", "rv_sum", "last_action", "hip_window")
+        assert_same_state({k: v for k, v in sb.items() if k not in physical}, sa, f"robot {i}'s bookkeeping")
 
 
 def test_returned_tensors_never_share_memory_with_later_steps():

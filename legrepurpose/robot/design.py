@@ -5,7 +5,9 @@ observation, figures, hardware) reads its numbers from here.
 
 Units are in the field names. Leg conventions follow the robot protocol: knee
 angle 0 is the foot at full extension, positive retracts the foot towards the
-hip, and the foot's linear retraction is knee angle x moment arm.
+hip. Table I's linear leg (retraction = knee angle x moment arm) gives the
+design parameters; the leg as built, its four-bar linkage and flexures, is
+`legrepurpose.robot.linkage`.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ class DesignError(ValueError):
     """A leg or design definition that violates a physical or naming rule."""
 
 
-_in_range = partial(check_range, error=DesignError)
+in_range = partial(check_range, error=DesignError)
 """`fields.check_range` raising DesignError."""
 
 
@@ -59,18 +61,18 @@ class Leg:
         owner = f"leg '{self.name}'"
         if not self.name or not isinstance(self.name, str):
             raise DesignError(f"{owner}: field 'name' must be a non-empty string")
-        _in_range(owner, "offset_m", self.offset_m, 0.01, 0.30)
-        _in_range(owner, "travel_m", self.travel_m, 0.001, 0.20)
+        in_range(owner, "offset_m", self.offset_m, 0.01, 0.30)
+        in_range(owner, "travel_m", self.travel_m, 0.001, 0.20)
         if self.travel_m >= self.total_length_m * 0.95:
             raise DesignError(
                 f"{owner}: field 'travel_m' = {self.travel_m} must be shorter than the leg "
                 f"(allowed range (0, {0.95 * self.total_length_m:.4f}] m for total length {self.total_length_m} m)"
             )
-        _in_range(owner, "input_range_rad", self.input_range_rad, 0.05, 3.0)
-        _in_range(owner, "parallel_stiffness_nm_per_rad", self.parallel_stiffness_nm_per_rad, 0.0, 10.0)
-        _in_range(owner, "series_stiffness_nm_per_rad", self.series_stiffness_nm_per_rad, 1e-3, 50.0)
-        _in_range(owner, "leg_mass_kg", self.leg_mass_kg, 0.001, 0.5)
-        _in_range(owner, "foot_mass_kg", self.foot_mass_kg, 0.001, self.leg_mass_kg)
+        in_range(owner, "input_range_rad", self.input_range_rad, 0.05, 3.0)
+        in_range(owner, "parallel_stiffness_nm_per_rad", self.parallel_stiffness_nm_per_rad, 0.0, 10.0)
+        in_range(owner, "series_stiffness_nm_per_rad", self.series_stiffness_nm_per_rad, 1e-3, 50.0)
+        in_range(owner, "leg_mass_kg", self.leg_mass_kg, 0.001, 0.5)
+        in_range(owner, "foot_mass_kg", self.foot_mass_kg, 0.001, self.leg_mass_kg)
 
     @property
     def total_length_m(self) -> float:
@@ -142,6 +144,8 @@ class Servo:
     """Coulomb friction torque."""
     torque_constant_nm_per_a: float = 0.60
     """Torque per ampere of motor current (used by the hardware side for power)."""
+    backlash_rad: float = 0.0
+    """Dead band of the gear train between the servo's output and its joint (0: rigid coupling)."""
 
     @property
     def no_load_speed_rad_per_s(self) -> float:

@@ -10,13 +10,20 @@ step is `SimConfig.substeps` separate `stepSimulation` calls of
 over all robots and applied with TORQUE_CONTROL (the default motors are off),
 and the external wrench is re-applied (PyBullet clears it after each call).
 
-Leg model: the hip is a PyBullet revolute joint driven by the hip servo law.
-The knee servo's rotor is integrated here in numpy; it drives a massless
-carriage (retraction = knee angle x moment arm) against the parallel spring,
-and the carriage pulls the foot (a PyBullet prismatic joint) through the
-series spring. Series springs whose foot mode the step cannot resolve get a
-damper (see `series_damping_ns_per_m`). The foot slider's travel ends on
-Bullet joint limits, which we keep engaged under load (`_hold_foot_stops`).
+Leg model (docs/model.md, "The leg"): the hip is a PyBullet revolute joint
+driven by the hip servo law, its Coulomb friction a PyBullet velocity motor
+(target 0, force = friction: exact stiction in the solver). The knee servo's
+rotor is integrated here in numpy, with exact stiction
+(`laws.step_knee_rotor`); it drives the leg's four-bar linkage through the
+torsional series flexure at the crank, against the parallel flexure's concave
+torque curve. The linkage past the crank is rigid and massless: the foot (a
+PyBullet prismatic joint along the leg axis) sits at s(crank angle), so the
+crank angle follows from the foot's position and the flexure's torsion
+reaches the foot as torsion / (ds/dtheta) (`laws.crank_series_spring`). The
+curves are `legrepurpose.robot.linkage`'s polynomial fits (`LegCurves`).
+Series springs whose foot mode the step cannot resolve get a damper (see
+`series_damping_ns_per_m`). The foot slider's travel ends on Bullet joint
+limits, which we keep engaged under load (`_hold_foot_stops`).
 """
 
 from __future__ import annotations
@@ -27,7 +34,8 @@ from operator import itemgetter
 import numpy as np
 
 from ..config import SimConfig
-from ..robot.design import GRAVITY_M_PER_S2, Design
+from ..robot.design import GRAVITY_M_PER_S2, Design, Leg
+from ..robot.linkage import leg_curves
 from ..robot.urdf import design_to_urdf
 from . import laws
 from .bullet import pb
@@ -44,19 +52,29 @@ TOUCH_M = 5e-4
 """A contact point closer than this is touching (`body_contacts`); farther ones are speculative."""
 
 
-def series_damping_ns_per_m(k_n_per_m: float, foot_mass_kg: float, cfg: SimConfig) -> float:
-    """Damper (N s/m) beside a series spring, zero where the 2 ms step resolves its foot mode.
+def series_stiffness_range_n_per_m(leg: Leg) -> tuple[float, float]:
+    """(least, greatest) stiffness (N/m) of the leg's series flexure along the foot's travel: k / (ds/dtheta)^2
+    over the input range (Table I's linear leg: k / moment arm^2 at both ends)."""
+    curves = leg_curves(leg)
+    jac = np.polyval(curves.jacobian, np.linspace(0.0, leg.input_range_rad, 101))
+    k = curves.series_k_nm_per_rad / jac**2
+    return float(k.min()), float(k.max())
 
-    The foot carriage on the stiffest series springs (d_h 1800 N/m, d_k 4050 N/m)
-    vibrates at 420-640 rad/s, omega dt = 0.85-1.3 at 2 ms: near the explicit
-    limit and coupled to contacts it rings. Such modes get a damper of ratio
-    `unresolved_damping_ratio` (the laminate flexure is lossy too); statics (F/k)
+
+def series_damping_ns_per_m(k_n_per_m: float, foot_mass_kg: float, cfg: SimConfig) -> float:
+    """Damper (N s/m) beside a series flexure of stiffness k (N/m, at its stiffest) on its foot mass.
+
+    Every flexure gets the laminate's `flexure_damping_ratio`. The foot carriage
+    on the stiffest (d_h, d_k, and d_l near full extension) vibrates at 266-520
+    rad/s, omega dt = 0.53-1.04 at 2 ms: near the explicit limit and coupled to
+    contacts it rings. Such modes get `unresolved_damping_ratio` instead. Statics
     are unchanged.
     """
     omega = np.sqrt(k_n_per_m / foot_mass_kg)
-    if omega * cfg.physics_dt_s <= cfg.resolved_omega_dt:
-        return 0.0
-    return 2.0 * cfg.unresolved_damping_ratio * np.sqrt(k_n_per_m * foot_mass_kg)
+    ratio = cfg.flexure_damping_ratio
+    if omega * cfg.physics_dt_s > cfg.resolved_omega_dt:
+        ratio = max(ratio, cfg.unresolved_damping_ratio)
+    return 2.0 * ratio * np.sqrt(k_n_per_m * foot_mass_kg)
 
 
 class ServoParams:
@@ -71,9 +89,12 @@ class ServoParams:
         self.friction = np.full((n, N_JOINTS), servo.friction_nm)
         self.rotor_inertia = np.full((n, N_JOINTS), servo.rotor_inertia_kgm2)
         self.nominal = {f: getattr(self, f)[0, 0] for f in self.FIELDS}
+        self.backlash_rad = np.full((n, N_JOINTS), servo.backlash_rad)
+        """Dead band of each servo's gear train (rad; 0 = rigid). Not in FIELDS: it is set, not scaled."""
 
     def set_scales(self, ids, scales: np.ndarray) -> None:
-        """Set robots `ids` to nominal x scales; scales [len(ids), 5, 8] in FIELDS order."""
+        """Set robots `ids` to nominal x scales; scales [len(ids), 5, 8] in FIELDS order. The hips' friction
+        reaches PyBullet at the next `RobotGroup.reset` (`set_hip_friction`)."""
         for k, f in enumerate(self.FIELDS):
             getattr(self, f)[ids] = self.nominal[f] * scales[:, k]
 
@@ -102,12 +123,16 @@ class RobotGroup:
         self.bodies = [self._load(i, d, o) for i, (d, o) in enumerate(zip(self.designs, self.origins))]
         self._init_leg_arrays()
         self.servo = ServoParams(n, self.designs[0].body.servo)
+        self.set_hip_friction(np.arange(n))
         self.floor.build()
         self.q_des = np.zeros((n, N_JOINTS))
         self.wrench_force = np.zeros((n, 3))
         self.wrench_moment = np.zeros((n, 3))
         self.knee = np.zeros((n, 4))
         self.knee_speed = np.zeros((n, 4))
+        self.backlash_gap = np.zeros((n, N_JOINTS))
+        """Servo output angle - joint angle (rad) in each dead band; 0 while every band is 0."""
+        self._tau_parallel = np.zeros((n, 4))
         self._read_state()
         self.torque = np.zeros((n, N_JOINTS))
         self.power_sum = np.zeros((n, N_JOINTS))
@@ -142,9 +167,21 @@ class RobotGroup:
         self.input_range = np.array([[lg.input_range_rad for lg in ls] for ls in legs])
         self.travel = np.array([[lg.travel_m for lg in ls] for ls in legs])
         self.k_series = np.array([[lg.series_stiffness_n_per_m for lg in ls] for ls in legs])
+        """Table I's linear series stiffness along the travel (N/m); the flexure's varies about it."""
         self.k_parallel_rot = np.array([[lg.parallel_stiffness_nm_per_rad for lg in ls] for ls in legs])
-        self.c_series = np.array([[series_damping_ns_per_m(lg.series_stiffness_n_per_m, lg.foot_mass_kg, self.cfg)
-                                   for lg in ls] for ls in legs])
+        """Table I's linear parallel stiffness (N m/rad); the flexure's torque is `_parallel_poly`'s curve."""
+        # The flexure's stiffest point along the travel decides whether the step resolves the foot mode.
+        self.c_series = np.array([[series_damping_ns_per_m(series_stiffness_range_n_per_m(lg)[1], lg.foot_mass_kg,
+                                                           self.cfg) for lg in ls] for ls in legs])
+        curves = [[leg_curves(lg) for lg in ls] for ls in legs]
+        # Per-leg polynomial coefficients as [degree + 1, n, 4], for `laws.polyval_rows`.
+        self._travel_poly, self._jacobian_poly, self._crank_poly, self._crank_jacobian_poly, self._parallel_poly = (
+            np.moveaxis(np.array([[getattr(c, name) for c in cs] for cs in curves]), -1, 0)
+            for name in ("travel", "jacobian", "crank_angle", "crank_jacobian", "parallel_torque"))
+        self._hot_poly = np.stack((self._crank_poly, self._crank_jacobian_poly, self._parallel_poly), 1)
+        """[degree + 1, 3, n, 4]: the substep's three curves (`_substep_forces`)."""
+        self.k_series_rot = np.array([[c.series_k_nm_per_rad for c in cs] for cs in curves])
+        """Torsional stiffness of each series flexure at its crank (N m/rad)."""
         self.mass = np.array([d.total_mass_kg for d in self.designs])
         # Foot kinematics (`feet_world`): hip joint origins in the body frame (the body's COM is its origin) and the
         # slider's zero, the full leg length below the hip.
@@ -174,6 +211,7 @@ class RobotGroup:
         self.designs[i] = design
         self.bodies[i] = self._load(i, design, self.origins[i])
         self._init_leg_arrays()
+        self.set_hip_friction([i])
 
     # ----- state --------------------------------------------------------------------------------
     def _read_state(self) -> None:
@@ -214,9 +252,12 @@ class RobotGroup:
 
     @property
     def servo_angles(self) -> np.ndarray:
-        """[n, 8] servo joint angles in protocol order: hips from PyBullet, knees from the rotor."""
+        """[n, 8] servo angles in protocol order: hips from PyBullet (plus the output's place in its dead band),
+        knees from the rotor."""
         q = np.empty((self.n, N_JOINTS))
         q[:, HIP_COLS], q[:, FOOT_COLS] = self.joint_pos[:, HIP_COLS], self.knee
+        if self._backlash:
+            q[:, HIP_COLS] += self.backlash_gap[:, HIP_COLS]
         return q
 
     @property
@@ -277,19 +318,84 @@ class RobotGroup:
         self.wrench_moment = np.asarray(moment_world, float)
 
     # ----- stepping -----------------------------------------------------------------------------
+    def crank_angle(self) -> np.ndarray:
+        """[n, 4] crank angle (rad) the foot sliders' positions imply through each leg's linkage."""
+        return laws.polyval_rows(self._crank_poly, self.joint_pos[:, FOOT_COLS])
+
+    def carriage_retraction_m(self, knee_rad: np.ndarray | None = None) -> np.ndarray:
+        """[n, 4] where each foot sits with its series flexure relaxed, s(knee) (m), for knee_rad [n, 4] (default
+        the knees' angles now): the exact inverse of `crank_angle`'s fit (Newton from the travel fit), so that
+        a foot put there loads no flexure."""
+        knee = self.knee if knee_rad is None else knee_rad
+        s = laws.polyval_rows(self._travel_poly, knee)
+        for _ in range(3):
+            s = s - (laws.polyval_rows(self._crank_poly, s) - knee) * laws.polyval_rows(self._crank_jacobian_poly, s)
+        return s
+
+    def travel_jacobian_m_per_rad(self, angle_rad: np.ndarray) -> np.ndarray:
+        """[n, 4] ds/dtheta (m/rad) of each leg's linkage at `angle_rad` [n, 4]."""
+        return laws.polyval_rows(self._jacobian_poly, angle_rad)
+
+    @property
+    def _backlash(self) -> bool:
+        """Whether any servo has a dead band (else the rigid path runs, unchanged)."""
+        return bool(np.count_nonzero(self.servo.backlash_rad))
+
     def _substep_forces(self) -> np.ndarray:
-        """Servo and spring laws for one substep; advances the knee rotor. Returns PyBullet joint efforts [n, 8]."""
+        """Servo and spring laws for one substep; advances the knee rotor. Returns PyBullet joint efforts [n, 8].
+
+        Friction is not in the torques: the hips' is a PyBullet motor (`set_hip_friction`), the knees' is
+        applied with stiction by the rotor step.
+        """
         s, dt = self.servo, self.cfg.physics_dt_s
+        if self._backlash:
+            return self._substep_forces_with_backlash()
         q, dq = self.servo_angles, self.servo_speeds
-        tau = laws.servo_torque(self.q_des, q, dq, s.gain, s.limit, s.damping, s.friction,
-                                self.cfg.friction_speed_rad_per_s)
-        s_f, v_f = self.joint_pos[:, FOOT_COLS], self.joint_vel[:, FOOT_COLS]
-        r = self.moment_arm
-        f_series = laws.series_spring_force(s_f, r * self.knee, v_f, r * self.knee_speed,
-                                            self.k_series, self.c_series)
-        tau_knee = tau[:, FOOT_COLS] + laws.parallel_spring_torque(self.knee, self.k_parallel_rot) - r * f_series
+        tau = laws.servo_drive_torque(self.q_des, q, dq, s.gain, s.limit, s.damping)
+        # The three curves in one vectorised Horner pass: crank angle and ds/dtheta from the foot's position,
+        # the parallel flexure's torque from the knee's angle.
+        s_f = self.joint_pos[:, FOOT_COLS]
+        crank, jacobian, tau_parallel = laws.polyval_rows(self._hot_poly, np.stack((s_f, s_f, self.knee)))
+        f_series, tau_series = laws.crank_series_spring(self.knee, self.knee_speed, crank, jacobian,
+                                                        self.joint_vel[:, FOOT_COLS], self.k_series_rot,
+                                                        self.c_series)
+        tau_knee = tau[:, FOOT_COLS] + tau_parallel + tau_series
         self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
-                                                          s.rotor_inertia[:, FOOT_COLS], dt, self.input_range)
+                                                          s.rotor_inertia[:, FOOT_COLS], dt, self.input_range,
+                                                          s.friction[:, FOOT_COLS])
+        efforts = tau.copy()
+        efforts[:, FOOT_COLS] = f_series
+        self.torque = tau
+        self.power_sum += laws.positive_power(tau, dq)
+        return efforts
+
+    def _substep_forces_with_backlash(self) -> np.ndarray:
+        """`_substep_forces` with dead bands between the servos and their joints (`laws.hip_backlash`,
+        `laws.knee_backlash`): the hip servos' outputs are massless, the knee's joint side (horn, crank) is;
+        inside a band no torque crosses it."""
+        s, dt, band, gap = self.servo, self.cfg.physics_dt_s, self.servo.backlash_rad, self.backlash_gap
+        q, dq = self.servo_angles, self.servo_speeds
+        drive = laws.servo_drive_torque(self.q_des, q, 0.0, s.gain, s.limit, 0.0)
+        tau = drive - s.damping * dq
+        tau[:, HIP_COLS], gap[:, HIP_COLS] = laws.hip_backlash(gap[:, HIP_COLS], dq[:, HIP_COLS], drive[:, HIP_COLS],
+                                                               s.damping[:, HIP_COLS], band[:, HIP_COLS], dt)
+        s_f = self.joint_pos[:, FOOT_COLS]
+        crank = laws.polyval_rows(self._crank_poly, s_f)
+        # The massless joint side settles where its flexures balance: k (crank - joint) + tau_p(joint) = 0
+        # (tau_p from the last substep), unless the band holds it.
+        free_joint = crank + self._tau_parallel / self.k_series_rot
+        gap[:, FOOT_COLS], engaged = laws.knee_backlash(self.knee, free_joint, band[:, FOOT_COLS])
+        joint = self.knee - gap[:, FOOT_COLS]
+        self._tau_parallel = laws.polyval_rows(self._parallel_poly, joint)
+        f_series, tau_series = laws.crank_series_spring(joint, np.where(engaged, self.knee_speed, 0.0), crank,
+                                                        laws.polyval_rows(self._crank_jacobian_poly, s_f),
+                                                        self.joint_vel[:, FOOT_COLS], self.k_series_rot,
+                                                        self.c_series)
+        # Summed in the rigid path's order, so that a band of 0 gives its result bit for bit.
+        tau_knee = tau[:, FOOT_COLS] + np.where(engaged, self._tau_parallel, 0.0) + np.where(engaged, tau_series, 0.0)
+        self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
+                                                          s.rotor_inertia[:, FOOT_COLS], dt, self.input_range,
+                                                          s.friction[:, FOOT_COLS])
         efforts = tau.copy()
         efforts[:, FOOT_COLS] = f_series
         self.torque = tau
@@ -362,7 +468,8 @@ class RobotGroup:
         tan(pitch) = (L_rear - L_front) / (2 hip_x).
         """
         d = self.designs[i]
-        length = np.array([lg.total_length_m for lg in d.legs]) - self.moment_arm[i] * self.nominal[i, FOOT]
+        retraction = self.carriage_retraction_m(self.nominal[:, FOOT])[i]
+        length = np.array([lg.total_length_m for lg in d.legs]) - retraction
         hx, hy = d.body.hip_x_m, d.body.hip_y_m
         pitch = np.arctan2(0.5 * (length[2] + length[3] - length[0] - length[1]), 2 * hx)
         feet = np.array([[hx, hy, -length[0]], [hx, -hy, -length[1]], [-hx, hy, -length[2]], [-hx, -hy, -length[3]]])
@@ -390,13 +497,34 @@ class RobotGroup:
             self.c.resetBasePositionAndOrientation(b, pos.tolist(), quat)
             self.c.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0])
             self.knee[i], self.knee_speed[i] = self.nominal[i, FOOT], 0.0
+            self.backlash_gap[i] = 0.0
+        # Each foot where the relaxed series flexure puts it.
+        feet_s = self.carriage_retraction_m()
+        for i in ids:
+            b = self.bodies[i]
             for leg in range(4):
                 self.c.resetJointState(b, int(HIP[leg]), 0.0, 0.0)
-                self.c.resetJointState(b, int(FOOT[leg]), float(self.moment_arm[i, leg] * self.knee[i, leg]), 0.0)
+                self.c.resetJointState(b, int(FOOT[leg]), float(feet_s[i, leg]), 0.0)
+        self.set_hip_friction(ids)
         self.q_des[ids] = self.nominal[ids]
         self._read_state()
         self._read_velocities()
         self.floor.after_reset(ids, self.feet_world)
+
+    def set_hip_friction(self, ids) -> None:
+        """Give robots `ids`' hips their Coulomb friction (`servo.friction`) as PyBullet velocity motors.
+
+        A velocity motor with target 0 and maximum force f is a friction joint
+        in Bullet's solver: it holds the hip while the other torques on it stay
+        below f (stiction) and opposes its motion with at most f otherwise. It
+        acts alongside the TORQUE_CONTROL efforts, which do not touch the motor.
+        Called at reset: after a randomiser changes `servo.friction`, call it (or
+        `reset`) again.
+        """
+        hips, mode = HIP.tolist(), pb.VELOCITY_CONTROL
+        for i in np.atleast_1d(ids):
+            self.c.setJointMotorControlArray(self.bodies[i], hips, mode, targetVelocities=[0.0] * len(hips),
+                                             forces=self.servo.friction[i, HIP_COLS].tolist())
 
     def body_contacts(self) -> np.ndarray:
         """[n] number of contact points that are not foot-floor (the body touching anything).
