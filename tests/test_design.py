@@ -7,6 +7,7 @@ import itertools
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -90,10 +91,103 @@ def test_linear_stiffness_is_rotational_over_moment_arm_squared():
 
 
 @pytest.mark.parametrize("index", range(15))
-def test_total_mass_within_ten_percent_of_the_study(index):
-    """Each design's total mass is within 10 % of the study's simulated mass (designs.csv sim_mass_kg)."""
+def test_total_mass_equals_the_study_within_its_rounding(index):
+    """Each design's total mass equals the study's simulated mass (designs.csv sim_mass_kg, given to 1 mg)
+    within half its last digit."""
     ref = float(DESIGN_ROWS[index]["sim_mass_kg"])
-    assert DESIGNS[index].total_mass_kg == pytest.approx(ref, rel=0.10)
+    assert abs(DESIGNS[index].total_mass_kg - ref) <= 5e-7 + 1e-12
+
+
+# The study's model (fbrl/model.xml in idealabasu/curating-legs): laminate density, the femur's two discs
+# (radius, half thickness) that model.xml sizes itself, and the body's boxes (mass, centre, half sizes).
+LAMINATE_DENSITY_KG_PER_M3 = 1820.0
+FEMUR_DISCS_M = ((0.008, 0.00085, "hip"), (0.02, 0.00085, "knee"))
+BODY_BOXES = [(0.012, (0, 0, 0.01285), (0.06525, 0.015, 0.00085)), (0.012, (0, 0, -0.01285), (0.06525, 0.015, 0.00085)),
+              (0.0425, (0, 0, 0.0216), (0.03455, 0.0147, 0.0079)), (0.0427, (0, 0, 0), (0.0225, 0.0115, 0.011))] + [
+    (0.029, (sx * 0.0575, sy * 0.0115, 0), (0.017, 0.0115, 0.01)) for sx in (1, -1) for sy in (1, -1)]
+
+
+def _rot_y(deg: float) -> np.ndarray:
+    t = np.radians(deg)
+    return np.array([[np.cos(t), 0, np.sin(t)], [0, 1, 0], [-np.sin(t), 0, np.cos(t)]])
+
+
+def _lump(parts) -> tuple[float, np.ndarray, np.ndarray]:
+    """(mass, centre of mass, inertia about it) of parts (mass, position, own inertia about their centre)."""
+    mass = sum(m for m, _, _ in parts)
+    com = sum(m * np.asarray(p, float) for m, p, _ in parts) / mass
+    inertia = sum(own + m * (np.dot(p - com, p - com) * np.eye(3) - np.outer(p - com, p - com))
+                  for m, p, own in ((m, np.asarray(p, float), own) for m, p, own in parts))
+    return mass, com, inertia
+
+
+def _box(mass: float, half, turn=np.eye(3)) -> np.ndarray:
+    x, y, z = 2 * np.asarray(half, float)
+    return turn @ (mass / 12 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])) @ turn.T
+
+
+def _study_leg(p: dict, parallel_spring: bool) -> tuple[list, float]:
+    """The laminate parts (mass, position, own inertia) of a left rear leg of the study's model at full extension,
+    without the foot and its coupler, in MuJoCo's leg frame; and the foot and coupler's mass."""
+    parts = []
+
+    def box(name, y):
+        half = [p[f"{name}_l"], p[f"{name}_w"], p[f"{name}_h"]]
+        m = LAMINATE_DENSITY_KG_PER_M3 * 8 * np.prod(half)
+        parts.append((m, [p[f"{name}_x"], y, p[f"{name}_z"]], _box(m, half, _rot_y(p[f"{name}_pitch"]))))
+
+    box("femur", -p["femur_y"])
+    for r, hh, where in FEMUR_DISCS_M:
+        m = LAMINATE_DENSITY_KG_PER_M3 * np.pi * r * r * 2 * hh
+        at = [0, -p["femur_y"], 0] if where == "hip" else [p["knee_x"], -p["femur_y"], p["knee_z"]]
+        parts.append((m, at, np.diag([m * (3 * r * r + 4 * hh * hh) / 12, 0.5 * m * r * r,
+                                      m * (3 * r * r + 4 * hh * hh) / 12])))
+    for name in ["input", "ss"] + (["ps", "ps_coupler"] if parallel_spring else []):
+        box(name, p[f"{name}_y"])
+    for name in ("ground", "crank", "rocker"):
+        box(name, 0.0)
+    foot = LAMINATE_DENSITY_KG_PER_M3 * 8 * sum(p[f"{n}_l"] * p[f"{n}_w"] * p[f"{n}_h"] for n in ("coupler", "foot"))
+    return parts, foot
+
+
+@pytest.mark.parametrize("name", list(LEGS))
+def test_leg_builds_are_the_study_model(name):
+    """Each leg's LegBuild (knee, knee servo, femur and linkage mass, centre of mass and inertia) is the study's
+    MuJoCo model at full extension recomputed from the package's authors_leg_model.json, mirrored into the
+    outboard frame (x away from the body's centre: MuJoCo's rear-leg x flipped); the laminate (linkage + foot
+    and coupler) weighs the leg's mass to 1 ug, so the total masses are the study's; the foot point is where
+    the foot's tip is, at the leg's full length below the hip."""
+    with open(reference_path("authors_leg_model.json")) as f:
+        p = json.load(f)[name]["mujoco_params"]
+    leg, build = LEGS[name], LEGS[name].build
+    parts, foot = _study_leg(p, leg.parallel_stiffness_nm_per_rad > 0)
+    mass, com, inertia = _lump(parts)
+    flip = np.diag([-1.0, 1.0, 1.0])
+    assert build.linkage_mass_kg == pytest.approx(mass, abs=1e-7)
+    assert mass + foot == pytest.approx(leg.leg_mass_kg, abs=1e-6)
+    np.testing.assert_allclose(build.linkage_com_m, flip @ com, atol=1e-6)
+    i = flip @ inertia @ flip
+    declared = np.array(build.linkage_inertia_kgm2)
+    np.testing.assert_allclose(declared, [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]], rtol=1e-3, atol=1e-10)
+    np.testing.assert_allclose(build.knee_m, [-p["knee_x"], -p["femur_y"], p["knee_z"]], atol=1e-6)
+    np.testing.assert_allclose(build.knee_servo_m, [-p["knee_servo_x"], -p["knee_servo_y"], p["knee_servo_z"]],
+                               atol=1e-6)
+    turn = _rot_y(p["knee_servo_pitch"])
+    np.testing.assert_allclose(flip @ turn @ flip, _rot_y(np.degrees(build.knee_servo_pitch_rad)), atol=1e-6)
+    tip = np.array([p["foot_x"], 0, p["foot_z"]]) + p["foot_l"] * _rot_y(p["foot_pitch"])[:, 0]
+    assert np.hypot(tip[0], tip[2] + leg.total_length_m) < 1.5e-3
+
+
+def test_body_centre_of_mass_and_inertia_are_the_study_models():
+    """The body link's mass, centre of mass and principal inertia are those of the study's body boxes (plates,
+    hip servos, microcontroller, battery in fbrl/model.xml), to 1e-8 m and 1e-5 relative; its axes are the
+    body's (no products of inertia)."""
+    mass, com, inertia = _lump([(m, c, _box(m, half)) for m, c, half in BODY_BOXES])
+    body = DESIGNS[0].body
+    assert body.base_mass_kg == pytest.approx(mass, abs=1e-12)
+    np.testing.assert_allclose(body.com_m, com, atol=1e-8)
+    np.testing.assert_allclose(inertia - np.diag(np.diag(inertia)), 0.0, atol=1e-15)
+    np.testing.assert_allclose(body.inertia_kgm2, np.diag(inertia), rtol=1e-5)
 
 
 def test_total_mass_is_the_sum_of_its_parts():
@@ -129,7 +223,9 @@ def test_load_user_designs_adds_a_leg_and_a_design(tmp_path, suffix):
     assert (mine.name, mine.front.name, mine.rear.name) == ("mine", "d_new", "d_vx")
     assert mine.front == Leg(**NEW_LEG)
     assert mine.front.series_stiffness_n_per_m == pytest.approx(1.0 / 0.05**2)
-    assert mine.total_mass_kg == pytest.approx(DESIGNS[0].body.mass_without_legs_kg + 2 * 0.03 + 2 * 0.0323)
+    assert mine.total_mass_kg == pytest.approx(DESIGNS[0].body.mass_without_legs_kg + 2 * 0.03
+                                               + 2 * LEGS["d_vx"].leg_mass_kg)
+    assert mine.front.build is None
 
 
 def test_user_design_name_defaults_to_front__rear(tmp_path):

@@ -26,15 +26,41 @@ INDICES = range(len(DESIGNS))
 
 @pytest.fixture(scope="module")
 def parsed(tmp_path_factory) -> dict[int, tuple[Path, yourdfpy.URDF]]:
-    """Each design's freshly generated URDF, written to a temporary file and parsed by yourdfpy."""
+    """Each design's freshly generated URDF, written to a temporary file, and its parse by yourdfpy.
+
+    yourdfpy knows no <capsule>, so it reads a copy without the collision shapes (`collision_shapes` reads those
+    from the file itself).
+    """
     out = tmp_path_factory.mktemp("urdf")
     result = {}
     for i, d in enumerate(DESIGNS):
         path = out / urdf_filename(d)
         path.write_text(design_to_urdf(d))
-        result[i] = path, yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False,
+        root = ET.fromstring(design_to_urdf(d))
+        for link in root.iter("link"):
+            for col in link.findall("collision"):
+                link.remove(col)
+        bare = out / f"bare_{urdf_filename(d)}"
+        bare.write_text(ET.tostring(root, encoding="unicode"))
+        result[i] = path, yourdfpy.URDF.load(str(bare), load_meshes=False, build_scene_graph=False,
                                              load_collision_meshes=False, build_collision_scene_graph=False)
     return result
+
+
+def collision_shapes(text: str) -> dict[str, list[tuple[str, dict, np.ndarray, np.ndarray]]]:
+    """Per link name, its collision shapes as (geometry tag, attributes as floats, origin xyz, rotation 3x3)."""
+    out = {}
+    for link in ET.fromstring(text).iter("link"):
+        shapes = []
+        for col in link.findall("collision"):
+            origin, (geo,) = col.find("origin"), list(col.find("geometry"))
+            attrs = {k: np.array(v.split(), float) if " " in v else float(v) for k, v in geo.attrib.items()}
+            rot = np.array(pybullet.getMatrixFromQuaternion(
+                pybullet.getQuaternionFromEuler([float(v) for v in origin.get("rpy").split()]))).reshape(3, 3)
+            shapes.append((geo.tag, attrs, np.array(origin.get("xyz").split(), float), rot))
+        if shapes:
+            out[link.get("name")] = shapes
+    return out
 
 
 # ---------------------------------------------------------------- reproducible text
@@ -151,23 +177,42 @@ def test_link_masses_follow_the_design(parsed, index):
 
 
 @pytest.mark.parametrize("index", INDICES)
-def test_only_body_and_feet_collide_and_feet_have_friction(parsed, index):
-    """The body has its box and each foot its sphere as the only collision shapes; each foot declares the
-    body's foot friction as <contact><lateral_friction>."""
+def test_body_feet_and_thighs_collide_and_feet_have_friction(parsed, index):
+    """The body collides as its box; each foot as a capsule across the foot (axis y, foot_width_m long in all,
+    foot_radius_m thick) whose lowest line passes through the foot point (the foot link's origin); each thigh as
+    a capsule of femur_radius_m whose axis runs from the hip to the knee of the study's model (mirrored into the
+    slot). Without leg collisions only body and feet collide. Each foot declares the body's foot friction as
+    <contact><lateral_friction>."""
     design = DESIGNS[index]
-    path, urdf = parsed[index]
-    colliding = {link.name: link.collisions for link in urdf.robot.links if link.collisions}
-    assert sorted(colliding) == sorted(["body"] + [f"{s}_foot" for s in LEG_SLOTS])
-    np.testing.assert_allclose(colliding["body"][0].geometry.box.size, design.body.size_m)
+    b = design.body
+    path, _ = parsed[index]
+    shapes = collision_shapes(design_to_urdf(design))
+    assert sorted(shapes) == sorted(["body"] + [f"{s}_{part}" for s in LEG_SLOTS for part in ("foot", "thigh")])
+    ((tag, attrs, xyz, _),) = shapes["body"]
+    assert tag == "box" and np.allclose(attrs["size"], b.size_m) and np.allclose(xyz, 0.0)
     for slot in LEG_SLOTS:
-        (col,) = colliding[f"{slot}_foot"]
-        assert col.geometry.sphere.radius == pytest.approx(design.body.foot_radius_m)
+        ((tag, attrs, xyz, rot),) = shapes[f"{slot}_foot"]
+        assert tag == "capsule" and attrs["radius"] == pytest.approx(b.foot_radius_m)
+        assert attrs["length"] + 2 * attrs["radius"] == pytest.approx(b.foot_width_m)
+        np.testing.assert_allclose(np.abs(rot[:, 2]), [0, 1, 0], atol=1e-8)  # the axis runs across the foot
+        assert xyz[2] - attrs["radius"] == pytest.approx(0.0, abs=1e-12)  # its bottom at the foot point
+        np.testing.assert_allclose(xyz[:2], 0.0, atol=1e-12)
+        ((tag, attrs, xyz, rot),) = shapes[f"{slot}_thigh"]
+        leg = design.leg_at(slot)
+        sx, sy = (1 if slot[0] == "F" else -1), (1 if slot[1] == "L" else -1)
+        knee = np.array(leg.build.knee_m) * [sx, sy, 1]
+        ends = sorted([tuple(xyz + s * 0.5 * attrs["length"] * rot[:, 2]) for s in (1, -1)], key=lambda e: e[2])
+        assert tag == "capsule" and attrs["radius"] == pytest.approx(b.femur_radius_m)
+        np.testing.assert_allclose([ends[0], ends[1]], sorted([tuple(knee), (0, knee[1], 0)], key=lambda e: e[2]),
+                                   atol=1e-8)
+    bare = collision_shapes(design_to_urdf(design, leg_collisions=False))
+    assert sorted(bare) == sorted(["body"] + [f"{s}_foot" for s in LEG_SLOTS])
     # yourdfpy does not keep <contact>; read it from the XML.
     root = ET.parse(path).getroot()
     friction = {link.get("name"): link.find("contact/lateral_friction") for link in root.iter("link")}
     for name, el in friction.items():
         if name.endswith("_foot"):
-            assert float(el.get("value")) == design.body.foot_friction
+            assert float(el.get("value")) == b.foot_friction
         else:
             assert el is None, name
 
@@ -176,16 +221,25 @@ def test_only_body_and_feet_collide_and_feet_have_friction(parsed, index):
 
 @pytest.mark.parametrize("index", INDICES)
 def test_pybullet_reads_masses_inertias_joints_and_friction(client, parsed, index):
-    """Loaded with URDF_USE_INERTIA_FROM_FILE, PyBullet's link masses sum to the design mass (1e-6 kg), its
-    principal inertias are the file's, and joint names, types, axes and limits and foot friction are the design's."""
+    """Loaded with URDF_USE_INERTIA_FROM_FILE, PyBullet's link masses sum to the design mass (1e-6 kg), every
+    link's centre of mass (link frame) and inertia tensor (its principal moments turned by its principal axes)
+    are the file's, and joint names, types, axes and limits and foot friction are the design's."""
     design = DESIGNS[index]
     path, urdf = parsed[index]
     body = client.loadURDF(str(path), flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
     links = {link.name: link for link in urdf.robot.links}
     assert client.getNumJoints(body) == 8
     total = client.getDynamicsInfo(body, -1)[0]
-    np.testing.assert_allclose(sorted(client.getDynamicsInfo(body, -1)[2]),
-                               np.sort(np.linalg.eigvalsh(links["body"].inertial.inertia)), rtol=1e-6)
+
+    def assert_inertial_is_the_files(dyn, link):
+        declared = np.asarray(link.inertial.inertia)
+        np.testing.assert_allclose(sorted(dyn[2]), np.sort(np.linalg.eigvalsh(declared)), rtol=1e-6)
+        axes = np.array(client.getMatrixFromQuaternion(dyn[4])).reshape(3, 3)
+        np.testing.assert_allclose(axes @ np.diag(dyn[2]) @ axes.T, declared, rtol=0, atol=1e-6 * np.abs(declared).max())
+        np.testing.assert_allclose(dyn[3], link.inertial.origin[:3, 3], rtol=0, atol=1e-9)
+
+    assert_inertial_is_the_files(client.getDynamicsInfo(body, -1), links["body"])
+    np.testing.assert_allclose(client.getDynamicsInfo(body, -1)[3], design.body.com_m, atol=1e-9)
     expected = {name: rest for name, *rest in _leg_joint_expectations(design)}
     for j in range(8):
         info = client.getJointInfo(body, j)
@@ -193,12 +247,13 @@ def test_pybullet_reads_masses_inertias_joints_and_friction(client, parsed, inde
         jtype, axis, lower, upper = expected[name]
         assert name == PB_JOINT_NAMES[j]
         assert info[2] == {"revolute": pybullet.JOINT_REVOLUTE, "prismatic": pybullet.JOINT_PRISMATIC}[jtype]
-        np.testing.assert_allclose(info[13], axis, atol=1e-12)
+        # PyBullet gives the axis in the child link's inertial frame (its principal axes).
+        inertial_axes = np.array(client.getMatrixFromQuaternion(client.getDynamicsInfo(body, j)[4])).reshape(3, 3)
+        np.testing.assert_allclose(inertial_axes @ np.asarray(info[13]), axis, atol=1e-9)
         assert (info[8], info[9]) == (pytest.approx(lower, abs=1e-8), pytest.approx(upper, abs=1e-8))
         dyn = client.getDynamicsInfo(body, j)
         total += dyn[0]
-        np.testing.assert_allclose(sorted(dyn[2]), np.sort(np.linalg.eigvalsh(links[link_name].inertial.inertia)),
-                                   rtol=1e-6)
+        assert_inertial_is_the_files(dyn, links[link_name])
         if name.endswith("_foot"):
             assert dyn[1] == pytest.approx(design.body.foot_friction)
     assert total == pytest.approx(design.total_mass_kg, abs=1e-6)

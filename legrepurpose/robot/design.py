@@ -31,6 +31,31 @@ def check_range(owner: str, name: str, value: float, low: float, high: float,
 
 
 @dataclass(frozen=True)
+class LegBuild:
+    """Where a leg's parts sit on the robot as built (the study's MuJoCo model at full extension).
+
+    Coordinates are in the leg's outboard frame: origin at the hip, x away from
+    the body's centre along its length (forward for front legs, backward for
+    rear ones), y away from it across (left for left legs), z up. The URDF
+    mirrors them into each slot.
+    """
+
+    knee_m: tuple[float, float, float]
+    """The knee joint, where the femur ends; the thigh's collision capsule runs from the hip to it."""
+    knee_servo_m: tuple[float, float, float]
+    """Centre of the knee servo."""
+    knee_servo_pitch_rad: float
+    """The knee servo box's rotation about y in the outboard frame (the study's `knee_servo_pitch`, mirrored)."""
+    linkage_mass_kg: float
+    """The study's femur and linkage laminate: every part of the leg but the foot and the coupler it sits on
+    (and, for legs without a parallel spring, without the parallel spring's two links)."""
+    linkage_com_m: tuple[float, float, float]
+    """Centre of mass of that laminate."""
+    linkage_inertia_kgm2: tuple[float, float, float, float, float, float]
+    """Its inertia about its centre of mass: (ixx, iyy, izz, ixy, ixz, iyz)."""
+
+
+@dataclass(frozen=True)
 class Leg:
     """One pogo-stick-like laminate leg (paper Section II-A.2, Table I).
 
@@ -54,6 +79,9 @@ class Leg:
     """Mass of the leg's laminate, linkage and springs (knee servo excluded)."""
     foot_mass_kg: float = 0.010
     """Part of `leg_mass_kg` that slides with the foot (foot, slider, half the series spring)."""
+    build: LegBuild | None = None
+    """Where the leg's parts sit (the study's model); None: the knee servo 15 mm below the hip and the femur
+    and linkage as a slender rod along the rigid offset."""
 
     def __post_init__(self) -> None:
         owner = f"leg '{self.name}'"
@@ -71,6 +99,8 @@ class Leg:
         check_range(owner, "series_stiffness_nm_per_rad", self.series_stiffness_nm_per_rad, 1e-3, 50.0)
         check_range(owner, "leg_mass_kg", self.leg_mass_kg, 0.001, 0.5)
         check_range(owner, "foot_mass_kg", self.foot_mass_kg, 0.001, self.leg_mass_kg)
+        if self.build is not None and not isinstance(self.build, LegBuild):
+            raise DesignError(f"{owner}: field 'build' must be a LegBuild or None, not {type(self.build).__name__}")
 
     @property
     def total_length_m(self) -> float:
@@ -113,16 +143,44 @@ class Leg:
         )
 
 
-# Table I / data/reference/legs.csv. Leg masses are not published: each is
-# (simulated mass of the symmetric design - body mass) / 4 from the study's
-# designs.csv, rounded to 0.1 g; the foot carriage is taken as 10 g for every leg.
+# Table I / data/reference/legs.csv. Leg masses are not published as such: each is (the study's simulated mass
+# of the symmetric design - the 0.3632 kg of body and knee servos) / 4 from designs.csv, exact to its 1 mg
+# (the laminate of the study's model, fbrl/model.xml at density 1820 kg/m^3 with each leg's link sizes from
+# authors_leg_model.json, weighs the same to 1 ug; legs without a parallel spring, d_h and d_l, lack its two
+# links there). The foot carriage is our choice, 10 g for every leg and 20 g for d_k (docs/model.md: the
+# explicit 2 ms step needs it), where the study's foot and coupler weigh 3.5-9.7 g.
+#
+# `LegBuild` numbers: the study's model at full extension, mirrored into the outboard frame (knee, knee servo
+# and the laminate other than foot and coupler: mass, centre of mass and inertia about it). Source:
+# authors_leg_model.json (mujoco_params) in fbrl/model.xml of the public repository idealabasu/curating-legs;
+# tests/test_design.py recomputes them from the package's copy of authors_leg_model.json.
+_BUILDS = {
+    "d_vx": LegBuild((0.018138, -0.01565, -0.051735), (0.024810, -0.028, -0.048309), -0.474436, 0.0275520,
+                     (0.004170, 0.002358, -0.047644),
+                     (1.2496e-05, 1.49706e-05, 1.27834e-05, 1.154e-07, -1.0424e-06, 6.502e-07)),
+    "d_wz": LegBuild((0.026723, -0.01565, -0.008384), (0.026970, -0.028, -0.000888), -1.537875, 0.0271416,
+                     (0.010348, 0.003745, -0.007445),
+                     (7.1963e-06, 1.22397e-05, 1.47897e-05, -1.378e-07, -8.024e-07, -6.673e-07)),
+    "d_COT": LegBuild((0.010481, -0.01565, -0.080028), (0.017795, -0.028, -0.078367), -0.223288, 0.0277320,
+                      (-0.001657, 0.001383, -0.072162),
+                      (1.8949e-05, 2.07909e-05, 1.27289e-05, 3.885e-07, -1.8445e-06, 2.6277e-06)),
+    "d_h": LegBuild((0.019974, -0.01565, -0.019698), (0.023621, -0.028, -0.013144), -1.062998, 0.0164712,
+                    (0.012696, -0.001034, -0.017000),
+                    (4.8082e-06, 4.2302e-06, 5.6792e-06, -4.977e-07, 2.925e-07, 3.025e-07)),
+    "d_l": LegBuild((0.029610, -0.01565, 0.014003), (0.024936, -0.028, 0.019869), -2.243583, 0.0233801,
+                    (0.015367, -0.000603, 0.005124),
+                    (1.0895e-05, 1.33315e-05, 9.3386e-06, -5.869e-07, -4.0612e-06, -2.211e-07)),
+    "d_k": LegBuild((0.003838, -0.01565, -0.028718), (0.010762, -0.028, -0.025835), -0.394696, 0.0206285,
+                    (-0.000103, 0.003329, -0.018411),
+                    (8.8295e-06, 6.2175e-06, 6.1651e-06, 8.12e-08, 6.354e-07, -1.1885e-06)),
+}
 SIX_LEGS: tuple[Leg, ...] = (
-    Leg("d_vx", 0.08, 0.04, 0.6, 0.1, 1.6, leg_mass_kg=0.0323),
-    Leg("d_wz", 0.04, 0.02, 0.3, 0.1, 1.6, leg_mass_kg=0.0313),
-    Leg("d_COT", 0.12, 0.02, 0.3, 0.2, 1.6, leg_mass_kg=0.0325),
-    Leg("d_h", 0.04, 0.02, 0.6, 0.0, 2.0, leg_mass_kg=0.0200),
-    Leg("d_l", 0.04, 0.10, 1.5, 0.0, 1.2, leg_mass_kg=0.0331),
-    Leg("d_k", 0.10, 0.02, 0.9, 0.1, 2.0, leg_mass_kg=0.0284, foot_mass_kg=0.020),
+    Leg("d_vx", 0.08, 0.04, 0.6, 0.1, 1.6, leg_mass_kg=0.03229075, build=_BUILDS["d_vx"]),
+    Leg("d_wz", 0.04, 0.02, 0.3, 0.1, 1.6, leg_mass_kg=0.0313445, build=_BUILDS["d_wz"]),
+    Leg("d_COT", 0.12, 0.02, 0.3, 0.2, 1.6, leg_mass_kg=0.03247825, build=_BUILDS["d_COT"]),
+    Leg("d_h", 0.04, 0.02, 0.6, 0.0, 2.0, leg_mass_kg=0.019988, build=_BUILDS["d_h"]),
+    Leg("d_l", 0.04, 0.10, 1.5, 0.0, 1.2, leg_mass_kg=0.03306725, build=_BUILDS["d_l"]),
+    Leg("d_k", 0.10, 0.02, 0.9, 0.1, 2.0, leg_mass_kg=0.028417, foot_mass_kg=0.020, build=_BUILDS["d_k"]),
 )
 
 
@@ -167,10 +225,24 @@ class Body:
     """Hips at (+-hip_x, +-hip_y) from the body centre."""
     hip_y_m: float = 0.0425
     hip_z_m: float = 0.0
-    foot_radius_m: float = 0.006
+    foot_radius_m: float = 0.0015
+    """Radius of the foot's collision capsule (half the 3 mm laminate tip): a capsule across the foot's width
+    (axis y), its bottom at the foot point, so the foot point itself touches the floor."""
     foot_friction: float = 1.0
     """Foot friction coefficient; Bullet multiplies it with the floor's."""
     servo: Servo = field(default_factory=Servo)
+    com_m: tuple[float, float, float] = (0.0, 0.0, 0.00407638)
+    """Centre of mass of the body link (plates, hip servos, microcontroller, battery) from the body centre (the
+    hips' plane): the microcontroller sits on top. Source: the boxes of fbrl/model.xml (idealabasu/curating-legs)."""
+    inertia_kgm2: tuple[float, float, float] = (5.37267e-05, 4.79405e-04, 4.80075e-04)
+    """Principal inertia (ixx, iyy, izz) of the body link about its centre of mass, axes along the body's
+    (symmetric in x and y, so no products). Same source as `com_m`."""
+    foot_width_m: float = 0.015
+    """Width of the foot across the leg (y), its collision capsule's whole length: the study's 15 mm foot."""
+    femur_radius_m: float = 0.008
+    """Radius of a thigh's collision capsule along the femur (hip to knee): half the femur's 16 mm depth."""
+    knee_servo_size_m: tuple[float, float, float] = (0.034, 0.023, 0.020)
+    """The knee servo's box (its own inertia), as in the study's model."""
 
     @property
     def base_mass_kg(self) -> float:
@@ -227,8 +299,8 @@ class Design:
 
     @property
     def start_height_m(self) -> float:
-        """Initial body-centre height: the longer leg's full length plus the foot radius (study's rule)."""
-        return max(self.front.total_length_m, self.rear.total_length_m) + self.body.foot_radius_m
+        """Initial body-centre height: the longer leg's full length (study's rule; the foot point is the bottom)."""
+        return max(self.front.total_length_m, self.rear.total_length_m)
 
     def joint_limits_rad(self) -> list[tuple[float, float]]:
         """(lower, upper) of each of the 8 servo joints, protocol order."""
@@ -403,6 +475,8 @@ def _user_legs_and_designs(data: dict, base_legs, body: Body) -> tuple[list[Leg]
                    "series_stiffness_nm_per_rad"} - set(raw)
         if missing:
             raise DesignError(f"legs[{i}]: missing field(s) {sorted(missing)}")
+        if isinstance(raw.get("build"), dict):
+            raw = {**raw, "build": _leg_build(raw["build"], i)}
         leg = Leg(**raw)
         if leg.name in legs:
             raise DesignError(f"legs[{i}]: field 'name' = {leg.name!r} duplicates an existing leg name")
@@ -427,3 +501,11 @@ def _user_legs_and_designs(data: dict, base_legs, body: Body) -> tuple[list[Leg]
         names.add(name)
         designs.append(Design(name, legs[raw["front"]], legs[raw["rear"]], body))
     return list(legs.values()), designs
+
+
+def _leg_build(raw: dict, i: int) -> LegBuild:
+    """A LegBuild from a user file's mapping, with an error naming the field."""
+    names = [f.name for f in fields(LegBuild)]
+    if set(raw) != set(names):
+        raise DesignError(f"legs[{i}]: field 'build' needs exactly the fields {names}")
+    return LegBuild(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})

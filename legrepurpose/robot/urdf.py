@@ -5,8 +5,14 @@ pitch) carrying a thigh link (knee servo, femur and linkage), and a foot
 joint (prismatic along the leg axis through the hip) carrying the foot
 carriage. The knee servo rotor and the massless knee-driven carriage are
 integrated in numpy by `legrepurpose.sim.robot_group`; they reach the foot through the
-series spring, so the URDF needs no knee joint. Only the body and the feet
-collide.
+series spring, so the URDF needs no knee joint. The body (a box), the feet (a
+capsule across the foot, its bottom at the foot point) and, unless left out,
+the thighs (a capsule along the femur, hip to knee) collide.
+
+Masses as built (the study's model, `design.LegBuild`): the body link's centre
+of mass sits above the hips' plane; each thigh carries the knee servo where it
+sits and the femur and linkage at their centre of mass; the foot link carries
+the foot carriage.
 
 Frames: x forward (heading), y left, z up. Hip angle 0 is the leg straight
 down; positive swings the foot forward, hence the hip axis is -y. Foot joint
@@ -24,7 +30,7 @@ import numpy as np
 from .design import DESIGNS, HIP_LIMITS_RAD, LEG_SLOTS, Design, Leg
 
 KNEE_SERVO_DROP_M = 0.015
-"""The knee servo sits this far below the hip on the thigh link."""
+"""Legs without a `LegBuild`: the knee servo sits this far below the hip on the thigh link."""
 FOOT_EFFORT_N = 100.0
 HIP_EFFORT_NM = 10.0
 JOINT_SPEED_LIMIT = 100.0
@@ -58,39 +64,77 @@ def combine_point_masses(masses, positions, own_inertias) -> LinkInertia:
     return LinkInertia(float(total), com, inertia)
 
 
+def rotation_y(angle_rad: float) -> np.ndarray:
+    """Rotation matrix about y by angle_rad."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def inertia_matrix(ixx: float, iyy: float, izz: float, ixy: float = 0.0, ixz: float = 0.0,
+                   iyz: float = 0.0) -> np.ndarray:
+    """The symmetric 3x3 inertia tensor of six components."""
+    return np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def slot_mirror(slot: str) -> np.ndarray:
+    """diag(sx, sy, 1): takes a leg's outboard frame (`LegBuild`) to the body-aligned thigh frame of `slot`."""
+    return np.diag([1.0 if slot[0] == "F" else -1.0, 1.0 if slot[1] == "L" else -1.0, 1.0])
+
+
 def body_inertia(design: Design) -> LinkInertia:
-    """The body link: plates, hip servos, electronics and battery as one box at the origin."""
+    """The body link: plates, hip servos, electronics and battery, with the study's centre of mass and inertia."""
     b = design.body
-    return LinkInertia(b.base_mass_kg, np.zeros(3), box_inertia(b.base_mass_kg, b.size_m))
+    return LinkInertia(b.base_mass_kg, np.array(b.com_m, float), np.diag(b.inertia_kgm2))
 
 
-def thigh_inertia(design: Design, leg: Leg) -> LinkInertia:
-    """Knee servo near the hip plus the femur/linkage as a slender rod along the rigid offset.
+def thigh_inertia(design: Design, leg: Leg, slot: str = "RL") -> LinkInertia:
+    """Knee servo where it sits plus the femur and linkage at their centre of mass, in `slot`'s thigh frame.
 
-    The hip servo's rotor inertia (armature, which PyBullet lacks) is added to
-    the inertia about the hip axis (y); see README "Model".
+    The femur and linkage carry `leg.thigh_mass_kg` (the leg's mass less the
+    foot carriage) at the study's linkage centre of mass, with its inertia
+    scaled to that mass. A leg without a `LegBuild` has its knee servo
+    KNEE_SERVO_DROP_M below the hip and a slender rod along the rigid offset.
+    The hip servo's rotor inertia (armature, which PyBullet lacks) is added
+    about the hip axis (y); see docs/model.md.
     """
-    servo = design.body.servo
-    knee = design.body.knee_servo_mass_kg
-    rod_len = leg.offset_m
-    rod_i = leg.thigh_mass_kg / 12.0 * rod_len**2 * np.diag([1.0, 1.0, 0.0]) + np.diag([0, 0, 1e-8])
-    servo_i = box_inertia(knee, (0.02, 0.034, 0.026))
-    link = combine_point_masses(
-        [knee, leg.thigh_mass_kg],
-        [[0.0, 0.0, -KNEE_SERVO_DROP_M], [0.0, 0.0, -0.5 * rod_len]],
-        [servo_i, rod_i],
-    )
+    b = design.body
+    mirror = slot_mirror(slot)
+    servo_own = box_inertia(b.knee_servo_mass_kg, b.knee_servo_size_m)
+    if leg.build is None:
+        rod_i = leg.thigh_mass_kg / 12.0 * leg.offset_m**2 * np.diag([1.0, 1.0, 0.0]) + np.diag([0, 0, 1e-8])
+        positions = [[0.0, 0.0, -KNEE_SERVO_DROP_M], [0.0, 0.0, -0.5 * leg.offset_m]]
+        owns = [servo_own, rod_i]
+    else:
+        lb = leg.build
+        turn = rotation_y(lb.knee_servo_pitch_rad)
+        linkage_i = inertia_matrix(*lb.linkage_inertia_kgm2) * (leg.thigh_mass_kg / lb.linkage_mass_kg)
+        positions = [mirror @ lb.knee_servo_m, mirror @ lb.linkage_com_m]
+        owns = [mirror @ turn @ servo_own @ turn.T @ mirror, mirror @ linkage_i @ mirror]
+    link = combine_point_masses([b.knee_servo_mass_kg, leg.thigh_mass_kg], positions, owns)
     # Half the armature on x and z keeps the tensor physical (Iyy <= Ixx + Izz);
     # PyBullet zeroes the inertia of a link that breaks the triangle inequality.
-    a = servo.rotor_inertia_kgm2
+    a = b.servo.rotor_inertia_kgm2
     inertia = link.inertia_kgm2 + np.diag([0.5 * a, a, 0.5 * a])
     return LinkInertia(link.mass_kg, link.com_m, inertia)
 
 
 def foot_inertia(design: Design, leg: Leg) -> LinkInertia:
-    """The foot carriage as a solid sphere of the foot radius."""
-    r = design.body.foot_radius_m
-    return LinkInertia(leg.foot_mass_kg, np.zeros(3), 0.4 * leg.foot_mass_kg * r * r * np.eye(3))
+    """The foot carriage as a solid cylinder across the foot (axis y), centred on its collision capsule."""
+    b, m = design.body, leg.foot_mass_kg
+    r, w = b.foot_radius_m, b.foot_width_m
+    across = m * (3 * r * r + w * w) / 12.0
+    return LinkInertia(m, np.array([0.0, 0.0, r]), np.diag([across, 0.5 * m * r * r, across]))
+
+
+def femur_segment(design: Design, leg: Leg, slot: str) -> tuple[np.ndarray, np.ndarray]:
+    """(hip end, knee end) of the femur in `slot`'s thigh frame: the axis of the thigh's collision capsule.
+
+    A leg without a `LegBuild` gets a femur straight down, half its rigid offset long.
+    """
+    mirror = slot_mirror(slot)
+    knee = np.array([0.0, 0.0, -0.5 * leg.offset_m]) if leg.build is None else np.asarray(leg.build.knee_m, float)
+    knee = mirror @ knee
+    return np.array([0.0, knee[1], 0.0]), knee
 
 
 def _fmt(values) -> str:
@@ -110,9 +154,9 @@ def _inertial(parent: ET.Element, li: LinkInertia) -> None:
     )
 
 
-def _visual(parent: ET.Element, xyz, geometry: str, rgba: str, **attrs) -> None:
+def _visual(parent: ET.Element, xyz, geometry: str, rgba: str, rpy=(0.0, 0.0, 0.0), **attrs) -> None:
     vis = ET.SubElement(parent, "visual")
-    ET.SubElement(vis, "origin", xyz=_fmt(xyz), rpy="0 0 0")
+    ET.SubElement(vis, "origin", xyz=_fmt(xyz), rpy=_fmt(rpy))
     geo = ET.SubElement(vis, "geometry")
     ET.SubElement(geo, geometry, **attrs)
     mat = ET.SubElement(vis, "material", name=rgba.replace(" ", "_"))
@@ -129,7 +173,14 @@ def _body_link(robot: ET.Element, design: Design) -> None:
     ET.SubElement(ET.SubElement(col, "geometry"), "box", size=size)
 
 
-def _leg(robot: ET.Element, design: Design, slot: str) -> None:
+def _capsule(link: ET.Element, centre, rpy, radius: float, length: float) -> None:
+    """A collision capsule: `length` between its end spheres' centres, along the rotated z axis."""
+    col = ET.SubElement(link, "collision")
+    ET.SubElement(col, "origin", xyz=_fmt(centre), rpy=_fmt(rpy))
+    ET.SubElement(ET.SubElement(col, "geometry"), "capsule", radius=_fmt(radius), length=_fmt(length))
+
+
+def _leg(robot: ET.Element, design: Design, slot: str, leg_collisions: bool) -> None:
     leg = design.leg_at(slot)
     b = design.body
     sx = 1.0 if slot[0] == "F" else -1.0
@@ -146,10 +197,22 @@ def _leg(robot: ET.Element, design: Design, slot: str) -> None:
     ET.SubElement(hip, "dynamics", damping="0", friction="0")
 
     link = ET.SubElement(robot, "link", name=thigh)
-    _inertial(link, thigh_inertia(design, leg))
+    inertia = thigh_inertia(design, leg, slot)
+    _inertial(link, inertia)
     _visual(link, [0, 0, -0.5 * leg.offset_m], "cylinder", "0.8 0.8 0.8 1",
             radius="0.004", length=_fmt(leg.offset_m))
-    _visual(link, [0, 0, -KNEE_SERVO_DROP_M], "box", "0.1 0.1 0.1 1", size="0.02 0.034 0.026")
+    start, end = femur_segment(design, leg, slot)
+    femur_len = float(np.linalg.norm(end - start))
+    femur_rpy = [0.0, float(np.arctan2(end[0] - start[0], end[2] - start[2])), 0.0]
+    _visual(link, 0.5 * (start + end), "box", "0.1 0.1 0.1 1", rpy=femur_rpy,
+            size=_fmt([0.016, 0.0017, femur_len]))
+    if leg.build is None:
+        servo, servo_pitch = np.array([0.0, 0.0, -KNEE_SERVO_DROP_M]), 0.0
+    else:  # mirroring x turns a pitch into its opposite
+        servo, servo_pitch = slot_mirror(slot) @ leg.build.knee_servo_m, sx * leg.build.knee_servo_pitch_rad
+    _visual(link, servo, "box", "0.1 0.6 0.1 1", rpy=[0.0, servo_pitch, 0.0], size=_fmt(b.knee_servo_size_m))
+    if leg_collisions:
+        _capsule(link, 0.5 * (start + end), femur_rpy, b.femur_radius_m, femur_len)
 
     slide = ET.SubElement(robot, "joint", name=f"{slot}_foot", type="prismatic")
     ET.SubElement(slide, "parent", link=thigh)
@@ -162,21 +225,21 @@ def _leg(robot: ET.Element, design: Design, slot: str) -> None:
 
     link = ET.SubElement(robot, "link", name=foot)
     _inertial(link, foot_inertia(design, leg))
-    radius = _fmt(b.foot_radius_m)
+    r = b.foot_radius_m
     _visual(link, [0, 0, 0.5 * leg.travel_m], "cylinder", "0.9 0.5 0.1 1",
             radius="0.003", length=_fmt(leg.travel_m))
-    _visual(link, [0, 0, 0], "sphere", "0.1 0.1 0.1 1", radius=radius)
-    col = ET.SubElement(link, "collision")
-    ET.SubElement(col, "origin", xyz="0 0 0", rpy="0 0 0")
-    ET.SubElement(ET.SubElement(col, "geometry"), "sphere", radius=radius)
+    _visual(link, [0, 0, r], "box", "0.1 0.1 0.1 1", size=_fmt([2 * r, b.foot_width_m, 2 * r]))
+    # Across the foot (URDF capsules run along z: turned onto y), its bottom line through the foot point.
+    _capsule(link, [0, 0, r], [0.5 * np.pi, 0, 0], r, b.foot_width_m - 2 * r)
     contact = ET.SubElement(link, "contact")
     ET.SubElement(contact, "lateral_friction", value=_fmt(b.foot_friction))
 
 
-def design_to_urdf(design: Design, visuals: bool = True) -> str:
+def design_to_urdf(design: Design, visuals: bool = True, leg_collisions: bool = True) -> str:
     """URDF text of one design: deterministic, byte-identical for the same design.
 
     `visuals=False` drops the visual shapes (loading is 5x faster; the physics is identical).
+    `leg_collisions=False` leaves the thighs without collision shapes (only body and feet collide).
     """
     robot = ET.Element("robot", name=design.name)
     robot.append(ET.Comment(
@@ -185,7 +248,7 @@ def design_to_urdf(design: Design, visuals: bool = True) -> str:
     ))
     _body_link(robot, design)
     for slot in LEG_SLOTS:
-        _leg(robot, design, slot)
+        _leg(robot, design, slot, leg_collisions)
     if not visuals:
         for link in robot.iter("link"):
             for vis in link.findall("visual"):

@@ -47,7 +47,8 @@ BOX_FLOOR_HALF_THICKNESS_M = 0.05
 BODY_CONTACT_STIFFNESS_N_PER_M = 3e4
 """Box floors: the body's contacts are this spring, critically damped (0.15 mm sag under its weight)."""
 PLATE_HALF_EXTENTS_M = (0.015, 0.015, 0.005)
-"""A foot plate (box floors): 3 cm square, so that its foot, re-centred every `plate_recentre_m`, nears no edge."""
+"""A foot plate (box floors): 3 cm square, so that its foot (15 mm wide), re-centred every `plate_recentre_m`, nears
+no edge."""
 FOOT_LINKS = (1, 3, 5, 7)
 """PyBullet link indices of the four feet (the foot sliders' child links, URDF order FL, FR, RL, RR)."""
 ROBOT_LINKS = range(-1, 8)
@@ -275,6 +276,11 @@ class BoxFloor(Floor):
         rebounded at 0.6 of its impact speed: hence the spring.
         """
         super().attach(i, body, design)
+        reach = 0.5 * design.body.foot_width_m + self.cfg.plate_recentre_m
+        if reach >= min(PLATE_HALF_EXTENTS_M[:2]):
+            raise ValueError(f"design {design.name}: a foot {design.body.foot_width_m} m wide, re-centred every "
+                             f"{self.cfg.plate_recentre_m} m, would reach its plate's edge "
+                             f"(allowed: half the width + plate_recentre_m < {min(PLATE_HALF_EXTENTS_M[:2])} m)")
         k = BODY_CONTACT_STIFFNESS_N_PER_M
         self.c.changeDynamics(body, -1, contactStiffness=k, contactDamping=2.0 * np.sqrt(k * design.total_mass_kg))
         if self.plates is not None:
@@ -337,7 +343,7 @@ class BoxFloor(Floor):
     def before_substep(self, feet_world: Callable[[], np.ndarray]) -> None:
         """Move each foot's plate under it: its top the plane of the floor's triangle below the foot's centre.
 
-        Only feet within `plate_reach_m` of the floor and more than
+        Only feet whose foot point is within `plate_reach_m` (plus the foot's radius) of the floor and more than
         `plate_recentre_m` (sideways) from where their plate was put are moved, so
         a standing foot keeps its plate and the plate never nears its edges. The
         plate is static (zero velocity), so friction acts as on a fixed floor; at

@@ -41,6 +41,8 @@ _JOINT_LIST = list(range(N_JOINTS))
 HIP_COLS, FOOT_COLS = slice(0, None, 2), slice(1, None, 2)
 """The HIP and FOOT columns of an [n, 8] array as slices: a view, not a fancy-index copy (for the hot loop)."""
 _FIRST, _SECOND = itemgetter(0), itemgetter(1)
+_FOOT_LINKS = frozenset(FOOT.tolist())
+"""PyBullet link indices of the feet (each foot slider's child link has the slider's joint index)."""
 TOUCH_M = 5e-4
 """A contact point closer than this is touching (`body_contacts`); farther ones are speculative."""
 
@@ -84,7 +86,10 @@ class SimConfig:
     """Box floors: a foot plate is moved under its foot once the foot is this far (sideways) from where the
     plate was put; the plate is the plane of the floor's triangle there, so this bounds the error at creases."""
     plate_reach_m: float = 0.02
-    """Box floors: plates follow only feet whose centre is within this (plus the foot radius) of the floor."""
+    """Box floors: plates follow only feet whose foot point is within this (plus the foot radius) of the floor."""
+    leg_collisions: bool = True
+    """Thighs collide too (a capsule along each femur, `Body.femur_radius_m`), so that a crouched or flipped robot
+    lands on its knees; False: only body and feet collide (docs/model.md gives the measured cost)."""
 
     FLOOR_CONTACTS: ClassVar[dict[str, dict[str, float]]] = {name: m.CONTACTS for name, m in FLOOR_MODELS.items()}
     """The contact settings each floor model (`legrepurpose.sim.floors`) is built and tested with (`for_floor`)."""
@@ -232,7 +237,7 @@ class RobotGroup:
         if design.name not in self._urdf_cache:
             fd, path = tempfile.mkstemp(suffix=".urdf")
             with os.fdopen(fd, "w") as f:
-                f.write(design_to_urdf(design, visuals=self.visuals))
+                f.write(design_to_urdf(design, visuals=self.visuals, leg_collisions=self.cfg.leg_collisions))
             self._urdf_cache[design.name] = path
         body = self.c.loadURDF(self._urdf_cache[design.name], basePosition=list(origin + [0, 0, 0.3]),
                                flags=pb.URDF_USE_INERTIA_FROM_FILE)
@@ -256,10 +261,13 @@ class RobotGroup:
         self.c_series = np.array([[series_damping_ns_per_m(lg.series_stiffness_n_per_m, lg.foot_mass_kg, self.cfg)
                                    for lg in ls] for ls in legs])
         self.mass = np.array([d.total_mass_kg for d in self.designs])
-        # Foot kinematics (`feet_world`): hip joint origins in the body frame (the body's COM is its origin) and the
-        # slider's zero, the full leg length below the hip.
+        # Foot kinematics (`feet_world`): hip joint origins from the body link's centre of mass (PyBullet's base
+        # position is that, not the URDF body frame) and the slider's zero, the full leg length below the hip.
+        self.body_com = np.array([d.body.com_m for d in self.designs])
+        """[n, 3] the body link's centre of mass in the body frame (from the body centre, the hips' plane)."""
         self._hip_origin = np.array([[[sx * d.body.hip_x_m, sy * d.body.hip_y_m, d.body.hip_z_m]
                                       for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1))] for d in self.designs])
+        self._hip_origin -= self.body_com[:, None, :]
         self._leg_length = np.array([[lg.total_length_m for lg in ls] for ls in legs])
         self.lower = np.array([[lim[0] for lim in d.joint_limits_rad()] for d in self.designs])
         self.upper = np.array([[lim[1] for lim in d.joint_limits_rad()] for d in self.designs])
@@ -357,7 +365,7 @@ class RobotGroup:
         }
 
     def feet_world(self) -> np.ndarray:
-        """[n, 4, 3] foot centres (world) from the state last read (after each substep): forward kinematics in
+        """[n, 4, 3] foot points (world; the bottom of each foot, its link frame) from the state last read (after each substep): forward kinematics in
         numpy, at a fraction of `getLinkStates`' cost; equal to PyBullet's link frames (which it hands over as
         float32) to their precision (test)."""
         pose = np.array([(*p, *q) for p, q in self._poses])
@@ -465,7 +473,8 @@ class RobotGroup:
 
     # ----- resets -------------------------------------------------------------------------------
     def standing_pose(self, i: int) -> tuple[float, float, np.ndarray]:
-        """Pitch (rad), body-centre height above the feet (m) and body-frame foot points [4, 3] at the nominal pose.
+        """Pitch (rad), body-centre height above the foot points (m) and body-frame foot points [4, 3] at the nominal
+        pose (body centre: the hips' plane, the URDF body frame; not the body link's centre of mass).
 
         Hips at 0 keep the legs perpendicular to the body, so unequal front and
         rear lengths pitch the body until all four feet are level:
@@ -476,7 +485,8 @@ class RobotGroup:
         hx, hy = d.body.hip_x_m, d.body.hip_y_m
         pitch = np.arctan2(0.5 * (length[2] + length[3] - length[0] - length[1]), 2 * hx)
         feet = np.array([[hx, hy, -length[0]], [hx, -hy, -length[1]], [-hx, hy, -length[2]], [-hx, -hy, -length[3]]])
-        height = d.body.foot_radius_m + hx * np.sin(pitch) + length[0] * np.cos(pitch)
+        # The foot point is the bottom of the foot (its capsule's lowest line while the leg is upright).
+        height = hx * np.sin(pitch) + length[0] * np.cos(pitch)
         return float(pitch), float(height), feet
 
     def reset(self, ids, yaw=None, clearance_m: float = 0.002) -> None:
@@ -493,10 +503,11 @@ class RobotGroup:
             quat = pb.getQuaternionFromEuler([0.0, pitch, float(yaw[k])])
             rot = laws.quat_to_matrix(np.array([quat]))[0]
             feet_w = feet @ rot.T + self.origins[i]
-            # Foot bottoms with the body centre `height` above the origin; lift the lowest one clear of the floor.
-            bottoms = feet_w[:, 2] + height - self.designs[i].body.foot_radius_m
+            # Foot points with the body centre `height` above the origin; lift the lowest one clear of the floor.
+            bottoms = feet_w[:, 2] + height
             lift = max(float(np.max(self.floor.height(i, feet_w[:, :2]) - bottoms)), 0.0)
-            pos = self.origins[i] + [0.0, 0.0, height + lift + clearance_m]
+            # PyBullet places the base by its centre of mass, which sits body_com above the body centre.
+            pos = self.origins[i] + [0.0, 0.0, height + lift + clearance_m] + rot @ self.body_com[i]
             self.c.resetBasePositionAndOrientation(b, pos.tolist(), quat)
             self.c.resetBaseVelocity(b, [0, 0, 0], [0, 0, 0])
             self.knee[i], self.knee_speed[i] = self.nominal[i, FOOT], 0.0
@@ -509,13 +520,13 @@ class RobotGroup:
         self.floor.after_reset(ids, self.feet_world)
 
     def body_contacts(self) -> np.ndarray:
-        """[n] number of contact points that are not foot-floor (the body touching anything).
+        """[n] number of contact points that are not a foot's (the body or a thigh touching anything).
 
         Only points closer than `TOUCH_M` count: with speculative contacts (box
         floors) Bullet also reports points up to the breaking threshold away.
         """
-        get, touch = self.c.getContactPoints, TOUCH_M
-        return np.array([sum(p[8] < touch for p in get(bodyA=b, linkIndexA=-1)) for b in self.bodies], float)
+        get, touch, feet = self.c.getContactPoints, TOUCH_M, _FOOT_LINKS
+        return np.array([sum(p[8] < touch and p[3] not in feet for p in get(bodyA=b)) for b in self.bodies], float)
 
     def foot_penetration_m(self) -> np.ndarray:
         """[n] deepest foot-floor penetration (m, >= 0), from Bullet's contacts (plates included on box floors)."""
