@@ -10,7 +10,8 @@ import pytest
 from pybullet_utils import bullet_client
 
 from legrepurpose.robot.design import DESIGNS, Design
-from legrepurpose.sim.robot_group import FOOT, RobotGroup, SimConfig
+from legrepurpose.sim import laws
+from legrepurpose.sim.robot_group import FOOT, HIP, RobotGroup, SimConfig
 
 SYMMETRIC = {d.front.name: i for i, d in enumerate(DESIGNS) if d.front is d.rear}
 """Index of the design that carries one leg type at all four slots, by leg name (one per leg)."""
@@ -105,14 +106,25 @@ def run(group: RobotGroup, steps: int, record: Callable[[RobotGroup], np.ndarray
 
 
 def foot_depth_m(group) -> np.ndarray:
-    """[n, 4] depth (m, < 0 above) of each foot sphere below the plane of the floor triangle under its centre,
-    from the state last read: geometry alone, independent of Bullet's contacts and of the foot plates."""
+    """[n, 4] depth (m, < 0 above) of each foot's collision shape below the floor, from the state last read:
+    geometry alone, independent of Bullet's contacts and of the foot plates. The shape's centre is foot_radius_m
+    above the foot point along the thigh; for a capsule (across the foot, along the body's y) each end sphere is
+    measured against the plane of the floor triangle under it and the deeper end counts."""
     feet = group.feet_world()
+    rot = laws.quat_to_matrix(np.array([q for _, q in group._poses]))  # [n, 3, 3] body to world
+    hip = group.joint_pos[:, HIP]
+    up = np.einsum("nij,nkj->nki", rot, np.stack([-np.sin(hip), np.zeros_like(hip), np.cos(hip)], -1))
+    radius = np.array([d.body.foot_radius_m for d in group.designs])[:, None, None]
+    half = np.array([d.body.foot_half_length_m for d in group.designs])[:, None, None]
+    across = rot[:, None, :, 1]
     ids = np.repeat(np.arange(group.n), 4)
-    z, grad = group.floor.planes(ids, feet[..., :2].reshape(-1, 2))
-    n_z = 1.0 / np.sqrt(1.0 + (grad**2).sum(1))
-    radius = np.array([d.body.foot_radius_m for d in group.designs])[ids]
-    return (radius - (feet[..., 2].ravel() - z) * n_z).reshape(group.n, 4)
+    depth = np.full((group.n, 4), -np.inf)
+    for side in (1.0, -1.0):
+        end = (feet + radius * up + side * half * across).reshape(-1, 3)
+        z, grad = group.floor.planes(ids, end[:, :2])
+        n_z = 1.0 / np.sqrt(1.0 + (grad**2).sum(1))
+        depth = np.maximum(depth, (radius.ravel()[ids] - (end[:, 2] - z) * n_z).reshape(group.n, 4))
+    return depth
 
 
 def write_small_checkpoint(path, update: int = 4, clock_hz: float = 6.0, unlock_extra: int = 3, seed: int = 0):

@@ -388,28 +388,134 @@ def test_every_design_stands_still_under_gravity(client, sim_cfg):
         assert feet == set(FOOT.tolist()), DESIGNS[i].name
 
 
-@FLOORS
-def test_body_dropped_on_its_back_lands_without_bouncing(client, sim_cfg):
-    """Rigid body contact, on either floor model: every design dropped upside down from 0.3 m comes to rest on
-    its back without bouncing: after its body first touches the floor, the body rises at under 0.2 of its
-    impact speed (on box floors, rigid body contacts under a contact ERP of 0.8 threw it back up at 0.6: Bullet
-    makes no box-box contact ahead of the body, so it lands 4 mm deep; its contacts there are now a critically
-    damped spring, BODY_CONTACT_STIFFNESS_N_PER_M), and it ends lying on its back (touching, its centre half a
-    body height up to 0.5 mm)."""
+def _foot_loads(group) -> tuple[np.ndarray, np.ndarray]:
+    """([n, 4] force (N) the floor pushes each foot with along its leg (towards the hip), [n, 4] its vertical
+    part), from Bullet's contact points with the foot's plate (normal and both friction directions), box floors."""
+    c, rot = group.c, laws.quat_to_matrix(group.base_quat)
+    hip = group.joint_pos[:, HIP]
+    up = np.einsum("nij,nkj->nki", rot, np.stack([-np.sin(hip), np.zeros_like(hip), np.cos(hip)], -1))
+    axial, vertical = np.zeros((group.n, 4)), np.zeros((group.n, 4))
+    for i, b in enumerate(group.bodies):
+        for k in range(4):
+            for p in c.getContactPoints(bodyA=b, bodyB=int(group.floor.plates[i, k]), linkIndexA=int(FOOT[k])):
+                force = p[9] * np.array(p[7]) + p[10] * np.array(p[11]) + p[12] * np.array(p[13])
+                axial[i, k] += force @ up[i, k]
+                vertical[i, k] += force[2]
+    return axial, vertical
+
+
+def test_standing_height_is_the_foot_point_geometry_less_the_static_deflections(client):
+    """Statics of a standing robot, every design on a flat box floor after 1.5 s: the foot points (the feet's
+    bottoms) are on the floor (no sphere offset: up to r (1 - cos tilt) above it as the foot sphere rolls with its
+    leg's tilt, within 0.1 mm), the floor carries the weight, each foot slider sits where
+    its load F (less the foot's own weight) puts it, at r q + F / k_series with the knee at
+    q = (gain q_nominal + r F) / (gain + k_parallel) (0.05 mm); the body centre stands where those leg lengths
+    put it with the foot points on the floor and the hips upright (0.5 mm: the hip servos give a little under the
+    feet's friction), below `standing_pose`'s height by no less than the
+    smallest and no more than the largest of the feet's extra retractions (0.2 mm)."""
+    group = make_group(client, range(len(DESIGNS)), SimConfig.for_floor("box"))
+    run(group, 150)
+    client.performCollisionDetection()
+    feet = group.feet_world()[..., 2] - group.origins[:, None, 2]
+    rot = laws.quat_to_matrix(group.base_quat)
+    hip = group.joint_pos[:, HIP]
+    up_z = np.einsum("nj,nkj->nk", rot[:, 2], np.stack([-np.sin(hip), np.zeros_like(hip), np.cos(hip)], -1))
+    roll_up = np.array([d.body.foot_radius_m for d in group.designs])[:, None] * (1 - up_z)
+    assert np.all(np.abs(feet - roll_up) < 1e-4), np.round((feet - roll_up) * 1e3, 3)
+    load, vertical = _foot_loads(group)
+    weight = np.array([d.weight_n for d in group.designs])
+    np.testing.assert_allclose(vertical.sum(1), weight, rtol=1e-3)
+    foot_weight = leg_values(group, "foot_mass_kg") * GRAVITY_M_PER_S2 * rot[:, 2, 2][:, None]
+    spring = load - foot_weight
+    r, gain = leg_values(group, "moment_arm_m"), group.servo.gain[:, FOOT]
+    nominal = knee_targets(group)
+    knee = (gain * nominal + r * spring) / (gain + leg_values(group, "parallel_stiffness_nm_per_rad"))
+    slider = r * knee + spring / leg_values(group, "series_stiffness_n_per_m")
+    np.testing.assert_allclose(group.joint_pos[:, FOOT], slider, rtol=0, atol=5e-5)
+    np.testing.assert_allclose(group.knee, knee, rtol=0, atol=2e-3)
+    centre = body_centre_world(group)[:, 2] - group.origins[:, 2]
+    hips = np.array([[[sx * d.body.hip_x_m, sy * d.body.hip_y_m, d.body.hip_z_m] for sx, sy in
+                      ((1, 1), (1, -1), (-1, 1), (-1, -1))] for d in group.designs])
+    hips[..., 2] -= leg_values(group, "total_length_m") - slider  # the foot points, body frame, legs upright
+    floor_to_centre = -np.einsum("nj,nkj->nk", rot[:, 2], hips) + roll_up
+    np.testing.assert_allclose(centre, floor_to_centre.mean(1), rtol=0, atol=5e-4)
+    standing = np.array([group.standing_pose(i)[1] for i in range(group.n)])
+    extra = slider - r * nominal
+    assert np.all(standing - centre >= extra.min(1) - 2e-4) and np.all(standing - centre <= extra.max(1) + 2e-4)
+
+
+def body_centre_world(group) -> np.ndarray:
+    """[n, 3] each body centre (the hips' plane, the URDF body frame): PyBullet's base position is the body link's
+    centre of mass, Body.com_m from it."""
+    rot = laws.quat_to_matrix(group.base_quat)
+    return group.base_pos - np.einsum("nij,nj->ni", rot, group.body_com)
+
+
+def thigh_tops_m(design) -> float:
+    """How far the thighs' collision capsules reach above the body centre (z) with the hips at 0: the femur's
+    higher end plus its radius."""
+    return max(max(0.0, leg.build.knee_m[2]) for leg in design.legs) + design.body.femur_radius_m
+
+
+def _dropped_on_back(client, sim_cfg, steps: int = 100):
+    """Every design dropped upside down from 0.3 m, hips held at 0. Returns (group, records [steps, n, 3] of the
+    body centre's height above its floor, the body's vertical speed, and the number of non-foot contacts)."""
     group = make_group(client, range(len(DESIGNS)), sim_cfg)
-    half = np.array([d.body.size_m[2] / 2 for d in group.designs])
     for i, b in enumerate(group.bodies):
         client.resetBasePositionAndOrientation(b, (group.origins[i] + [0, 0, 0.3]).tolist(),
                                                pybullet.getQuaternionFromEuler([np.pi, 0, 0]))
     group._read_state()
-    rec = run(group, 80, lambda g: np.stack([g.base_pos[:, 2], g.base_vel[:, 2], g.body_contacts()], 1))
+
+    def state(g):
+        return np.stack([body_centre_world(g)[:, 2] - g.origins[:, 2], g.base_vel[:, 2], g.body_contacts()], 1)
+
+    return group, run(group, steps, state)
+
+
+@FLOORS
+def test_body_dropped_on_its_back_lands_without_bouncing(client, sim_cfg):
+    """Rigid body contact, on either floor model: every design dropped upside down from 0.3 m comes to rest on
+    its back without bouncing: after it first touches the floor, the body rises at under 0.2 of its impact
+    speed (on box floors, rigid body contacts under a contact ERP of 0.8 threw it back up at 0.6: Bullet makes
+    no box-box contact ahead of the body, so it lands 4 mm deep; its contacts there are now a critically damped
+    spring, BODY_CONTACT_STIFFNESS_N_PER_M). Designs whose thighs do not reach above the body's back end lying
+    on it (touching, the body centre half a body height up to 0.5 mm)."""
+    group, rec = _dropped_on_back(client, sim_cfg)
     for i in range(group.n):
-        z, vz, touching = rec[:, i, 0] - group.origins[i, 2], rec[:, i, 1], rec[:, i, 2] > 0
+        z, vz, touching = rec[:, i, 0], rec[:, i, 1], rec[:, i, 2] > 0
         first = int(np.argmax(touching))
         impact = -vz[:first].min()
         assert touching.any() and impact > 2.0
         assert vz[first:].max() < 0.2 * impact, (DESIGNS[i].name, np.round(vz[first:first + 10], 2))
-        assert touching[-1] and abs(z[-1] - half[i]) < 5e-4
+        assert touching[-1]
+        half = group.designs[i].body.size_m[2] / 2
+        if thigh_tops_m(group.designs[i]) < half:
+            assert abs(z[-1] - half) < 5e-4, DESIGNS[i].name
+
+
+@FLOORS
+def test_robot_on_its_back_rests_on_its_thighs_not_through_them(client, sim_cfg):
+    """Leg links collide, on either floor model: the d_l leg's femur rises to its knee 14 mm above the hips, so
+    its thigh capsule (radius 8 mm) reaches 22 mm above the body centre, past the body's 15 mm back. Dropped
+    upside down, every design with d_l legs ends with thigh contacts and none through the floor (no contact
+    point deeper than 1 mm); d_l / d_l lies on its four knees, body centre at the thighs' reach (1 mm: the
+    hips give under the load). With leg collisions off (SimConfig.leg_collisions) its thighs sink through the
+    floor and it lies on its back, half a body height up."""
+    group, rec = _dropped_on_back(client, sim_cfg)
+    thighs = set(HIP.tolist())  # a thigh link has its hip joint's index
+    with_d_l = [i for i, d in enumerate(group.designs) if "d_l" in (d.front.name, d.rear.name)]
+    assert with_d_l == [2, 6, 8, 11, 12, 13]
+    client.performCollisionDetection()
+    for i in with_d_l:
+        points = [p for p in client.getContactPoints(bodyA=group.bodies[i]) if p[8] < 5e-4]
+        assert {p[3] for p in points} & thighs, DESIGNS[i].name
+        assert min(p[8] for p in points) > -1e-3, DESIGNS[i].name
+    d_l = DESIGNS.index(next(d for d in DESIGNS if d.name == "d_l__d_l"))
+    assert abs(rec[-1, d_l, 0] - thigh_tops_m(DESIGNS[d_l])) < 1e-3
+    c = new_client()
+    _, bare = _dropped_on_back(c, replace(sim_cfg, leg_collisions=False))
+    c.disconnect()
+    assert abs(bare[-1, d_l, 0] - DESIGNS[d_l].body.size_m[2] / 2) < 5e-4
 
 
 # ---------------------------------------------------------------- (7) friction
@@ -439,7 +545,7 @@ def test_push_below_friction_holds_above_slides(client, sim_cfg):
     group.set_wrench(force, np.zeros((2 * n, 3)))
 
     def state(g):
-        feet = [[g.c.getLinkState(b, int(j))[0][0] for j in FOOT] for b in g.bodies]
+        feet = [[g.c.getLinkState(b, int(j))[4][0] for j in FOOT] for b in g.bodies]  # the foot points
         tilt = np.arccos(np.clip(laws.quat_to_matrix(g.base_quat)[:, 2, 2], -1, 1))
         return np.concatenate([g.base_pos[:, :1], feet, tilt[:, None]], 1)
 
@@ -539,7 +645,9 @@ def test_foot_penetration_counts_feet_only(client):
     feet in the air reports no foot penetration (body_contacts counts the body)."""
     group = make_group(client, [0])
     half_height = group.designs[0].body.size_m[2] / 2
-    client.resetBasePositionAndOrientation(group.bodies[0], (group.origins[0] + [0, 0, half_height - 0.003]).tolist(),
+    # Upside down, the body link's centre of mass (PyBullet's base position) lies com_m below the body centre.
+    centre = half_height - 0.003 - group.designs[0].body.com_m[2]
+    client.resetBasePositionAndOrientation(group.bodies[0], (group.origins[0] + [0, 0, centre]).tolist(),
                                            pybullet.getQuaternionFromEuler([np.pi, 0, 0]))
     client.performCollisionDetection()
     assert group.body_contacts()[0] > 0
@@ -638,8 +746,8 @@ def test_box_floor_top_face_is_the_tilted_plane(client):
                                atol=1e-6)
     group.reset([0, 1])
     client.performCollisionDetection()
-    feet = np.array([[client.getLinkState(group.bodies[1], int(j))[0] for j in FOOT]])[0]
-    gap = feet[:, 2] - group.designs[1].body.foot_radius_m - group.floor.height(1, feet[:, :2])
+    feet = np.array([[client.getLinkState(group.bodies[1], int(j))[4] for j in FOOT]])[0]
+    gap = feet[:, 2] - group.floor.height(1, feet[:, :2])  # the foot point is the foot's bottom
     assert abs(gap.min() - 2e-3) < 2e-4
 
 
@@ -657,8 +765,8 @@ def test_rough_height_field_floor_height_is_bullets_surface(client):
         np.testing.assert_allclose(group.floor.height(i, xy), [h[3][2] for h in hits], rtol=0, atol=1e-6)
     group.reset([0, 1])
     for i in range(2):
-        feet = np.array([client.getLinkState(group.bodies[i], int(j))[0] for j in FOOT])
-        gap = feet[:, 2] - group.designs[i].body.foot_radius_m - group.floor.height(i, feet[:, :2])
+        feet = np.array([client.getLinkState(group.bodies[i], int(j))[4] for j in FOOT])
+        gap = feet[:, 2] - group.floor.height(i, feet[:, :2])  # the foot point is the foot's bottom
         assert abs(gap.min() - 2e-3) < 2e-4
 
 
@@ -703,7 +811,7 @@ def test_box_floor_plates_lie_on_the_rough_floor(client):
             up = laws.quat_to_matrix(np.array([quat]))[0][:, 2]
             np.testing.assert_allclose(up, normal[k], rtol=0, atol=1e-9)
             np.testing.assert_allclose(np.array(pos) + half * up, [*feet[k, :2], z[k]], rtol=0, atol=1e-9)
-        gap = feet[:, 2] - group.designs[i].body.foot_radius_m - z
+        gap = feet[:, 2] - z  # the foot point is the foot's bottom
         assert abs(gap.min() - 2e-3) < 2e-4
         box_top = client.rayTest([*group.origins[i, :2] + [1.5, 1.5], 2.0], [*group.origins[i, :2] + [1.5, 1.5], -2.0])
         tilt = group.terrain.slope[i] @ [1.5, 1.5]
@@ -734,8 +842,8 @@ def _momenta(group) -> np.ndarray:
         com = (m[:, None] * x).sum(0) / m.sum()
         ang = np.zeros(3)
         for (dyn, xi, qi, vi, wi), mi in zip(parts, m):
+            # Both the base pose and getLinkState's [1] are the orientation of the inertial (principal) frame.
             rot = np.array(c.getMatrixFromQuaternion(qi)).reshape(3, 3)
-            rot = rot @ np.array(c.getMatrixFromQuaternion(dyn[4])).reshape(3, 3)
             ang += np.cross(np.asarray(xi) - com, mi * np.asarray(vi)) + rot @ np.diag(dyn[2]) @ rot.T @ np.asarray(wi)
         out.append(np.concatenate([com, (m[:, None] * v).sum(0), ang, x[0]]))
     return np.array(out)

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -178,8 +179,9 @@ def test_link_masses_follow_the_design(parsed, index):
 
 @pytest.mark.parametrize("index", INDICES)
 def test_body_feet_and_thighs_collide_and_feet_have_friction(parsed, index):
-    """The body collides as its box; each foot as a capsule across the foot (axis y, foot_width_m long in all,
-    foot_radius_m thick) whose lowest line passes through the foot point (the foot link's origin); each thigh as
+    """The body collides as its box; each foot as a sphere of foot_radius_m resting on the foot point (the foot
+    link's origin), or, with foot_capsule, as a capsule across the foot (axis y, foot_width_m long in all) whose
+    lowest line passes through the foot point; each thigh as
     a capsule of femur_radius_m whose axis runs from the hip to the knee of the study's model (mirrored into the
     slot). Without leg collisions only body and feet collide. Each foot declares the body's foot friction as
     <contact><lateral_friction>."""
@@ -190,13 +192,16 @@ def test_body_feet_and_thighs_collide_and_feet_have_friction(parsed, index):
     assert sorted(shapes) == sorted(["body"] + [f"{s}_{part}" for s in LEG_SLOTS for part in ("foot", "thigh")])
     ((tag, attrs, xyz, _),) = shapes["body"]
     assert tag == "box" and np.allclose(attrs["size"], b.size_m) and np.allclose(xyz, 0.0)
+    capsule = collision_shapes(design_to_urdf(replace(design, body=replace(b, foot_capsule=True))))
     for slot in LEG_SLOTS:
-        ((tag, attrs, xyz, rot),) = shapes[f"{slot}_foot"]
-        assert tag == "capsule" and attrs["radius"] == pytest.approx(b.foot_radius_m)
+        for tag_wanted, (((tag, attrs, xyz, rot),),) in [("sphere", [shapes[f"{slot}_foot"]]),
+                                                          ("capsule", [capsule[f"{slot}_foot"]])]:
+            assert tag == tag_wanted and attrs["radius"] == pytest.approx(b.foot_radius_m)
+            assert xyz[2] - attrs["radius"] == pytest.approx(0.0, abs=1e-12)  # its bottom at the foot point
+            np.testing.assert_allclose(xyz[:2], 0.0, atol=1e-12)
+        ((_, attrs, _, rot),) = capsule[f"{slot}_foot"]
         assert attrs["length"] + 2 * attrs["radius"] == pytest.approx(b.foot_width_m)
         np.testing.assert_allclose(np.abs(rot[:, 2]), [0, 1, 0], atol=1e-8)  # the axis runs across the foot
-        assert xyz[2] - attrs["radius"] == pytest.approx(0.0, abs=1e-12)  # its bottom at the foot point
-        np.testing.assert_allclose(xyz[:2], 0.0, atol=1e-12)
         ((tag, attrs, xyz, rot),) = shapes[f"{slot}_thigh"]
         leg = design.leg_at(slot)
         sx, sy = (1 if slot[0] == "F" else -1), (1 if slot[1] == "L" else -1)
@@ -235,7 +240,8 @@ def test_pybullet_reads_masses_inertias_joints_and_friction(client, parsed, inde
         declared = np.asarray(link.inertial.inertia)
         np.testing.assert_allclose(sorted(dyn[2]), np.sort(np.linalg.eigvalsh(declared)), rtol=1e-6)
         axes = np.array(client.getMatrixFromQuaternion(dyn[4])).reshape(3, 3)
-        np.testing.assert_allclose(axes @ np.diag(dyn[2]) @ axes.T, declared, rtol=0, atol=1e-6 * np.abs(declared).max())
+        np.testing.assert_allclose(axes @ np.diag(dyn[2]) @ axes.T, declared, rtol=0,
+                                   atol=1e-6 * np.abs(declared).max())
         np.testing.assert_allclose(dyn[3], link.inertial.origin[:3, 3], rtol=0, atol=1e-9)
 
     assert_inertial_is_the_files(client.getDynamicsInfo(body, -1), links["body"])

@@ -81,9 +81,9 @@
   </joint>
   <link name="FL_foot">
     <inertial>
-      <origin xyz="0 0 0.0015" rpy="0 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <mass value="0.01" />
-      <inertia ixx="1.93125e-07" ixy="0" ixz="0" iyy="1.125e-08" iyz="0" izz="1.93125e-07" />
+      <inertia ixx="2.775e-07" ixy="0" ixz="0" iyy="1.8e-07" iyz="0" izz="2.775e-07" />
     </inertial>
     <visual>
       <origin xyz="0 0 0.01" rpy="0 0 0" />
@@ -95,18 +95,18 @@
       </material>
     </visual>
     <visual>
-      <origin xyz="0 0 0.0015" rpy="0 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <geometry>
-        <box size="0.003 0.015 0.003" />
+        <box size="0.012 0.015 0.012" />
       </geometry>
       <material name="0.1_0.1_0.1_1">
         <color rgba="0.1 0.1 0.1 1" />
       </material>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0015" rpy="1.57079633 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <geometry>
-        <capsule radius="0.0015" length="0.012" />
+        <sphere radius="0.006" />
       </geometry>
     </collision>
     <contact>
@@ -171,9 +171,9 @@
   </joint>
   <link name="FR_foot">
     <inertial>
-      <origin xyz="0 0 0.0015" rpy="0 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <mass value="0.01" />
-      <inertia ixx="1.93125e-07" ixy="0" ixz="0" iyy="1.125e-08" iyz="0" izz="1.93125e-07" />
+      <inertia ixx="2.775e-07" ixy="0" ixz="0" iyy="1.8e-07" iyz="0" izz="2.775e-07" />
     </inertial>
     <visual>
       <origin xyz="0 0 0.01" rpy="0 0 0" />
@@ -185,18 +185,18 @@
       </material>
     </visual>
     <visual>
-      <origin xyz="0 0 0.0015" rpy="0 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <geometry>
-        <box size="0.003 0.015 0.003" />
+        <box size="0.012 0.015 0.012" />
       </geometry>
       <material name="0.1_0.1_0.1_1">
         <color rgba="0.1 0.1 0.1 1" />
       </material>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0015" rpy="1.57079633 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <geometry>
-        <capsule radius="0.0015" length="0.012" />
+        <sphere radius="0.006" />
       </geometry>
     </collision>
     <contact>
@@ -261,9 +261,9 @@
   </joint>
   <link name="RL_foot">
     <inertial>
-      <origin xyz="0 0 0.0015" rpy="0 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <mass value="0.01" />
-      <inertia ixx="1.93125e-07" ixy="0" ixz="0" iyy="1.125e-08" iyz="0" izz="1.93125e-07" />
+      <inertia ixx="2.775e-07" ixy="0" ixz="0" iyy="1.8e-07" iyz="0" izz="2.775e-07" />
     </inertial>
     <visual>
       <origin xyz="0 0 0.05" rpy="0 0 0" />
@@ -275,18 +275,18 @@
       </material>
     </visual>
     <visual>
-      <origin xyz="0 0 0.0015" rpy="0 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <geometry>
-        <box size="0.003 0.015 0.003" />
+        <box size="0.012 0.015 0.012" />
       </geometry>
       <material name="0.1_0.1_0.1_1">
         <color rgba="0.1 0.1 0.1 1" />
       </material>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0015" rpy="1.57079633 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <geometry>
-        <capsule radius="0.0015" length="0.012" />
+        <sphere radius="0.006" />
       </geometry>
     </collision>
     <contact>
@@ -351,9 +351,9 @@
   </joint>
   <link name="RR_foot">
     <inertial>
-      <origin xyz="0 0 0.0015" rpy="0 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <mass value="0.01" />
-      <inertia ixx="1.93125e-07" ixy="0" ixz="0" iyy="1.125e-08" iyz="0" izz="1.93125e-07" />
+      <inertia ixx="2.775e-07" ixy="0" ixz="0" iyy="1.8e-07" iyz="0" izz="2.775e-07" />
     </inertial>
     <visual>
       <origin xyz="0 0 0.05" rpy="0 0 0" />
@@ -365,18 +365,18 @@
       </material>
     </visual>
     <visual>
-      <origin xyz="0 0 0.0015" rpy="0 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <geometry>
-        <box size="0.003 0.015 0.003" />
+        <box size="0.012 0.015 0.012" />
       </geometry>
       <material name="0.1_0.1_0.1_1">
         <color rgba="0.1 0.1 0.1 1" />
       </material>
     </visual>
     <collision>
-      <origin xyz="0 0 0.0015" rpy="1.57079633 0 0" />
+      <origin xyz="0 0 0.006" rpy="0 0 0" />
       <geometry>
-        <capsule radius="0.0015" length="0.012" />
+        <sphere radius="0.006" />
       </geometry>
     </collision>
     <contact>

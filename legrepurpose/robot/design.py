@@ -225,9 +225,11 @@ class Body:
     """Hips at (+-hip_x, +-hip_y) from the body centre."""
     hip_y_m: float = 0.0425
     hip_z_m: float = 0.0
-    foot_radius_m: float = 0.0015
-    """Radius of the foot's collision capsule (half the 3 mm laminate tip): a capsule across the foot's width
-    (axis y), its bottom at the foot point, so the foot point itself touches the floor."""
+    foot_radius_m: float = 0.006
+    """Radius of the foot's collision sphere (or capsule, `foot_capsule`), placed with its bottom at the foot
+    point, so that the foot point itself touches the floor. The laminate tip is 3 mm thick and `foot_width_m`
+    wide; Bullet contacts a sphere on a box exactly and ahead of the foot, which keeps feet within 2 mm of the
+    floor (docs/model.md, "Foot")."""
     foot_friction: float = 1.0
     """Foot friction coefficient; Bullet multiplies it with the floor's."""
     servo: Servo = field(default_factory=Servo)
@@ -238,11 +240,20 @@ class Body:
     """Principal inertia (ixx, iyy, izz) of the body link about its centre of mass, axes along the body's
     (symmetric in x and y, so no products). Same source as `com_m`."""
     foot_width_m: float = 0.015
-    """Width of the foot across the leg (y), its collision capsule's whole length: the study's 15 mm foot."""
+    """Width of the foot across the leg (y): the study's 15 mm foot; the collision capsule's whole length."""
+    foot_capsule: bool = False
+    """True: the foot collides as a capsule across its width (axis y, `foot_width_m` long in all, its bottom line
+    through the foot point), the robot's line contact; Bullet's capsule-box contact then lets feet sink 2-5 mm
+    under random targets (measured), so the default is the sphere."""
     femur_radius_m: float = 0.008
     """Radius of a thigh's collision capsule along the femur (hip to knee): half the femur's 16 mm depth."""
     knee_servo_size_m: tuple[float, float, float] = (0.034, 0.023, 0.020)
     """The knee servo's box (its own inertia), as in the study's model."""
+
+    @property
+    def foot_half_length_m(self) -> float:
+        """Half the straight part of the foot's collision capsule (0 for the sphere)."""
+        return max(0.5 * self.foot_width_m - self.foot_radius_m, 0.0) if self.foot_capsule else 0.0
 
     @property
     def base_mass_kg(self) -> float:

@@ -6,8 +6,8 @@ joint (prismatic along the leg axis through the hip) carrying the foot
 carriage. The knee servo rotor and the massless knee-driven carriage are
 integrated in numpy by `legrepurpose.sim.robot_group`; they reach the foot through the
 series spring, so the URDF needs no knee joint. The body (a box), the feet (a
-capsule across the foot, its bottom at the foot point) and, unless left out,
-the thighs (a capsule along the femur, hip to knee) collide.
+sphere, or a capsule across the foot, its bottom at the foot point) and, unless
+left out, the thighs (a capsule along the femur, hip to knee) collide.
 
 Masses as built (the study's model, `design.LegBuild`): the body link's centre
 of mass sits above the hips' plane; each thigh carries the knee servo where it
@@ -229,8 +229,13 @@ def _leg(robot: ET.Element, design: Design, slot: str, leg_collisions: bool) -> 
     _visual(link, [0, 0, 0.5 * leg.travel_m], "cylinder", "0.9 0.5 0.1 1",
             radius="0.003", length=_fmt(leg.travel_m))
     _visual(link, [0, 0, r], "box", "0.1 0.1 0.1 1", size=_fmt([2 * r, b.foot_width_m, 2 * r]))
-    # Across the foot (URDF capsules run along z: turned onto y), its bottom line through the foot point.
-    _capsule(link, [0, 0, r], [0.5 * np.pi, 0, 0], r, b.foot_width_m - 2 * r)
+    if b.foot_half_length_m > 0:
+        # Across the foot (URDF capsules run along z: turned onto y), its bottom line through the foot point.
+        _capsule(link, [0, 0, r], [0.5 * np.pi, 0, 0], r, 2 * b.foot_half_length_m)
+    else:  # a sphere resting on the foot point
+        col = ET.SubElement(link, "collision")
+        ET.SubElement(col, "origin", xyz=_fmt([0, 0, r]), rpy="0 0 0")
+        ET.SubElement(ET.SubElement(col, "geometry"), "sphere", radius=_fmt(r))
     contact = ET.SubElement(link, "contact")
     ET.SubElement(contact, "lateral_friction", value=_fmt(b.foot_friction))
 

@@ -47,8 +47,7 @@ BOX_FLOOR_HALF_THICKNESS_M = 0.05
 BODY_CONTACT_STIFFNESS_N_PER_M = 3e4
 """Box floors: the body's contacts are this spring, critically damped (0.15 mm sag under its weight)."""
 PLATE_HALF_EXTENTS_M = (0.015, 0.015, 0.005)
-"""A foot plate (box floors): 3 cm square, so that its foot (15 mm wide), re-centred every `plate_recentre_m`, nears
-no edge."""
+"""A foot plate (box floors): 3 cm square, so that its foot, re-centred every `plate_recentre_m`, nears no edge."""
 FOOT_LINKS = (1, 3, 5, 7)
 """PyBullet link indices of the four feet (the foot sliders' child links, URDF order FL, FR, RL, RR)."""
 ROBOT_LINKS = range(-1, 8)
@@ -276,11 +275,12 @@ class BoxFloor(Floor):
         rebounded at 0.6 of its impact speed: hence the spring.
         """
         super().attach(i, body, design)
-        reach = 0.5 * design.body.foot_width_m + self.cfg.plate_recentre_m
+        b = design.body
+        reach = b.foot_half_length_m + b.foot_radius_m + self.cfg.plate_recentre_m
         if reach >= min(PLATE_HALF_EXTENTS_M[:2]):
-            raise ValueError(f"design {design.name}: a foot {design.body.foot_width_m} m wide, re-centred every "
-                             f"{self.cfg.plate_recentre_m} m, would reach its plate's edge "
-                             f"(allowed: half the width + plate_recentre_m < {min(PLATE_HALF_EXTENTS_M[:2])} m)")
+            raise ValueError(f"design {design.name}: a foot reaching {reach - self.cfg.plate_recentre_m} m sideways, "
+                             f"re-centred every {self.cfg.plate_recentre_m} m, would reach its plate's edge (allowed: "
+                             f"foot reach + plate_recentre_m < {min(PLATE_HALF_EXTENTS_M[:2])} m)")
         k = BODY_CONTACT_STIFFNESS_N_PER_M
         self.c.changeDynamics(body, -1, contactStiffness=k, contactDamping=2.0 * np.sqrt(k * design.total_mass_kg))
         if self.plates is not None:

@@ -365,9 +365,9 @@ class RobotGroup:
         }
 
     def feet_world(self) -> np.ndarray:
-        """[n, 4, 3] foot points (world; the bottom of each foot, its link frame) from the state last read (after each substep): forward kinematics in
-        numpy, at a fraction of `getLinkStates`' cost; equal to PyBullet's link frames (which it hands over as
-        float32) to their precision (test)."""
+        """[n, 4, 3] foot points (world; each foot's bottom, its link frame) from the state last read (after each
+        substep): forward kinematics in numpy, at a fraction of `getLinkStates`' cost; equal to PyBullet's link
+        frames (which it hands over as float32) to their precision (test)."""
         pose = np.array([(*p, *q) for p, q in self._poses])
         hip, slide = self.joint_pos[:, HIP_COLS], self.joint_pos[:, FOOT_COLS]
         # The hip turns about -y; the slider runs along the thigh's z from the full leg length below the hip.
