@@ -194,8 +194,8 @@ def test_body_feet_and_thighs_collide_and_feet_have_friction(parsed, index):
     assert tag == "box" and np.allclose(attrs["size"], b.size_m) and np.allclose(xyz, 0.0)
     capsule = collision_shapes(design_to_urdf(replace(design, body=replace(b, foot_capsule=True))))
     for slot in LEG_SLOTS:
-        for tag_wanted, (((tag, attrs, xyz, rot),),) in [("sphere", [shapes[f"{slot}_foot"]]),
-                                                          ("capsule", [capsule[f"{slot}_foot"]])]:
+        for tag_wanted, ((tag, attrs, xyz, _),) in [("sphere", shapes[f"{slot}_foot"]),
+                                                     ("capsule", capsule[f"{slot}_foot"])]:
             assert tag == tag_wanted and attrs["radius"] == pytest.approx(b.foot_radius_m)
             assert xyz[2] - attrs["radius"] == pytest.approx(0.0, abs=1e-12)  # its bottom at the foot point
             np.testing.assert_allclose(xyz[:2], 0.0, atol=1e-12)
