@@ -81,8 +81,11 @@ class SimConfig:
                                     "far (sideways) from where the plate was put; the plate is the plane of the "
                                     "floor's triangle there, so this bounds the error at creases.",
                                     low=1e-4, high=0.01)
-    plate_reach_m: float = param(0.02, "Box floors: plates follow only feet whose centre is within this (plus the "
-                                 "foot radius) of the floor.", low=0.0, high=0.1)
+    plate_reach_m: float = param(0.02, "Box floors: plates follow only feet whose foot point is within this (plus "
+                                 "the foot radius) of the floor.", low=0.0, high=0.1)
+    leg_collisions: bool = param(True, "Thighs collide too (a capsule along each femur, `Body.femur_radius_m`), so "
+                                 "that a crouched or flipped robot lands on its knees; False: only body and feet "
+                                 "collide (docs/model.md gives the measured cost).")
     flexure_damping_ratio: float = param(0.1, "Damping ratio of every series flexure's foot mode (the laminate's "
                                          "loss; at the flexure's stiffest point). With the knee rotor held by "
                                          "stiction nothing else damps a standing robot's bounce on its flexures.",

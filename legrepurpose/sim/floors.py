@@ -268,6 +268,12 @@ class BoxFloor(Floor):
         rebounded at 0.6 of its impact speed: hence the spring.
         """
         super().attach(i, body, design)
+        b = design.body
+        reach = b.foot_half_length_m + b.foot_radius_m + self.cfg.plate_recentre_m
+        if reach >= min(PLATE_HALF_EXTENTS_M[:2]):
+            raise ValueError(f"design {design.name}: a foot reaching {reach - self.cfg.plate_recentre_m} m sideways, "
+                             f"re-centred every {self.cfg.plate_recentre_m} m, would reach its plate's edge (allowed: "
+                             f"foot reach + plate_recentre_m < {min(PLATE_HALF_EXTENTS_M[:2])} m)")
         k = BODY_CONTACT_STIFFNESS_N_PER_M
         self.c.changeDynamics(body, -1, contactStiffness=k, contactDamping=2.0 * np.sqrt(k * design.total_mass_kg))
         if self.plates is not None:
@@ -330,7 +336,7 @@ class BoxFloor(Floor):
     def before_substep(self, feet_world: Callable[[], np.ndarray]) -> None:
         """Move each foot's plate under it: its top the plane of the floor's triangle below the foot's centre.
 
-        Only feet within `plate_reach_m` of the floor and more than
+        Only feet whose foot point is within `plate_reach_m` (plus the foot's radius) of the floor and more than
         `plate_recentre_m` (sideways) from where their plate was put are moved, so
         a standing foot keeps its plate and the plate never nears its edges. The
         plate is static (zero velocity), so friction acts as on a fixed floor; at
