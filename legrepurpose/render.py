@@ -114,7 +114,7 @@ def robot_frame(group, index: int, width: int, height: int, camera: Camera = Cam
     (image, view, projection).
 
     `heading_rad` sets the camera's yaw reference; `force_application` [4]
-    (px, pz, fx, fz in the robot's heading frame) draws the force arrow;
+    (px, pz, fx, fz in the robot's load frame, `sim.load_frame`) draws the force arrow;
     `caption` lines are written on the picture.
     """
     if not getattr(group, "visuals", False):
@@ -124,10 +124,8 @@ def robot_frame(group, index: int, width: int, height: int, camera: Camera = Cam
     frame = snapshot(g.cid, view, proj, width, height)
     if force_application is not None:
         fa = np.asarray(force_application, float).reshape(1, 4)
-        yaw = float(laws.heading_yaw(laws.quat_to_matrix(g.base_quat[i:i + 1]))[0])
-        force, _ = laws.heading_wrench(fa, np.array([yaw]))
-        p = laws.yaw_rotation(np.array([yaw]))[0] @ np.array([fa[0, 0], 0.0, fa[0, 1]])
-        draw_force(frame, g.base_pos[i] + p, force[0], view, proj)
+        force, _, point = g.load_wrench(fa, [i])
+        draw_force(frame, g.base_pos[i] + point[0], force[0], view, proj)
     annotate(frame, caption or [])
     return frame, view, proj
 
@@ -158,7 +156,7 @@ class Recorder:
             return
         g, i = self.group, self.index
         if self._heading is None:
-            self._heading = float(laws.heading_yaw(laws.quat_to_matrix(g.base_quat[i:i + 1]))[0])
+            self._heading = float(g.load_frame.heading(laws.quat_to_matrix(g.base_quat[i:i + 1]), [i])[0])
         caption = [self.label] if self.label else []
         caption += [force_caption(force_application), f"t = {step * self.control_dt_s:.2f} s"]
         frame, view, proj = robot_frame(g, i, self.width, self.height, self.camera, self._heading, caption,

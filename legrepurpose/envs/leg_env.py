@@ -6,12 +6,13 @@ Per-robot task inputs are read at reset from the input tensordict when
 present (a curriculum or an evaluation sets them), else sampled:
 
 - ``"design"`` int64 [n]: index into the design list;
-- ``"force_application"`` float32 [n, 4]: px, pz (m, heading frame, from the body centre), fx, fz (N);
+- ``"force_application"`` float32 [n, 4]: px, pz (m, from the body centre), fx, fz (N), in the load frame
+  (`legrepurpose.sim.load_frame`: the heading frame while upright, held while the robot is tipped);
 - ``"velocity_command"`` float32 [n, 2]: vx (m/s), wz (rad/s).
 
 Besides ``"observation"`` [n, 46] the env reports, per step, each reward
 term under ``("reward_terms", name)``, the running episode mean of r_v
-(``"episode_rv_mean"``), and metrics for evaluation: heading-frame ``"vx"``,
+(``"episode_rv_mean"``), and metrics for evaluation: load-frame ``"vx"``,
 ``"wz"``, positive mechanical power ``"power"`` (W, all servos) and
 ``"abs_torque"`` [n, 8].
 """
@@ -27,7 +28,6 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ..robot.design import DESIGNS, Design
-from ..sim import laws
 from ..sim.bullet import new_client
 from ..sim.floors import Terrain
 from ..sim.robot_group import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams, SimConfig
@@ -226,8 +226,8 @@ class LegEnv(EnvBase):
 
     # ----- step --------------------------------------------------------------------------------
     def _apply_wrench(self) -> None:
-        yaw = np.concatenate([laws.heading_yaw(laws.quat_to_matrix(g.base_quat)) for g in self.groups])
-        force, moment = laws.heading_wrench(self.force_app, yaw)
+        wrenches = [g.load_wrench(self.force_app[sl]) for g, sl in zip(self.groups, self.slices)]
+        force, moment = (np.concatenate([w[k] for w in wrenches]) for k in (0, 1))
         frac = self.cfg.randomization.disturbance_fraction
         if frac > 0:
             force = force + frac * np.linalg.norm(force, axis=-1, keepdims=True) * self.rng.uniform(-1, 1, force.shape)

@@ -89,11 +89,9 @@ class SimulatedBody:
     """The PyBullet model of one robot, seen as the firmware sees its servos."""
 
     def __init__(self, design) -> None:
-        from legrepurpose.sim import laws
         from legrepurpose.sim.bullet import new_client
         from legrepurpose.sim.robot_group import RobotGroup, SimConfig
 
-        self._laws = laws
         self.client = new_client()
         self.group = RobotGroup(self.client, [design], SimConfig())
         self.group.reset([0])
@@ -117,9 +115,8 @@ class SimulatedBody:
         self.group.set_targets(self.group.servo_angles)
 
     def step(self, fx_n: float, fz_n: float, torque_on: bool) -> None:
-        """One 10 ms control step under the load [fx, fz] at the body centre, heading frame."""
-        yaw = self._laws.heading_yaw(self._laws.quat_to_matrix(self.group.base_quat))
-        force, moment = self._laws.heading_wrench(np.array([[0.0, 0.0, fx_n, fz_n]]), yaw)
+        """One 10 ms control step under the load [fx, fz] at the body centre, in the load frame (held while tipped)."""
+        force, moment, _ = self.group.load_wrench(np.array([[0.0, 0.0, fx_n, fz_n]]))
         self.group.set_wrench(force, moment)
         self.group.step()
         self.snapshot = self._snapshot(torque_on)

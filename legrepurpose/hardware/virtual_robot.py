@@ -24,7 +24,8 @@ The operator's side is emulated too: every ENABLE 1 that finds torque off
 places the robot standing at rest on the start mark (the origin), as one
 does before each real trial, and the torque-on period that follows is kept
 as a `TorqueRun` (stopwatch time, tape-measured displacement). The load is a
-constant wrench at the body centre, heading frame (`laws.heading_wrench`):
+constant wrench at the body centre, in the load frame (`sim.load_frame`: the
+heading frame while upright, the last upright heading while tipped):
 fz (a strapped-on payload) always, fx (the dragged box) only while torque is
 on, since a box does not drag a robot that stands still.
 

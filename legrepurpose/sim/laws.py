@@ -59,20 +59,21 @@ def yaw_rotation(yaw):
     return r
 
 
-def heading_wrench(force_application, yaw):
-    """World force and moment about the body centre from [px, pz, fx, fz] in the heading frame.
+def load_wrench(force_application, yaw, point_rotation):
+    """World force, moment about the body centre and application point from [px, pz, fx, fz] in the load frame.
 
-    force_application: [n, 4] (m, m, N, N); yaw: [n]. Returns (force [n, 3], moment [n, 3]) in the
-    world frame, moment = p x f with p = [px, 0, pz] and f = [fx, 0, fz] rotated by the heading.
+    force_application: [n, 4] (m, m, N, N); yaw: [n] heading (rad) of the force; point_rotation: [n, 3, 3]
+    taking the point p = [px, 0, pz] to the world (the heading rotation of `yaw` for an upright robot, see
+    `legrepurpose.sim.load_frame`). Returns (force [n, 3] N, moment [n, 3] N m, point [n, 3] m) in the world
+    frame: f_w = R(yaw) [fx, 0, fz], p_w = point_rotation p, moment = p_w x f_w.
     """
     fa = np.asarray(force_application, float)
     zeros = np.zeros(len(fa))
     p = np.stack([fa[:, 0], zeros, fa[:, 1]], -1)
     f = np.stack([fa[:, 2], zeros, fa[:, 3]], -1)
-    rot = yaw_rotation(yaw)
-    p_w = np.einsum("nij,nj->ni", rot, p)
-    f_w = np.einsum("nij,nj->ni", rot, f)
-    return f_w, np.cross(p_w, f_w)
+    p_w = np.einsum("nij,nj->ni", point_rotation, p)
+    f_w = np.einsum("nij,nj->ni", yaw_rotation(yaw), f)
+    return f_w, np.cross(p_w, f_w), p_w
 
 
 def quat_to_matrix(quat):

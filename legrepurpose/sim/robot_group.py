@@ -33,6 +33,7 @@ from ..robot.urdf import design_to_urdf
 from . import laws
 from .bullet import pb
 from .floors import FLOOR_MODELS
+from .load_frame import LoadFrame
 
 N_JOINTS = 8
 HIP, FOOT = np.arange(0, 8, 2), np.arange(1, 8, 2)
@@ -216,6 +217,8 @@ class RobotGroup:
         self.q_des = np.zeros((n, N_JOINTS))
         self.wrench_force = np.zeros((n, 3))
         self.wrench_moment = np.zeros((n, 3))
+        self.load_frame = LoadFrame(n)
+        """Each robot's frame of the external load (`legrepurpose.sim.load_frame`): held while it is tipped."""
         self.knee = np.zeros((n, 4))
         self.knee_speed = np.zeros((n, 4))
         self._read_state()
@@ -339,13 +342,15 @@ class RobotGroup:
     def kinematics(self) -> dict[str, np.ndarray]:
         """True body kinematics for rewards and metrics (not what sensors see).
 
-        rot [n, 3, 3] body-to-world; yaw [n]; v_heading [n, 3] body velocity in
-        the heading frame (x along the floor in the heading direction, z up);
+        rot [n, 3, 3] body-to-world; yaw [n] the load frame's heading (the
+        body's while upright, held while tipped: `load_frame`); v_heading [n, 3]
+        body velocity in that heading frame (x along the floor in the heading
+        direction, z up);
         wz [n] yaw rate; gyro [n, 3] body-frame angular velocity; gravity [n, 3]
         unit gravity direction in the body frame.
         """
         rot = laws.quat_to_matrix(self.base_quat)
-        yaw = laws.heading_yaw(rot)
+        yaw = self.load_frame.heading(rot)
         v_heading = np.einsum("nji,nj->ni", laws.yaw_rotation(yaw), self.base_vel)
         return {
             "rot": rot,
@@ -385,6 +390,13 @@ class RobotGroup:
         """External force [n, 3] (N) and moment about the COM [n, 3] (N m), world frame, held until changed."""
         self.wrench_force = np.asarray(force_world, float)
         self.wrench_moment = np.asarray(moment_world, float)
+
+    def load_wrench(self, force_application, ids=None):
+        """World force [k, 3] (N), moment about the body centre [k, 3] (N m) and application point relative to
+        the body centre [k, 3] (m) of loads [k, 4] (px, pz, fx, fz, load frame) on robots `ids` (default all),
+        at their present pose (`legrepurpose.sim.load_frame`)."""
+        ids = slice(None) if ids is None else np.atleast_1d(ids)
+        return self.load_frame.wrench(force_application, laws.quat_to_matrix(self.base_quat[ids]), ids)
 
     # ----- stepping -----------------------------------------------------------------------------
     def _substep_forces(self) -> np.ndarray:
@@ -429,6 +441,7 @@ class RobotGroup:
             self._read_joints_and_poses()
             self._hold_foot_stops()
         self._pose_arrays()
+        self.load_frame.update(laws.quat_to_matrix(self.base_quat))
         self.power_sum /= self.cfg.substeps
         self._read_velocities()
 
@@ -506,6 +519,7 @@ class RobotGroup:
         self.q_des[ids] = self.nominal[ids]
         self._read_state()
         self._read_velocities()
+        self.load_frame.reset(ids, laws.quat_to_matrix(self.base_quat[ids]))
         self.floor.after_reset(ids, self.feet_world)
 
     def body_contacts(self) -> np.ndarray:
