@@ -10,6 +10,22 @@ from ..sim.bullet import new_client
 from ..sim.robot_group import FOOT, N_JOINTS, RobotGroup
 
 
+def series_loads_n(group, i: int) -> np.ndarray:
+    """[4] force (N) that each series spring of robot i carries at rest, from the floor's contact forces.
+
+    The floor's force on each foot (normal plus friction), projected on that leg's axis, less the foot's own
+    weight, is what the series spring carries (positive: compressing it).
+    """
+    g, design = group, group.designs[i]
+    force = np.zeros((4, 3))
+    for p in g.floor.foot_contacts(i):
+        force[(p[3] - 1) // 2] += p[9] * np.array(p[7]) + p[10] * np.array(p[11]) + p[12] * np.array(p[13])
+    axes = np.array([laws.quat_to_matrix(np.array([g.c.getLinkState(g.bodies[i], int(j))[5]]))[0][:, 2]
+                     for j in FOOT])
+    foot_weight = np.array([leg.foot_mass_kg for leg in design.legs]) * GRAVITY_M_PER_S2
+    return (force * axes).sum(1) - foot_weight * axes[:, 2]
+
+
 def standing_checks(design, seconds: float) -> dict:
     """Settle a robot on a level floor; report height spread, spring deflection vs F/k, penetration."""
     g = RobotGroup(new_client(), [design])
@@ -20,15 +36,7 @@ def standing_checks(design, seconds: float) -> dict:
         g.step()
         heights.append(g.base_pos[0, 2])
     last = np.array(heights[len(heights) // 2:])
-    # The floor's force on each foot (normal plus friction), projected on that leg's axis,
-    # less the foot's own weight, is what the series spring carries.
-    force = np.zeros((4, 3))
-    for p in g.floor.foot_contacts(0):
-        force[(p[3] - 1) // 2] += p[9] * np.array(p[7]) + p[10] * np.array(p[11]) + p[12] * np.array(p[13])
-    axes = np.array([laws.quat_to_matrix(np.array([g.c.getLinkState(g.bodies[0], int(j))[5]]))[0][:, 2]
-                     for j in FOOT])
-    foot_weight = np.array([leg.foot_mass_kg for leg in design.legs]) * GRAVITY_M_PER_S2
-    load = (force * axes).sum(1) - foot_weight * axes[:, 2]
+    load = series_loads_n(g, 0)
     deflection = g.joint_pos[0, FOOT] - g.moment_arm[0] * g.knee[0]
     expected = load / g.k_series[0]
     return {"height_spread_mm": 1e3 * (last.max() - last.min()), "series_deflection_mm": 1e3 * deflection,
