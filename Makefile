@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-slow bench lint clean
+.PHONY: setup demo test test-slow bench model-check lint clean
 
 setup: $(STAMP)
 
@@ -18,6 +18,10 @@ $(STAMP): setup.py
 
 demo: $(STAMP)
 	$(VENV)/bin/legrepurpose demo --out results/demo --urdf-reference urdf
+
+# Stance height, drop settling and an open-loop trot of four designs: the model's numbers, rerun after a change.
+model-check: $(STAMP)
+	$(VENV)/bin/legrepurpose model-check --designs 0 2 8 11 --out results/model_check
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -38,8 +38,8 @@ def test_cli_parser_starts_without_torch():
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
-COMMANDS = ["designs", "urdf", "render", "physics-check", "demo", "rollout", "train", "warmstart", "evaluate",
-            "select", "analyze", "virtual-robot", "log", "experiment"]
+COMMANDS = ["designs", "urdf", "render", "physics-check", "model-check", "demo", "rollout", "train", "warmstart",
+            "evaluate", "select", "analyze", "virtual-robot", "log", "experiment"]
 """The subcommands, in the order `legrepurpose --help` lists them."""
 
 
