@@ -106,8 +106,9 @@ def test_point_does_not_jump_when_the_robot_tips_and_reset_forgets_the_past():
 
 def test_flipped_robot_under_fx_moves_with_the_force_not_against_it(client):
     """A robot standing at yaw psi is turned onto its back (pitch pi) and pulled by fx = 2.5 N for 1 s on a
-    floor of friction 0.4 (mu m g = 1.8 N: it slides). Its projected x axis points backwards, yet it moves
-    along R(psi) x, at most by the frictionless F t^2 / (2 m), and less than 5 mm against it or sideways."""
+    floor of friction 0.4, where it slides (1.6 m). Its projected x axis points backwards, yet it moves along
+    R(psi) x, at most by the frictionless F t^2 / (2 m), never 5 mm against it, and sideways by less than a
+    tenth of that (plus 5 mm). (With the body's own heading it slid 1.6 m against the force.)"""
     group = make_group(client, [2], reset=False)
     group.floor.set_terrain([0], Terrain.flat(1, friction=0.4), np.random.default_rng(0))
     yaw = 0.3

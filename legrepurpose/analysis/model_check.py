@@ -18,7 +18,7 @@ For each design, on the default (box) floor, level, no randomisation, seeded:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -135,7 +135,8 @@ def stance(designs, cfg: ModelCheckConfig) -> list[dict]:
         out = []
         for i in range(g.n):
             load = series_loads_n(g, i)
-            out.append({"stance_height_m": float(height[i]), "predicted_height_m": predicted_stance_height_m(g, i, load),
+            out.append({"stance_height_m": float(height[i]),
+                        "predicted_height_m": predicted_stance_height_m(g, i, load),
                         "nominal_pose_height_m": g.standing_pose(i)[1], "series_load_n": load})
         return out
     finally:
@@ -147,8 +148,7 @@ def drop(designs, cfg: ModelCheckConfig) -> list[dict]:
     every 2 ms physics step (one substep per control step: the same physics)."""
     client = new_client()
     try:
-        sim = SimConfig()
-        g = RobotGroup(client, designs, replace(sim, substeps=1))
+        g = RobotGroup(client, designs, SimConfig(substeps=1))
         g.reset(np.arange(g.n), clearance_m=cfg.drop_m)
         dt, steps = g.cfg.control_dt_s, int(round(cfg.drop_record_s / g.cfg.control_dt_s))
         record = np.empty((steps + 1, g.n))
@@ -199,8 +199,7 @@ def trot(design_indices, cfg: ModelCheckConfig) -> list[dict]:
             if k < skip:
                 continue
             vx.append(td["vx"].numpy().ravel().astype(float))
-            rot = np.concatenate([env.robot(i)[0].kinematics()["rot"][[env.robot(i)[1]]] for i in range(n)])
-            r, p = roll_pitch_rad(rot)
+            r, p = roll_pitch_rad(np.concatenate([laws.quat_to_matrix(g.base_quat) for g in env.groups]))
             roll.append(r)
             pitch.append(p)
         vx, roll, pitch = np.array(vx), np.array(roll), np.array(pitch)
