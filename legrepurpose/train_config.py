@@ -9,6 +9,8 @@ from .envs.leg_env import EnvConfig
 from .robot.design import check_range
 from .task import locomotion as task
 
+SYMMETRY_MODES = ("none", "augment", "augment+loss")
+"""Allowed `symmetry` values (rl.symmetry)."""
 MAX_MINUTES = 1e6
 """Largest `max_minutes` (about two years; 0 means no limit)."""
 
@@ -64,6 +66,11 @@ class TrainConfig:
     trainer_threads: int = 1
     """Torch threads of the PPO update (collector workers are idle meanwhile); 1 keeps updates bit-exact."""
     env: EnvConfig = field(default_factory=EnvConfig)
+    symmetry: str = "none"
+    """Left-right symmetry in PPO (rl.symmetry): 'none', 'augment' (each minibatch plus its mirror twins) or
+    'augment+loss' (also the mirror loss on the actor's mean); 'none' trains exactly as before the option existed."""
+    mirror_loss_coef: float = 1.0
+    """Weight of the mirror loss (action units squared) in 'augment+loss'."""
 
     @property
     def n_envs(self) -> int:
@@ -87,12 +94,16 @@ class TrainConfig:
             "gait_noise_min": (self.gait_noise_min, 0.0, 2.7),
             "critic_warmup_updates": (self.critic_warmup_updates, 0, 10**6),
             "entropy_coef": (self.entropy_coef, 0.0, 1.0), "max_minutes": (self.max_minutes, 0.0, MAX_MINUTES),
+            "mirror_loss_coef": (self.mirror_loss_coef, 0.0, 100.0),
         }
         for name, (value, low, high) in checks.items():
             check_range("train config", name, value, low, high, error=ValueError)
         if self.gait_noise_std > 0 and self.env.gait_clock_hz <= 0:
             raise ValueError("train config: field 'gait_noise_std' > 0 needs the gait clock: env.gait_clock_hz must be "
                              "in (0, 10] Hz")
+        if self.symmetry not in SYMMETRY_MODES:
+            raise ValueError(f"train config: field 'symmetry' = {self.symmetry!r}; allowed: "
+                             + ", ".join(repr(m) for m in SYMMETRY_MODES))
         if self.backend not in ("local", "ray"):
             raise ValueError(f"train config: field 'backend' = {self.backend!r}; allowed: 'local', 'ray'")
         return self
@@ -152,7 +163,8 @@ def config_from_dict(d: dict) -> TrainConfig:
     return TrainConfig(**top, env=env_cfg)
 
 
-RESUME_OVERRIDABLE = ("max_minutes", "total_updates", "checkpoint_every", "entropy_coef", "steps_per_update")
-"""Fields a resume may change. The first three only say how long to run; `entropy_coef` and
-`steps_per_update` change the training itself from the resume on, and each such change is recorded in the
-run's `resumes.jsonl` (rl.runner.train)."""
+RESUME_OVERRIDABLE = ("max_minutes", "total_updates", "checkpoint_every", "entropy_coef", "steps_per_update",
+                      "symmetry", "mirror_loss_coef")
+"""Fields a resume may change. The first three only say how long to run; `entropy_coef`, `steps_per_update`,
+`symmetry` and `mirror_loss_coef` change the training itself from the resume on, and each such change is
+recorded in the run's `resumes.jsonl` (rl.runner.train)."""

@@ -19,7 +19,7 @@ def cmd_train(args) -> int:
                                                "total_updates", "max_minutes", "seed", "backend",
                                                "checkpoint_every", "init_std", "gait_noise_std", "gait_noise_steps",
                                                "gait_noise_min", "init_actor", "critic_warmup_updates", "lr",
-                                               "entropy_coef")
+                                               "entropy_coef", "symmetry", "mirror_loss_coef")
                  if getattr(args, k) is not None}
     cfg = dataclasses.replace(cfg, **overrides)
     if args.gait_clock_hz is not None:
@@ -81,6 +81,10 @@ def register(sub, add) -> None:
     p.add_argument("--lr", type=float, help="initial learning rate (then adapted on the KL; study: 1e-3)")
     p.add_argument("--entropy-coef", type=float,
                    help="PPO entropy bonus (study: 0.01); with --resume it changes from there on (see resumes.jsonl)")
+    p.add_argument("--symmetry", choices=["none", "augment", "augment+loss"],
+                   help="left-right symmetry in PPO: mirror-twin augmentation, optionally with the mirror loss "
+                        "(default none); with --resume it changes from there on (see resumes.jsonl)")
+    p.add_argument("--mirror-loss-coef", type=float, help="weight of the mirror loss with --symmetry augment+loss")
     p.add_argument("--floor", choices=["box", "height_field"],
                    help="floor model (SimConfig.floor; new runs default to box); with --resume it changes from there "
                         "on (see resumes.jsonl)")

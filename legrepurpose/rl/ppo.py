@@ -87,6 +87,11 @@ class KLClipPPOLoss(ClipPPOLoss):
         self._last_dist = out[1]
         return out
 
+    def last_loc(self) -> torch.Tensor:
+        """The mean action of the last forward pass's distribution (with its gradient; the mirror loss reads it)."""
+        dist = self._last_dist
+        return dist.loc if isinstance(dist, LowRankMultivariateNormal) else dist.base_dist.loc
+
     def last_kl(self, mb: TensorDict) -> torch.Tensor:
         """The KL for `mb`, the minibatch of the last forward pass (no gradient). It must be the trainer's own
         minibatch: the forward pass wrote the current "loc" and "scale" into its own shallow copy of it."""

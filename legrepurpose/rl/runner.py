@@ -43,6 +43,7 @@ from .logger import CsvLogger, batch_statistics, truncate_log
 from .policy import actor_head, make_actor_critic
 from .policy_file import load_actor_mean
 from .ppo import ReturnNormalizer, adapt_lr, make_loss
+from .symmetry import Mirror, augmented, mirror_loss, mirror_twins
 
 
 class Trainer:
@@ -63,6 +64,7 @@ class Trainer:
                                                         cfg.gait_noise_min)
         probe.close()
         self.loss, self.gae = make_loss(cfg, self.actor, self.critic)
+        self.mirror = Mirror(actor_head(self.actor).mlp[0].in_features) if cfg.symmetry != "none" else None
         self.optim = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         self.lr, self.update, self.frames = cfg.lr, 0, 0
         self.normalizer = ReturnNormalizer(cfg.gamma, cfg.n_envs)
@@ -139,17 +141,26 @@ class Trainer:
         return batch.reshape(-1), stats
 
     def _ppo_epochs(self, flat: TensorDict) -> dict:
-        """cfg.epochs passes of cfg.minibatches minibatches over the flat batch; returns the mean losses and KL."""
+        """cfg.epochs passes of cfg.minibatches minibatches over the flat batch; returns the mean losses and KL.
+
+        With cfg.symmetry other than 'none' each minibatch is followed by its rows' mirror twins (rl.symmetry),
+        evaluated under the networks that collected the batch, before the first step; "loss_mirror" is logged.
+        """
         cfg, n = self.cfg, flat.shape[0]
         size = n // cfg.minibatches
+        twins = None if self.mirror is None else mirror_twins(flat, self.mirror, self.loss, self.actor, self.critic)
         sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0, "kl": 0.0, "entropy": 0.0}
+        if twins is not None:
+            sums["loss_mirror"] = 0.0
         count = 0
         for _ in range(cfg.epochs):
             perm = torch.randperm(n, generator=self.gen)
             for k in range(cfg.minibatches):
-                losses, kl = self._step(flat[perm[k * size:(k + 1) * size]])
-                for key in ("loss_objective", "loss_critic", "loss_entropy"):
-                    sums[key] += float(losses[key].detach())
+                idx = perm[k * size:(k + 1) * size]
+                losses, kl = self._step(flat[idx] if twins is None else augmented(flat, twins, idx))
+                for key in ("loss_objective", "loss_critic", "loss_entropy", "loss_mirror"):
+                    if key in sums:
+                        sums[key] += float(losses[key].detach())
                 sums["kl"] += kl
                 sums["entropy"] += float(losses.get("entropy", torch.tensor(0.0)).detach())
                 count += 1
@@ -159,12 +170,16 @@ class Trainer:
         """One gradient step on the minibatch `mb` (the learning rate adapted to its KL); returns (losses, KL)."""
         cfg = self.cfg
         losses = self.loss(mb)
+        if self.mirror is not None:
+            losses["loss_mirror"] = mirror_loss(self.loss.last_loc(), self.mirror)
         kl = float(self.loss.last_kl(mb))
         if self.update < cfg.critic_warmup_updates:
             # A warm-started actor waits for a critic that knows its returns; lr and actor are held.
             total = losses["loss_critic"]
         else:
             total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+            if cfg.symmetry == "augment+loss":
+                total = total + cfg.mirror_loss_coef * losses["loss_mirror"]
             self.lr = adapt_lr(self.lr, kl, cfg)
             self._set_lr(self.lr)
         self.optim.zero_grad()
