@@ -48,8 +48,9 @@ class CsvLogger:
                     self.tb.add_scalar(key, value, row["update"])
         if self.writer is None:
             new = not self.path.exists() or self.path.stat().st_size == 0
+            fields = list(row) if new else _extend_header(self.path, list(row))
             self.file = open(self.path, "a", newline="")
-            self.writer = csv.DictWriter(self.file, fieldnames=list(row), extrasaction="ignore")
+            self.writer = csv.DictWriter(self.file, fieldnames=fields, extrasaction="ignore")
             if new:
                 self.writer.writeheader()
         self.writer.writerow(row)
@@ -61,6 +62,25 @@ class CsvLogger:
             self.file.close()
         if self.tb is not None:
             self.tb.close()
+
+
+def _extend_header(path: Path, keys: list[str]) -> list[str]:
+    """The columns of the existing log `path` followed by those of `keys` it lacks (a resume that logs more, say
+    "loss_mirror" after turning symmetry on); when there are such, the file is rewritten atomically with the
+    longer header, its earlier rows blank in the new columns."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header = rows[0] if rows else []
+    extra = [k for k in keys if k not in header]
+    if not extra:
+        return header
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header + extra)
+        w.writerows(r + [""] * len(extra) for r in rows[1:])
+    os.replace(tmp, path)
+    return header + extra
 
 
 def truncate_log(path: Path, update: int) -> int:
