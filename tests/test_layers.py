@@ -12,7 +12,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 NUMPY_ONLY = ["legrepurpose.robot.design", "legrepurpose.robot.urdf", "legrepurpose.sim.laws",
-              "legrepurpose.task.locomotion", "legrepurpose.task.observation", "legrepurpose.sim.bullet",
+              "legrepurpose.task.locomotion", "legrepurpose.task.observation",
+              "legrepurpose.task.symmetry", "legrepurpose.sim.bullet",
               "legrepurpose.sim.floors", "legrepurpose.sim.robot_group", "legrepurpose.analysis.maps",
               "legrepurpose.analysis.map_analysis", "legrepurpose.task.metrics", "legrepurpose.analysis.select",
               "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing", "legrepurpose.hardware.link",

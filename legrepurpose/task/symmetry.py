@@ -102,7 +102,8 @@ def mirror_vectors(layout: dict[str, slice], size: int) -> tuple[np.ndarray, np.
     perm, sign, covered = np.full(size, -1), np.zeros(size), np.zeros(size, int)
     for name, sl in layout.items():
         if name not in BLOCK_RULES:
-            raise ValueError(f"symmetry: observation block {name!r} has no mirror rule; known: {', '.join(BLOCK_RULES)}")
+            known = ", ".join(BLOCK_RULES)
+            raise ValueError(f"symmetry: observation block {name!r} has no mirror rule; known: {known}")
         idx = np.arange(size)[sl]
         p, s = BLOCK_RULES[name](len(idx))
         perm[idx], sign[idx] = idx[p], s
