@@ -215,7 +215,7 @@ def test_with_a_symmetric_policy_augmentation_leaves_the_loss_and_kl_unchanged_a
     assert float(mirror_loss(loss.last_loc(), mirror).detach()) == pytest.approx(0.0, abs=1e-12)
     kl_doubled = loss.last_kl(mb)
     for key in ("loss_objective", "loss_critic", "loss_entropy"):
-        assert float(doubled[key]) == pytest.approx(float(plain[key]), rel=1e-5, abs=1e-7), key
+        assert float(doubled[key].detach()) == pytest.approx(float(plain[key].detach()), rel=1e-5, abs=1e-7), key
     assert float(kl_doubled) == pytest.approx(float(kl_plain), rel=1e-5)
     asym = make_actor(obs_dim, 8)
     with torch.no_grad():
