@@ -351,6 +351,11 @@ class TrainConfig:
     trainer_threads: int = param(1, "Torch threads of the PPO update (collector workers are idle meanwhile); 1 "
                                  "keeps updates bit-exact.", low=1, high=1024)
     env: EnvConfig = param(doc="The environment every worker builds.", factory=EnvConfig)
+    symmetry: str = param("none", "Left-right symmetry in PPO (rl.symmetry): 'none', 'augment' (each minibatch plus "
+                          "its mirror twins) or 'augment+loss' (also the mirror loss on the actor's mean); 'none' "
+                          "trains exactly as before the option existed.", choices=("none", "augment", "augment+loss"))
+    mirror_loss_coef: float = param(1.0, "Weight of the mirror loss (action units squared) in 'augment+loss'.",
+                                    low=0.0, high=100.0)
 
     def __post_init__(self):
         check_fields(self)
@@ -404,12 +409,14 @@ PRESETS = {"smoke": smoke, "laptop": laptop, "paper": paper}
 
 TRAIN_FLAGS = ("num_workers", "robots_per_worker", "steps_per_update", "total_updates", "max_minutes", "seed",
                "backend", "checkpoint_every", "init_std", "gait_noise_std", "gait_noise_steps", "gait_noise_min",
-               "init_actor", "critic_warmup_updates", "lr", "entropy_coef", "env.gait_clock_hz")
+               "init_actor", "critic_warmup_updates", "lr", "entropy_coef", "symmetry", "mirror_loss_coef",
+               "env.gait_clock_hz")
 """The TrainConfig fields (dotted: nested) that `legrepurpose train` sets from flags over its preset."""
-RESUME_OVERRIDABLE = ("max_minutes", "total_updates", "checkpoint_every", "entropy_coef", "steps_per_update")
-"""Fields a resume may change. The first three only say how long to run; `entropy_coef` and
-`steps_per_update` change the training itself from the resume on, and each such change is recorded in the
-run's `resumes.jsonl` (rl.runner.train)."""
+RESUME_OVERRIDABLE = ("max_minutes", "total_updates", "checkpoint_every", "entropy_coef", "steps_per_update",
+                      "symmetry", "mirror_loss_coef")
+"""Fields a resume may change. The first three only say how long to run; `entropy_coef`, `steps_per_update`,
+`symmetry` and `mirror_loss_coef` change the training itself from the resume on, and each such change is
+recorded in the run's `resumes.jsonl` (rl.runner.train)."""
 
 
 # ---------------------------------------------------------------- warm start and evaluation

@@ -26,7 +26,8 @@ import numpy as np
 from ..robot.design import check_range, get_design
 from ..sim import laws
 from ..sim.bullet import new_client
-from ..sim.robot_group import FOOT, RobotGroup, SimConfig
+from ..config import SimConfig
+from ..sim.robot_group import FOOT, RobotGroup
 from .physics_check import series_loads_n
 
 
@@ -179,9 +180,9 @@ def trot(design_indices, cfg: ModelCheckConfig) -> list[dict]:
     import torch
     from tensordict import TensorDict
 
-    from ..envs.leg_env import EnvConfig, make_env
+    from ..config import EnvConfig, Randomization
+    from ..envs.leg_env import make_env
     from ..rl.prior import trot_action
-    from ..task.locomotion import Randomization
 
     n = len(design_indices)
     env = make_env(n, seed=cfg.seed, config=EnvConfig(randomization=Randomization.none(), gait_clock_hz=cfg.trot_hz))
