@@ -17,8 +17,7 @@ from torchrl.envs.utils import check_env_specs
 from legrepurpose.config import EnvConfig, Randomization, SimConfig, TaskRanges, Termination
 from legrepurpose.envs.leg_env import make_env
 from legrepurpose.robot.design import DESIGNS
-from legrepurpose.task import locomotion as task
-from legrepurpose.task import observation
+from legrepurpose.task import observation, rewards
 
 QUIET = EnvConfig(randomization=Randomization.none())
 """No randomisation at all: level floors, no noise, no latency, no disturbance, yaw 0."""
@@ -190,7 +189,8 @@ def test_partial_reset_does_not_change_other_robots_trajectories():
             np.testing.assert_allclose(sa[key], sb[key], atol=tol, err_msg=f"robot {i}: {key}")
         for key, tol in (("knee", 1e-6), ("knee_speed", 1e-3)):
             np.testing.assert_allclose(sa[key], sb[key], atol=tol, err_msg=f"robot {i}: {key}")
-        physical = ("pose", "velocity", "joints", "knee", "knee_speed", "history", "rv_sum", "last_action", "hip_window")
+        physical = ("pose", "velocity", "joints", "knee", "knee_speed", "history", "rv_sum", "last_action",
+                    "hip_window")
         assert_same_state({k: v for k, v in sb.items() if k not in physical}, sa, f"robot {i}'s bookkeeping")
 
 
@@ -279,9 +279,9 @@ def test_default_reset_samples_the_full_box_with_vx_opposite_to_fx():
 # ---------------------------------------------------------------- reward terms in closed form
 
 def test_reward_terms_closed_form():
-    """Each term of task.reward_terms on hand-made inputs equals its hand-computed value."""
+    """Each term of rewards.reward_terms on hand-made inputs equals its hand-computed value."""
     n = 1
-    terms = task.reward_terms(
+    terms = rewards.reward_terms(
         vx=np.array([0.1]), wz=np.array([0.1]), vz=np.array([0.2]), vel_cmd=np.array([[0.2, 0.0]]),
         action=np.array([[0.01, 0, 0, 0, 0, 0, 0, -0.02]]), last_action=np.zeros((n, 8)), dt_s=0.01,
         floor_normal_body=np.array([[0.0, 0.1, np.sqrt(0.99)]]),
@@ -300,10 +300,10 @@ def test_reward_terms_closed_form():
         "torque": 8 * 0.01,
         "power": 8 * 0.5,
     }
-    assert set(terms) == set(expected) == set(task.REWARD_WEIGHTS)
+    assert set(terms) == set(expected) == set(rewards.REWARD_WEIGHTS)
     for k, v in expected.items():
         np.testing.assert_allclose(terms[k], [v], rtol=1e-12, err_msg=k)
-    weighted = task.weighted_terms(terms)
+    weighted = rewards.weighted_terms(terms)
     np.testing.assert_allclose(weighted["knee_range"], [-3.0])  # -100 x 0.05 = -5, clipped
     np.testing.assert_allclose(weighted["vertical_speed"], [-0.2])
     np.testing.assert_allclose(weighted["power"], [-0.08])
@@ -311,15 +311,15 @@ def test_reward_terms_closed_form():
 
 def test_velocity_reward_peaks_at_the_command():
     """r_v is 2 on the command and 2 exp(-25 d^2) off it (d = 0.2 gives 2 exp(-1))."""
-    np.testing.assert_allclose(task.velocity_reward(0.2, -0.1, 0.2, -0.1), 2.0)
-    np.testing.assert_allclose(task.velocity_reward(0.0, 0.0, 0.2, 0.0), 2 * np.exp(-1.0))
-    np.testing.assert_allclose(task.velocity_reward(0.0, 0.2, 0.0, 0.0), 2 * np.exp(-1.0))
+    np.testing.assert_allclose(rewards.velocity_reward(0.2, -0.1, 0.2, -0.1), 2.0)
+    np.testing.assert_allclose(rewards.velocity_reward(0.0, 0.0, 0.2, 0.0), 2 * np.exp(-1.0))
+    np.testing.assert_allclose(rewards.velocity_reward(0.0, 0.2, 0.0, 0.0), 2 * np.exp(-1.0))
 
 
 def test_weighted_terms_clip_at_plus_minus_three():
     """Weighted terms are clipped to +-3 in both directions; values inside pass unchanged."""
     raw = {"r_v": np.array([4.0, 1.5]), "contacts": np.array([10.0, 1.0]), "torque": np.array([100.0, 2.0])}
-    w = task.weighted_terms(raw)
+    w = rewards.weighted_terms(raw)
     np.testing.assert_allclose(w["r_v"], [3.0, 1.5])
     np.testing.assert_allclose(w["contacts"], [-3.0, -1.0])
     np.testing.assert_allclose(w["torque"], [-3.0, -1.0])
@@ -329,8 +329,8 @@ def test_env_reward_is_the_sum_of_clipped_weighted_terms():
     """The env's reward equals the sum over its logged ("reward_terms", k) of clip(weight x term, +-3)."""
     env = make_env(4, seed=6, config=EnvConfig(robots_per_client=2))
     for nxt in run(env, env.reset(), random_actions(10, 4, seed=6)):
-        terms = {k: nxt["reward_terms", k].numpy().astype(float) for k in task.REWARD_WEIGHTS}
-        expected = sum(task.weighted_terms(terms).values())
+        terms = {k: nxt["reward_terms", k].numpy().astype(float) for k in rewards.REWARD_WEIGHTS}
+        expected = sum(rewards.weighted_terms(terms).values())
         np.testing.assert_allclose(nxt["reward"].numpy(), expected, rtol=1e-5, atol=1e-5)
 
 

@@ -12,7 +12,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 NUMPY_ONLY = ["legrepurpose.robot.design", "legrepurpose.robot.urdf", "legrepurpose.sim.laws",
-              "legrepurpose.task.locomotion", "legrepurpose.task.observation",
+              "legrepurpose.task.rewards", "legrepurpose.task.commands", "legrepurpose.task.observation",
               "legrepurpose.task.symmetry", "legrepurpose.sim.bullet",
               "legrepurpose.sim.floors", "legrepurpose.sim.robot_group", "legrepurpose.analysis.maps",
               "legrepurpose.analysis.map_analysis", "legrepurpose.task.metrics", "legrepurpose.analysis.select",
@@ -20,7 +20,8 @@ NUMPY_ONLY = ["legrepurpose.robot.design", "legrepurpose.robot.urdf", "legrepurp
               "legrepurpose.hardware.protocol", "legrepurpose.hardware.framing", "legrepurpose.hardware.link",
               "legrepurpose.hardware.host_policy", "legrepurpose.rl", "legrepurpose.rl.resolve", "legrepurpose.config",
               "legrepurpose.fields"]
-BELOW_RL = ["legrepurpose.robot.design", "legrepurpose.task.locomotion", "legrepurpose.task.observation",
+BELOW_RL = ["legrepurpose.robot.design", "legrepurpose.task.rewards", "legrepurpose.task.commands",
+            "legrepurpose.task.observation",
             "legrepurpose.sim.robot_group", "legrepurpose.envs.leg_env", "legrepurpose.envs.curriculum",
             "legrepurpose.analysis.maps", "legrepurpose.analysis.select"]
 """Layers the rl package builds on: importing one of them loads no module of legrepurpose.rl."""

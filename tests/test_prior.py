@@ -14,7 +14,7 @@ from legrepurpose.rl import prior
 from legrepurpose.rl.policy import KNEE_TO_HIP, TROT_SIGN, GaussianHead
 from legrepurpose.rl.policy_file import load_policy
 from legrepurpose.rl.runner import Trainer, train
-from legrepurpose.task import locomotion as task
+from legrepurpose.task import rewards
 from legrepurpose.task.observation import OBS_SIZE, observation_size
 
 CLOCK_OBS = observation_size(clock=True)
@@ -63,10 +63,10 @@ def test_expected_velocity_reward_matches_monte_carlo():
     m = (0.12, 0.04, -0.1, 0.09)  # vx mean, var, wz mean, var
     vx = rng.normal(m[0], np.sqrt(m[1]), 400_000)
     wz = rng.normal(m[2], np.sqrt(m[3]), 400_000)
-    mc = task.velocity_reward(vx, wz, 0.2, 0.1).mean()
+    mc = rewards.velocity_reward(vx, wz, 0.2, 0.1).mean()
     assert prior.expected_velocity_reward(*m, 0.2, 0.1) == pytest.approx(mc, rel=5e-3)
     assert prior.expected_velocity_reward(0.12, 0, -0.1, 0, 0.2, 0.1) == pytest.approx(
-        task.velocity_reward(0.12, -0.1, 0.2, 0.1), rel=1e-12)
+        rewards.velocity_reward(0.12, -0.1, 0.2, 0.1), rel=1e-12)
 
 
 def test_the_prior_trades_speed_for_less_wobble():

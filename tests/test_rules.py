@@ -6,8 +6,7 @@ import pytest
 
 from legrepurpose.config import CurriculumConfig, TaskRanges
 from legrepurpose.robot.design import DESIGNS
-from legrepurpose.task import limits
-from legrepurpose.task import locomotion as task
+from legrepurpose.task import limits, rewards
 
 
 def test_unlock_threshold_is_read_from_one_place():
@@ -16,7 +15,7 @@ def test_unlock_threshold_is_read_from_one_place():
     from legrepurpose.analysis import report
     from legrepurpose.figures import training
 
-    assert limits.UNLOCK_THRESHOLD_RV == pytest.approx(float(task.velocity_reward(0.1, 0.1, 0.0, 0.0)), abs=0.005)
+    assert limits.UNLOCK_THRESHOLD_RV == pytest.approx(float(rewards.velocity_reward(0.1, 0.1, 0.0, 0.0)), abs=0.005)
     assert CurriculumConfig().threshold_rv is limits.UNLOCK_THRESHOLD_RV
     assert report.UNLOCK_THRESHOLD_RV is limits.UNLOCK_THRESHOLD_RV
     assert training.UNLOCK_THRESHOLD_RV is limits.UNLOCK_THRESHOLD_RV

@@ -25,7 +25,7 @@ from legrepurpose.rl.checkpoint import latest_checkpoint
 from legrepurpose.rl.policy_file import load_policy
 from legrepurpose.rl.runner import Trainer, train
 from legrepurpose.robot.design import DESIGNS
-from legrepurpose.task import locomotion as task
+from legrepurpose.task import rewards
 
 SMOKE_FRAMES = smoke().frames_per_update
 """Samples per smoke update (8 robots x 16 steps)."""
@@ -76,7 +76,7 @@ def test_log_has_one_row_per_update_with_the_expected_columns(smoke_run):
     rows = read_log(run_dir)
     expected = {"update", "frames", "time_s", "fps", "collect_fps", "lr", "loss_objective", "loss_critic",
                 "loss_entropy", "kl", "entropy", "r_v", "reward", "episode_rv_mean", "terminated_frac", "episodes"}
-    expected |= {f"rew_{k}" for k in task.REWARD_WEIGHTS} | {f"unlocked_{i}" for i in range(len(DESIGNS))}
+    expected |= {f"rew_{k}" for k in rewards.REWARD_WEIGHTS} | {f"unlocked_{i}" for i in range(len(DESIGNS))}
     assert expected <= set(rows[0]), f"missing columns: {expected - set(rows[0])}"
     assert [int(r["update"]) for r in rows] == list(range(1, cfg.total_updates + 1))
     assert [int(r["frames"]) for r in rows] == [SMOKE_FRAMES * u for u in range(1, cfg.total_updates + 1)]

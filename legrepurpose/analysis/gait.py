@@ -5,7 +5,7 @@ numpy and one `getContactPoints` call per robot) and reduced per trial by
 pure functions on [n, ...] arrays:
 
 - flipped: the body's up axis had a world-up component below the
-  termination's flip threshold (`task.locomotion.Termination.min_up_z`, 0:
+  termination's flip threshold (`config.Termination.min_up_z`, 0:
   below horizontal) at some step of the trial.
 - swing clearance (m): per foot, each swing phase (a run of steps with no
   foot-floor normal force) contributes its peak height of the foot's lowest

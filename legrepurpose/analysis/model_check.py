@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import SimConfig
 from ..robot.design import check_range, get_design
 from ..sim import laws
 from ..sim.bullet import new_client
-from ..config import SimConfig
 from ..sim.robot_group import FOOT, RobotGroup
 from .physics_check import series_loads_n
 

@@ -13,7 +13,7 @@ from ..rl.checkpoint import latest_checkpoint
 from ..robot.design import DESIGNS
 from ..tables import read_table
 from ..task.limits import UNLOCK_THRESHOLD_RV
-from ..task.locomotion import velocity_reward
+from ..task.rewards import velocity_reward
 
 RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "init_actor.pt", "resumes.jsonl")
 """Files of a run folder that describe it (init_actor.pt: the warm start, when the run had one)."""

@@ -30,8 +30,7 @@ from ..robot.design import DESIGNS, Design
 from ..sim.bullet import new_client
 from ..sim.floors import Terrain
 from ..sim.robot_group import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams
-from ..task import locomotion as task
-from ..task import observation
+from ..task import commands, observation, rewards
 
 ACTION_SCALE_RAD = 0.5
 """Desired joint angle = nominal + ACTION_SCALE_RAD x action."""
@@ -85,7 +84,7 @@ class LegEnv(EnvBase):
     def _make_specs(self) -> None:
         n, f32 = self.n, torch.float32
         scalar = Unbounded(shape=(n, 1), dtype=f32)
-        terms = Composite({k: scalar.clone() for k in task.REWARD_WEIGHTS}, shape=(n,))
+        terms = Composite({k: scalar.clone() for k in rewards.REWARD_WEIGHTS}, shape=(n,))
         self.observation_spec = Composite(
             observation=Unbounded(shape=(n, observation.observation_size(self.cfg.gait_clock_hz > 0)), dtype=f32),
             design=Categorical(len(self.designs), shape=(n,), dtype=torch.int64),
@@ -156,7 +155,7 @@ class LegEnv(EnvBase):
 
     # ----- reset -------------------------------------------------------------------------------
     def _task_inputs(self, tensordict, ids: np.ndarray) -> None:
-        design, force, cmd = task.sample_task(len(ids), len(self.designs), self.rng, self.cfg.task_ranges)
+        design, force, cmd = commands.sample_task(len(ids), len(self.designs), self.rng, self.cfg.task_ranges)
         if tensordict is not None:
             if "design" in tensordict.keys():
                 design = tensordict.get("design").cpu().numpy().reshape(-1)[ids]
@@ -241,14 +240,14 @@ class LegEnv(EnvBase):
         self.hip_window[:, 0] = hips
         terms, metrics = self._reward_terms(kin, action, targets)
         self.last_action = action
-        weighted = task.weighted_terms(terms)
+        weighted = rewards.weighted_terms(terms)
         reward = sum(weighted.values())
         self.rv_sum += terms["r_v"]
         up_z = kin["rot"][:, 2, 2]
         base = self._gather(lambda g: g.base_pos)
         origin = self._gather(lambda g: g.origins)
-        terminated = task.failed(base, up_z, hips, np.pi / 2, self.cfg.termination)
-        truncated = ((self.steps >= self.cfg.episode_steps) | task.off_patch(base, origin, self.cfg.termination))
+        terminated = commands.failed(base, up_z, hips, np.pi / 2, self.cfg.termination)
+        truncated = ((self.steps >= self.cfg.episode_steps) | commands.off_patch(base, origin, self.cfg.termination))
         truncated &= ~terminated
         obs = self._observation()
         obs = np.where(np.isfinite(obs), obs, 0.0)
@@ -264,7 +263,7 @@ class LegEnv(EnvBase):
         normal_body = np.einsum("nji,nj->ni", rot, normals)
         torque = self._gather(lambda g: g.torque)
         power = self._gather(lambda g: g.mean_positive_power)
-        terms = task.reward_terms(
+        terms = rewards.reward_terms(
             vx=v[:, 0], wz=wz, vz=v[:, 2], vel_cmd=self.vel_cmd, action=action, last_action=self.last_action,
             dt_s=self.cfg.sim.control_dt_s, floor_normal_body=normal_body, hip_window_mean=self.hip_window.mean(1),
             knee_target=targets[:, FOOT], knee_range=self._gather(lambda g: g.input_range),
@@ -281,7 +280,7 @@ class LegEnv(EnvBase):
             return torch.as_tensor(np.asarray(x), dtype=torch.float32).reshape(n, -1)
 
         zero = np.zeros(n)
-        terms = {k: zero for k in task.REWARD_WEIGHTS} if zeros else terms
+        terms = {k: zero for k in rewards.REWARD_WEIGHTS} if zeros else terms
         rv_mean = self.rv_sum / np.maximum(self.steps, 1)
         td = TensorDict({
             "observation": col(obs),

@@ -9,13 +9,13 @@ from pathlib import Path
 
 from tensordict import TensorDict
 
-from ..task import locomotion as task
+from ..task import rewards
 
 
 def batch_statistics(batch: TensorDict) -> dict:
     """Per-update means of each reward term, of r_v, and of finished episodes' mean r_v."""
     nxt = batch["next"]
-    out = {f"rew_{k}": float(nxt["reward_terms", k].mean()) for k in task.REWARD_WEIGHTS}
+    out = {f"rew_{k}": float(nxt["reward_terms", k].mean()) for k in rewards.REWARD_WEIGHTS}
     out["r_v"] = out["rew_r_v"]
     out["reward"] = float(nxt["reward"].mean())
     done = nxt["done"].squeeze(-1)

@@ -32,7 +32,7 @@ import torch
 from tensordict import TensorDict
 
 from ..config import SETTLE_STEPS, EnvConfig, WarmStartConfig
-from ..task import locomotion as task
+from ..task import rewards
 from ..task.observation import OBS_SIZE
 from .policy import _trot_matrices
 
@@ -102,7 +102,7 @@ def calibrate(env, steps: int = 300, grid: np.ndarray = GRID, designs: list[int]
         td = env.step(td)["next"]
         if t < SETTLE_STEPS:
             continue
-        weighted = task.weighted_terms({k: td["reward_terms", k].numpy().ravel() for k in task.REWARD_WEIGHTS})
+        weighted = rewards.weighted_terms({k: td["reward_terms", k].numpy().ravel() for k in rewards.REWARD_WEIGHTS})
         vx, wz = td["vx"].numpy().ravel().astype(float), td["wz"].numpy().ravel().astype(float)
         sums["vx"] += vx
         sums["wz"] += wz

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -215,7 +215,7 @@ def _fit(x, y, degree: int) -> tuple[float, ...]:
     return tuple(np.polynomial.polynomial.Polynomial.fit(x, y, degree).convert().coef[::-1].tolist())
 
 
-@lru_cache(maxsize=None)
+@cache
 def leg_curves(leg) -> LegCurves:
     """The fitted curves of a `design.Leg`: its published linkage if the study built it, else Table I's
     linear leg (s = moment arm x theta, parallel torque = -k theta), exactly."""

@@ -10,4 +10,4 @@ INPUT_UNITS: dict[str, str] = {"vx": "m/s", "wz": "rad/s", "px": "m", "pz": "m",
 UNLOCK_THRESHOLD_RV = 1.21
 """EMA of episode-mean r_v (max 2) above which a curriculum cell unlocks its neighbours (paper II-B.2); the
 reports and the training figure read it from here. The paper prints 1.21; the study's code uses
-2 exp(-25 (0.1^2 + 0.1^2)) = 1.2131, `task.locomotion.velocity_reward` at a 0.1 m/s and 0.1 rad/s tracking error."""
+2 exp(-25 (0.1^2 + 0.1^2)) = 1.2131, `task.rewards.velocity_reward` at a 0.1 m/s and 0.1 rad/s tracking error."""
