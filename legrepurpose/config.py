@@ -119,7 +119,7 @@ class SimConfig:
         threshold at 0.6 (6 mm ahead of the foot) and a contact ERP of 0.8 (at
         PyBullet's 0.08 a loaded foot keeps sinking for several steps) the deepest
         foot is under 1.5 mm over 10 s, on 1 cm roughness too
-        (`tests/test_physics.py`, `PENETRATION_AT_2MS_M`).
+        (`tests/unit/sim/test_physics.py`, `PENETRATION_AT_2MS_M`).
         """
         # An unknown floor gets no contact settings here and is refused by __post_init__.
         return cls(**{"floor": floor, **FLOOR_CONTACTS.get(floor, {}), **overrides})

@@ -156,3 +156,29 @@ def write_small_checkpoint(path, update: int = 4, clock_hz: float = 6.0, unlock_
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(state, path)
     return path
+
+
+def fresh_train(cfg, run_dir, **kwargs):
+    """`train` from a fixed global torch seed: the Trainer draws its initial weights from torch's global RNG
+    (see test_two_trainers_with_the_same_seed_start_from_the_same_weights)."""
+    import torch
+
+    from legrepurpose.rl.runner import train
+
+    torch.manual_seed(0)
+    return train(cfg, run_dir, progress=False, **kwargs)
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory) -> tuple:
+    """The smoke preset, checkpointing every update and keeping 2, run once in a temporary run folder."""
+    import dataclasses
+
+    from legrepurpose.config import smoke
+
+    run_dir = tmp_path_factory.mktemp("smoke") / "run"
+    cfg = dataclasses.replace(smoke(), checkpoint_every=1, keep_checkpoints=2)
+    fresh_train(cfg, run_dir)
+    return run_dir, cfg
+
+

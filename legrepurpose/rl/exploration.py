@@ -13,7 +13,7 @@ with alpha ~ N(0, I_4) drawn per robot at each reset and every
 and xi white. The four basis patterns are a forward and a backward trot of the
 left legs and of the right legs at the gait clock's phase
 (`rl.policy.GaitBasisHead`), so each draw is a random open-loop trot, turning
-when the two sides differ, which does move robots (tests/test_env.py). Given
+when the two sides differ, which does move robots (tests/unit/envs/test_env.py). Given
 the observation the action is the low-rank Gaussian N(loc, F F^T +
 diag(sigma_w^2)), exactly what PPO's ratio, entropy and KL use (as in
 generalised state-dependent exploration, Raffin et al., 2021). The sigmas are

@@ -59,7 +59,7 @@ GAIT_BASIS = 4
 TROT_SIGN = np.array([1.0, -1.0, -1.0, 1.0])
 """Per leg (FL, FR, RL, RR): the diagonal pairs FL+RR and FR+RL swing half a period apart."""
 KNEE_TO_HIP = 0.8
-"""Knee amplitude relative to the hip's in a basis pattern (the open-loop trot of tests/test_env.py)."""
+"""Knee amplitude relative to the hip's in a basis pattern (the open-loop trot of tests/unit/envs/test_env.py)."""
 
 
 def _trot_matrices() -> tuple[torch.Tensor, torch.Tensor]:

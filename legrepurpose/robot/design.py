@@ -155,7 +155,7 @@ class Leg:
 # `LegBuild` numbers: the study's model at full extension, mirrored into the outboard frame (knee, knee servo
 # and the laminate other than foot and coupler: mass, centre of mass and inertia about it). Source:
 # authors_leg_model.json (mujoco_params) in fbrl/model.xml of the public repository idealabasu/curating-legs;
-# tests/test_design.py recomputes them from the package's copy of authors_leg_model.json.
+# tests/unit/robot/test_design.py recomputes them from the package's copy of authors_leg_model.json.
 _BUILDS = {
     "d_vx": LegBuild((0.018138, -0.01565, -0.051735), (0.024810, -0.028, -0.048309), -0.474436, 0.0275520,
                      (0.004170, 0.002358, -0.047644),

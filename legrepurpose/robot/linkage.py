@@ -9,7 +9,7 @@ the same input; its series spring a torsional flexure between the servo horn
 and the crank. The geometry and the laminate's layer thicknesses are those of
 the study's published leg model (data/reference/README.md); the closed forms
 below are the loop-closure solution of both linkages and reproduce the
-published curves (`authors_leg_curves.csv`) to 1e-8 (tests/test_linkage.py).
+published curves (`authors_leg_curves.csv`) to 1e-8 (tests/unit/robot/test_linkage.py).
 
 Knee angle theta (rad) is 0 at full extension, positive retracting, as
 everywhere in the package. Foot travel s(theta) is measured along the leg

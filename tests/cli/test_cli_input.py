@@ -17,7 +17,7 @@ import pytest
 
 from legrepurpose import cli
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def answer(argv: list[str], capsys) -> tuple[int, list[str]]:

@@ -19,7 +19,7 @@ import yourdfpy
 from legrepurpose.robot.design import DESIGNS, HIP_LIMITS_RAD, JOINT_NAMES, LEG_SLOTS, Design
 from legrepurpose.robot.urdf import design_to_urdf, urdf_filename
 
-URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
+URDF_DIR = Path(__file__).resolve().parents[3] / "urdf"
 PB_JOINT_NAMES = [f"{slot}_{j}" for slot in LEG_SLOTS for j in ("hip", "foot")]
 """PyBullet joint order: per leg a hip (revolute) then the foot slider (prismatic); the knee lives in numpy."""
 INDICES = range(len(DESIGNS))

@@ -12,7 +12,7 @@ import pytest
 from legrepurpose.analysis.maps import TORQUE_COLUMNS
 from legrepurpose.figures.style import source_label, titled
 
-SCRIPTS_DIR = Path(__file__).resolve().parents[1] / "paper_figures"
+SCRIPTS_DIR = Path(__file__).resolve().parents[3] / "paper_figures"
 SCRIPTS = ["fig5_design0_velocity", "fig6_velocity_all", "fig7_cot_all", "fig8_leg_pairs"]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -276,7 +276,7 @@ def test_decoder_keeps_up_with_500_hz_telemetry():
 
 def test_hardware_layer_imports_neither_torch_nor_pybullet():
     """Importing legrepurpose.hardware.{protocol,link} loads no torch and no pybullet."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[3]
     code = (
         "import sys, legrepurpose.hardware.protocol, legrepurpose.hardware.link\n"
         "bad = sorted(m for m in ('torch', 'pybullet') if m in sys.modules)\n"

@@ -23,7 +23,7 @@ from legrepurpose.rl.policy_file import (
 )
 from legrepurpose.robot.design import DESIGNS
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[3]
 MAX_DEPLOYABLE_BYTES = 1_000_000
 
 

@@ -37,7 +37,7 @@ from legrepurpose.hardware.virtual_config import Faults, VirtualRobotConfig
 from legrepurpose.hardware.virtual_robot import VirtualRobot
 from legrepurpose.robot.design import DESIGNS
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 FIGURES = REPO / "paper_figures"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 DESIGN = 2

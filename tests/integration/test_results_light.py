@@ -11,7 +11,7 @@ import pytest
 
 from legrepurpose.tables import open_table, read_table, table_path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 MAX_RESULTS_BYTES = 20_000_000
 MAX_FILE_BYTES = 5_000_000
 

@@ -31,7 +31,7 @@ from legrepurpose.fields import field_choices, owner_name
 from legrepurpose.hardware.link import LinkConfig
 from legrepurpose.hardware.virtual_config import Faults, VirtualRobotConfig
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 DECLARED = (*RUN_CONFIGS, LinkConfig, VirtualRobotConfig, Faults)
 """Every config declared with `fields.param`: the run configs and the hardware's (link, virtual robot)."""
 RANGED = [(cls, f) for cls in DECLARED for f in dataclasses.fields(cls)

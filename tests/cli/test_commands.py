@@ -1,0 +1,90 @@
+"""Command smoke runs: rollout, render, designs, urdf and the benchmark script, each through `legrepurpose.cli`."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from legrepurpose import cli
+from legrepurpose.rl.checkpoint import latest_checkpoint
+from legrepurpose.robot.design import DESIGNS
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_rollout_cli_writes_a_gif(tmp_path, capsys):
+    """`legrepurpose rollout ... --gif` writes an animated GIF and prints the mean r_v and the COT."""
+    gif = tmp_path / "r.gif"
+    rc = cli.main(["rollout", "--design", "3", "--vx", "0.2", "--fx", "-1", "--seconds", "1.2", "--every", "10",
+                   "--no-randomization", "--gif", str(gif)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "mean r_v" in out and "cost of transport" in out and str(gif) in out
+    with Image.open(gif) as im:
+        assert im.is_animated and im.n_frames >= 2 and im.size == (320, 240)
+
+
+def test_rollout_cli_runs_a_checkpoint_policy(smoke_run, capsys):
+    """`--policy PATH` drives the robot with a trained checkpoint's mean action."""
+    run_dir, _ = smoke_run
+    assert cli.main(["rollout", "--policy", str(latest_checkpoint(run_dir)), "--seconds", "0.2"]) == 0
+    assert "mean r_v" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--vx", "0.31"], "--vx"), (["--wz", "-0.4"], "--wz"), (["--px", "0.2"], "--px"), (["--pz", "0.08"], "--pz"),
+    (["--fx", "4.5"], "--fx"), (["--fz", "-5"], "--fz"), (["--seconds", "0"], "--seconds"),
+    (["--policy", "no/such/file.pt"], "--policy"),
+])
+def test_rollout_cli_rejects_bad_inputs_naming_the_field(args, field, capsys):
+    """Out-of-range task inputs or a missing policy file exit with code 2 and a message naming the field."""
+    assert cli.main(["rollout", *args]) == 2
+    assert field in capsys.readouterr().err
+
+
+def test_render_cli_writes_a_png(tmp_path):
+    """`legrepurpose render` writes a PNG of the asked size that shows something (not one flat colour)."""
+    png = tmp_path / "d.png"
+    assert cli.main(["render", "--design", "d_vx__d_l", "--out", str(png), "--width", "160", "--height", "120"]) == 0
+    with Image.open(png) as im:
+        assert im.format == "PNG" and im.size == (160, 120)
+        assert len(np.unique(np.asarray(im.convert("RGB")).reshape(-1, 3), axis=0)) > 10
+
+
+def test_designs_cli_lists_the_15_designs(capsys):
+    """`legrepurpose designs` prints one row per design, in index order."""
+    assert cli.main(["designs"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = [line.split() for line in lines if line.split() and line.split()[0].isdigit()]
+    assert [int(r[0]) for r in rows] == list(range(15))
+    assert [(r[1], r[2]) for r in rows] == [(d.front.name, d.rear.name) for d in DESIGNS]
+
+
+def test_urdf_cli_writes_every_design(tmp_path):
+    """`legrepurpose urdf --design all --out DIR` writes 15 well-formed URDFs, one per design."""
+    assert cli.main(["urdf", "--design", "all", "--out", str(tmp_path)]) == 0
+    files = sorted(tmp_path.glob("*.urdf"))
+    assert len(files) == len(DESIGNS)
+    for f in files:
+        assert ET.parse(f).getroot().tag == "robot"
+
+
+@pytest.mark.slow
+def test_bench_env_script_runs_on_a_tiny_budget(tmp_path):
+    """scripts/bench_env.py runs end to end on a tiny budget and writes its numbers as JSON."""
+    out = tmp_path / "bench.json"
+    script = REPO / "scripts" / "bench_env.py"
+    done = subprocess.run([sys.executable, str(script), "--robots", "4", "--steps", "20", "--updates", "2",
+                           "--train-robots-per-worker", "2",
+                           "--json", str(out)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(out.read_text())
+    assert result["env"]["env_steps_per_s"] > 0 and result["env"]["floor_steps_per_s"] > 0
+    assert result["train"]["train_samples_per_s"] > 0 and result["train"]["collect_samples_per_s"] > 0
