@@ -43,15 +43,19 @@ def test_settling_and_overshoot_of_a_damped_step_response_match_the_closed_form(
 
 
 def test_stance_height_is_the_standing_pose_less_the_static_deflections():
-    """Settled at the nominal pose on a level floor, the body centre stands at `standing_pose`'s height with each
-    leg shortened by its static deflections (series spring F/k, knee (r F - k_p q) / K), within 1 mm, for level
-    and pitched designs; the deflections themselves are millimetres, so the check has teeth."""
+    """Settled at the nominal pose on a level floor, the body centre stands where `sim.statics` puts it (the
+    linkage's travel s(knee + J F / k), the knee balancing servo, parallel flexure curve and series torsion),
+    within 1 mm, for level and pitched designs; the deflections themselves are millimetres, so the check has
+    teeth; the series flexures carry the weight less the feet's within 10 % (a pitched body's legs also carry
+    load across them)."""
     designs = [0, 2, 8, 11]
     rows = mc.stance([get_design(d) for d in designs], mc.ModelCheckConfig(stance_s=1.5))
     for d, row in zip(designs, rows):
         assert row["stance_height_m"] == pytest.approx(row["predicted_height_m"], abs=1e-3), d
         assert row["nominal_pose_height_m"] - row["stance_height_m"] > 2e-3, d
-        assert row["series_load_n"].sum() == pytest.approx(get_design(d).total_mass_kg * 9.81, rel=0.15), d
+        design = get_design(d)
+        above_springs_n = (design.total_mass_kg - sum(leg.foot_mass_kg for leg in design.legs)) * 9.81
+        assert row["series_load_n"].sum() == pytest.approx(above_springs_n, rel=0.1), d
 
 
 def test_model_check_command_writes_its_table(tmp_path):

@@ -27,7 +27,7 @@ from conftest import (
 from legrepurpose.config import SimConfig
 from legrepurpose.robot import linkage
 from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2
-from legrepurpose.sim import laws
+from legrepurpose.sim import laws, statics
 from legrepurpose.sim.floors import PLATE_HALF_EXTENTS_M, Terrain
 from legrepurpose.sim.robot_group import FOOT, HIP, series_stiffness_range_n_per_m
 
@@ -173,17 +173,21 @@ def foot_mode_stiffness_n_per_m(group) -> np.ndarray:
     return series_k(group) / leg_linkage_values(group, linkage.travel_jacobian_m_per_rad, knee_targets(group))**2
 
 
-def _released_feet(client, knee_inertia: float | None, steps: int = 250, fraction: float = 0.01):
+def _released_feet(client, knee_inertia: float | None, steps: int = 250, fraction: float = 0.01,
+                   hip_friction: bool = True):
     """Symmetric designs in the air, gravity off, each foot released `fraction` of the travel beyond where its
     knee puts it.
 
     Returns (group, series flexure twist crank - knee [steps, 6] of the FL leg sampled every 2 ms (rad), its
     value at release [6]). knee_inertia (kg m^2) replaces the knee rotor's inertia; a huge one holds the knee
-    still. The twist is the flexure's own coordinate (its energy is k twist^2 / 2), so a swing conserves its
+    still; without `hip_friction` the hips have no friction motor (see the foot step test). The twist is the
+    flexure's own coordinate (its energy is k twist^2 / 2), so a swing conserves its
     amplitude there; a small release keeps the stiffness along the travel, k / J^2, constant over the swing.
     """
     group = make_group(client, [SYMMETRIC[n] for n in LEG_NAMES], SUBSTEP)
     hold_in_air(group)
+    if not hip_friction:
+        without_friction(group, HIP)
     if knee_inertia is not None:
         group.servo.rotor_inertia[:, FOOT] = knee_inertia
     rest = group.carriage_retraction_m()
@@ -263,8 +267,10 @@ def test_foot_step_is_the_semi_implicit_spring_damper(client):
     fits' offset of the rest), w^2 = k_s / m with the stiffness of the simulator's own force law there,
     k_s = k (dtheta_c/ds) / J of its fitted curves (`linkage.leg_curves`; the closed form's k / J^2 is checked
     by the frequency test), and b = c dt / m with the leg's damper, to 2e-6 on a release
-    of 1e-5 of the travel (over which k_s is constant)."""
-    group, x, _ = _released_feet(client, knee_inertia=1e6, steps=60, fraction=1e-5)
+    of 1e-5 of the travel (over which k_s is constant). The hips' friction motors are off: a motor is a row of
+    Bullet's iterative solver, and with the thigh's mass on it that row's residual reaches the stiffest foot
+    (d_k) as 7e-6 of the map's coefficient, while the hip moves 1e-10 rad."""
+    group, x, _ = _released_feet(client, knee_inertia=1e6, steps=60, fraction=1e-5, hip_friction=False)
     s, k_rot = group.joint_pos[:, FOOT], series_k(group)
     k = np.array([[k_rot[i, leg] * np.polyval(np.polyder(c.crank_angle), s[i, leg]) / np.polyval(c.crank_jacobian,
                                                                                                 s[i, leg])
@@ -502,16 +508,18 @@ def _foot_loads(group) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_standing_height_is_the_foot_point_geometry_less_the_static_deflections(client):
-    """Statics of a standing robot, every design on a flat box floor after 1.5 s: the foot points (the feet's
-    bottoms) are on the floor (no sphere offset: up to r (1 - cos tilt) above it as the foot sphere rolls with its
-    leg's tilt, within 0.1 mm), the floor carries the weight, each foot slider sits where
-    its load F (less the foot's own weight) puts it, at r q + F / k_series with the knee at
-    q = (gain q_nominal + r F) / (gain + k_parallel) (0.05 mm); the body centre stands where those leg lengths
-    put it with the foot points on the floor and the hips upright (0.5 mm: the hip servos give a little under the
-    feet's friction), below `standing_pose`'s height by no less than the
-    smallest and no more than the largest of the feet's extra retractions (0.2 mm)."""
+    """Statics of a standing robot, every design on a flat box floor after 4 s (at 1.5 s the bodies still ring
+    at up to 4 mm/s and the floor's force is 3 % off the weight: the knees' stiction leaves only the flexures'
+    dampers): the foot points (the feet's bottoms) are on the floor (up to r (1 - cos tilt) above it as the foot
+    sphere rolls with its leg's tilt, within 0.1 mm), the floor carries the weight (0.1 %), each knee rests
+    within its stiction band about the frictionless balance of servo, parallel flexure curve and series torsion
+    J F (`sim.statics`), each foot slider sits at s(knee + J F / k) of the linkage for its knee and load F
+    (the floor's force less the foot's weight; 0.05 mm); the body centre, at its measured tilt, stands where those leg
+    lengths put it with the foot points on the floor and the hips upright (0.6 mm: the hips give a little under
+    the feet's friction, most on design 8, pitched 20 degrees: 0.52 mm), below `standing_pose`'s height by no less than the smallest and no more than the largest of the
+    feet's extra retractions (0.2 mm)."""
     group = make_group(client, range(len(DESIGNS)), SimConfig.for_floor("box"))
-    run(group, 150)
+    run(group, 400)
     client.performCollisionDetection()
     feet = group.feet_world()[..., 2] - group.origins[:, None, 2]
     rot = laws.quat_to_matrix(group.base_quat)
@@ -524,20 +532,18 @@ def test_standing_height_is_the_foot_point_geometry_less_the_static_deflections(
     np.testing.assert_allclose(vertical.sum(1), weight, rtol=1e-3)
     foot_weight = leg_values(group, "foot_mass_kg") * GRAVITY_M_PER_S2 * rot[:, 2, 2][:, None]
     spring = load - foot_weight
-    r, gain = leg_values(group, "moment_arm_m"), group.servo.gain[:, FOOT]
-    nominal = knee_targets(group)
-    knee = (gain * nominal + r * spring) / (gain + leg_values(group, "parallel_stiffness_nm_per_rad"))
-    slider = r * knee + spring / leg_values(group, "series_stiffness_n_per_m")
+    predicted = statics.standing_statics(group, spring)
+    assert np.all(np.abs(group.knee - predicted.knee_rad) <= predicted.knee_band_rad)
+    slider = group.carriage_retraction_m(statics.crank_rad(group, group.knee, spring))
     np.testing.assert_allclose(group.joint_pos[:, FOOT], slider, rtol=0, atol=5e-5)
-    np.testing.assert_allclose(group.knee, knee, rtol=0, atol=2e-3)
     centre = body_centre_world(group)[:, 2] - group.origins[:, 2]
     hips = np.array([[[sx * d.body.hip_x_m, sy * d.body.hip_y_m, d.body.hip_z_m] for sx, sy in
                       ((1, 1), (1, -1), (-1, 1), (-1, -1))] for d in group.designs])
     hips[..., 2] -= leg_values(group, "total_length_m") - slider  # the foot points, body frame, legs upright
     floor_to_centre = -np.einsum("nj,nkj->nk", rot[:, 2], hips) + roll_up
-    np.testing.assert_allclose(centre, floor_to_centre.mean(1), rtol=0, atol=5e-4)
+    np.testing.assert_allclose(centre, floor_to_centre.mean(1), rtol=0, atol=6e-4)
     standing = np.array([group.standing_pose(i)[1] for i in range(group.n)])
-    extra = slider - r * nominal
+    extra = slider - group.carriage_retraction_m(knee_targets(group))
     assert np.all(standing - centre >= extra.min(1) - 2e-4) and np.all(standing - centre <= extra.max(1) + 2e-4)
 
 

@@ -3,8 +3,8 @@
 For each design, on the default (box) floor, level, no randomisation, seeded:
 
 - **stance height**: the body centre's height above the floor, settled at the nominal pose with no force,
-  next to its static prediction (`predicted_stance_height_m`: `RobotGroup.standing_pose`'s geometry with
-  each leg shortened by its static deflections);
+  next to its static prediction (`sim.statics.standing_statics`: the linkage's curves, the series flexure's
+  twist, the knee servo against the parallel flexure with stiction, the foot spheres on the floor);
 - **drop settling**: released with the lowest foot `drop_m` above the floor, the servos holding the
   nominal pose: the time until the body height stays within +-`band_m` of its final value
   (`settling_time_s`) and how far it undershoots that value (`overshoot`);
@@ -23,11 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import SimConfig
 from ..robot.design import check_range, get_design
 from ..sim import laws
 from ..sim.bullet import new_client
-from ..config import SimConfig
-from ..sim.robot_group import FOOT, RobotGroup
+from ..sim.robot_group import RobotGroup
+from ..sim.statics import standing_statics
 from .physics_check import series_loads_n
 
 
@@ -87,41 +88,11 @@ def overshoot(y, final: float) -> float:
     return float(max(0.0, np.max(side * (final - y))))
 
 
-def knee_equilibrium_rad(group, i: int, load_n: np.ndarray) -> np.ndarray:
-    """[4] knee angles (rad) at rest under series loads [4] (N): the servo (gain, torque limit) holding nominal
-    against the parallel spring and the load's moment r F, K (q0 - q) - k_p q + r F = 0, within the knee's stops."""
-    s, q0 = group.servo, group.nominal[i, FOOT]
-    gain, limit = s.gain[i, FOOT], s.limit[i, FOOT]
-    k_p, r = group.k_parallel_rot[i], group.moment_arm[i]
-    q = (gain * q0 + r * load_n) / (gain + k_p)
-    drive = gain * (q0 - q)
-    saturated = np.abs(drive) > limit
-    q = np.where(saturated, (np.sign(drive) * limit + r * load_n) / np.maximum(k_p, 1e-12), q)
-    return np.clip(q, 0.0, group.input_range[i])
-
-
-def predicted_stance_height_m(group, i: int, load_n: np.ndarray) -> float:
-    """Body-centre height (m) above a level floor of robot i under series loads [4] (N): `standing_pose`'s
-    geometry with each leg shortened by its static deflections, the knee's r (q - q0) and the series spring's F/k.
-
-    Left out: the hips' deflection under the part of the load across a leg of a pitched body (statically
-    indeterminate: it depends on the feet's friction), which lowers the body by up to 0.8 mm on design 8,
-    pitched 20 degrees; the level designs' hips carry almost none.
-    """
-    _, nominal_height, feet = group.standing_pose(i)
-    q = knee_equilibrium_rad(group, i, load_n)
-    shortening = group.moment_arm[i] * (q - group.nominal[i, FOOT]) + load_n / group.k_series[i]
-    length = -feet[:, 2] - shortening
-    hx = group.designs[i].body.hip_x_m
-    front, rear = 0.5 * (length[0] + length[1]), 0.5 * (length[2] + length[3])
-    pitch = np.arctan2(rear - front, 2 * hx)
-    return float(group.designs[i].body.foot_radius_m + hx * np.sin(pitch) + front * np.cos(pitch))
-
-
 def _heights(group) -> np.ndarray:
-    """[n] body-centre heights above each robot's floor (m)."""
-    return np.array([group.base_pos[i, 2] - group.floor.height(i, group.base_pos[i:i + 1, :2])[0]
-                     for i in range(group.n)])
+    """[n] body-centre heights (the hips' plane) above each robot's floor (m); PyBullet's base position is the
+    body link's centre of mass, `body_com` above the centre."""
+    centre = group.base_pos - np.einsum("nij,nj->ni", laws.quat_to_matrix(group.base_quat), group.body_com)
+    return np.array([centre[i, 2] - group.floor.height(i, centre[i:i + 1, :2])[0] for i in range(group.n)])
 
 
 def stance(designs, cfg: ModelCheckConfig) -> list[dict]:
@@ -133,13 +104,10 @@ def stance(designs, cfg: ModelCheckConfig) -> list[dict]:
         for _ in range(int(round(cfg.stance_s / g.cfg.control_dt_s))):
             g.step()
         height = _heights(g)
-        out = []
-        for i in range(g.n):
-            load = series_loads_n(g, i)
-            out.append({"stance_height_m": float(height[i]),
-                        "predicted_height_m": predicted_stance_height_m(g, i, load),
-                        "nominal_pose_height_m": g.standing_pose(i)[1], "series_load_n": load})
-        return out
+        load = np.array([series_loads_n(g, i) for i in range(g.n)])
+        predicted = standing_statics(g, load).height_m
+        return [{"stance_height_m": float(height[i]), "predicted_height_m": float(predicted[i]),
+                 "nominal_pose_height_m": g.standing_pose(i)[1], "series_load_n": load[i]} for i in range(g.n)]
     finally:
         client.disconnect()
 
