@@ -8,6 +8,7 @@ from ..robot.design import GRAVITY_M_PER_S2, get_design
 from ..sim import laws
 from ..sim.bullet import new_client
 from ..sim.robot_group import FOOT, N_JOINTS, RobotGroup
+from ..sim.statics import crank_rad
 
 
 def series_loads_n(group, i: int) -> np.ndarray:
@@ -38,9 +39,8 @@ def standing_checks(design, seconds: float) -> dict:
     last = np.array(heights[len(heights) // 2:])
     load = series_loads_n(g, 0)
     # The series flexure twists by (crank - knee) = J F / k, J = ds/dtheta at the crank (docs/model.md, "The leg").
-    crank = g.crank_angle()
-    deflection = crank[0] - g.knee[0]
-    expected = g.travel_jacobian_m_per_rad(crank)[0] * load / g.k_series_rot[0]
+    deflection = g.crank_angle()[0] - g.knee[0]
+    expected = (crank_rad(g, g.knee, load[None]) - g.knee)[0]
     return {"height_spread_mm": 1e3 * (last.max() - last.min()), "series_twist_mrad": 1e3 * deflection,
             "jf_over_k_mrad": 1e3 * expected, "penetration_mm": 1e3 * g.foot_penetration_m()[0]}
 
