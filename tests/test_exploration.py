@@ -84,11 +84,12 @@ def test_head_covariance_is_the_closed_form_and_the_explorer_samples_it():
 
 
 def test_forward_and_backward_basis_patterns_walk_that_way():
-    """The basis is physical: with a 4 Hz clock, driving design 2 with both sides' forward pattern (alpha = 1.5
-    on columns 0 and 2, sigma 0.5) walks it forward faster than 0.1 m/s, the backward patterns walk it
-    backward. (At 3 Hz the same patterns reach only 0.04 and -0.08 m/s.)"""
+    """The basis is physical: with the warm start's 6 Hz clock, driving design 2 with both sides' forward pattern
+    (alpha = 1.5 on columns 0 and 2, sigma 0.5) walks it forward faster than 0.1 m/s, the backward patterns
+    walk it backward (measured 0.66 and -0.84 m/s; at 5 Hz 0.59 and -0.81; at 4 Hz the forward pattern stalls,
+    -0.03 m/s, on the leg and bodies as built; at 3 Hz neither walks)."""
     head = GaitBasisHead(48, 8, gait_noise_std=0.5)
-    env = make_env(2, config=dataclasses.replace(CLOCKED, gait_clock_hz=4.0))
+    env = make_env(2, config=dataclasses.replace(CLOCKED, gait_clock_hz=6.0))
     td = env.reset(TensorDict({"design": torch.tensor([2, 2]), "force_application": torch.zeros(2, 4),
                                "velocity_command": torch.zeros(2, 2)}, batch_size=[2]))
     alpha = torch.tensor([[1.5, 0.0, 1.5, 0.0], [0.0, 1.5, 0.0, 1.5]])

@@ -136,6 +136,25 @@ def test_knee_servo_static_error_balances_the_flexures(loaded_feet):
     np.testing.assert_allclose(knee, expected, rtol=0.005)
 
 
+
+def test_standing_statics_is_the_closed_form_balance(loaded_feet):
+    """`sim.statics` (the one static prediction, on the simulator's fitted curves) puts each knee and crank where
+    the closed-form linkage balances servo, parallel flexure and series torsion (`knee_equilibrium`), within
+    0.3 mrad (the fits' error: 0.26 mrad on d_l's crank at its largest load) over loads up to 20 % of the input
+    range's twist; its knee band is friction / stiffness, the stiffness the servo's gain less the flexures'
+    slope (between 0.8 and 1.2 x the gain)."""
+    group, loads, _, _ = loaded_feet
+    predicted = statics.standing_statics(group, loads)
+    knee, crank = knee_equilibrium(group, knee_targets(group), loads, group.servo.gain[:, FOOT])
+    np.testing.assert_allclose(predicted.knee_rad, knee, rtol=0, atol=3e-4)
+    np.testing.assert_allclose(predicted.crank_rad, crank, rtol=0, atol=3e-4)
+    # The knee friction is off in this fixture: the band is zero; with the servo's friction it is f / stiffness.
+    assert np.all(predicted.knee_band_rad == 0.0)
+    _, stiffness = statics.knee_equilibrium_rad(group, loads)
+    gain = group.servo.gain[:, FOOT]
+    assert np.all((stiffness > 0.8 * gain) & (stiffness < 1.2 * gain))
+
+
 # ---------------------------------------------------------------- (2) parallel flexure statics
 
 def test_parallel_flexure_holds_a_foot_load_on_its_curve(client):
@@ -516,8 +535,8 @@ def test_standing_height_is_the_foot_point_geometry_less_the_static_deflections(
     J F (`sim.statics`), each foot slider sits at s(knee + J F / k) of the linkage for its knee and load F
     (the floor's force less the foot's weight; 0.05 mm); the body centre, at its measured tilt, stands where those leg
     lengths put it with the foot points on the floor and the hips upright (0.6 mm: the hips give a little under
-    the feet's friction, most on design 8, pitched 20 degrees: 0.52 mm), below `standing_pose`'s height by no less than the smallest and no more than the largest of the
-    feet's extra retractions (0.2 mm)."""
+    the feet's friction, most on design 8, pitched 20 degrees: 0.52 mm), below `standing_pose`'s height by no
+    less than the smallest and no more than the largest of the feet's extra retractions (0.2 mm)."""
     group = make_group(client, range(len(DESIGNS)), SimConfig.for_floor("box"))
     run(group, 400)
     client.performCollisionDetection()
