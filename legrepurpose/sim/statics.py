@@ -29,6 +29,7 @@ import numpy as np
 from . import laws
 
 FOOT_COLS = slice(1, None, 2)
+"""The knee columns of an [n, 8] servo array (`robot_group.FOOT_COLS`; this module stays free of PyBullet)."""
 
 
 @dataclass(frozen=True)
