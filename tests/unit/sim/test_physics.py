@@ -266,8 +266,8 @@ def test_resolved_foot_modes_ring_at_sqrt_k_over_m_and_decay_at_the_flexure_damp
 
 def test_unresolved_foot_modes_decay(client):
     """Foot vibration of d_h, d_l and d_k (omega dt 0.53-1.04 at their stiffest): their series flexure has a
-    damper of ratio 0.2 (`unresolved_damping_ratio`) there; a released foot's oscillation decays (every peak lower than the one before,
-    below 5 % of the release after 50 ms for d_h and d_k, 150 ms for d_l) and never grows."""
+    damper of ratio 0.2 (`unresolved_damping_ratio`) there; a released foot's oscillation decays (every peak
+    lower than the one before, below 5 % of the release after 50 ms for d_h and d_k, 150 ms for d_l) and never grows."""
     group, x, amplitude = _released_feet(client, knee_inertia=1e6)
     for r, name in enumerate(LEG_NAMES):
         if name in RESOLVED:
@@ -339,8 +339,8 @@ def test_knee_servo_holds_below_its_torque_limit_and_gives_way_above(client):
     knee torque J F is 0.5 and 0.9 x the limit are held where gain (q_des - q) + tau_p(q) + J F = 0 (1 %),
     while 3 and 4 x the limit push the knee far past limit / gain, until the foot sits on its retracted stop,
     which takes the excess (at 2 x, d_l's linkage, whose ds/dtheta changes by 0.63-1.11 x along the travel,
-    balances the load short of the stop). (At the nominal 0.577 N m a foot load cannot saturate the knee: the foot reaches
-    its stop first; see test_foot_stop_carries_a_load_beyond_the_travel.) Legs d_h and d_l (the softest
+    balances the load short of the stop). (At the nominal 0.577 N m a foot load cannot saturate the knee: the foot
+    reaches its stop first; see test_foot_stop_carries_a_load_beyond_the_travel.) Legs d_h and d_l (the softest
     parallel flexures).
     """
     group = make_group(client, [SYMMETRIC["d_h"], SYMMETRIC["d_l"]], SUBSTEP)
