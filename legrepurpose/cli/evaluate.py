@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from ..argcheck import add_config_flags, checkpoint_file, config_overrides, design_index, output_dir
+from ..argcheck import add_config_flags, checkpoint_file, config_overrides, design_index, integer_in_range, output_dir
 from ..config import EvalConfig, SimConfig, TrainConfig
 from ..fields import field_choices
 
@@ -36,9 +36,13 @@ def cmd_evaluate(args) -> int:
 
     env_config = None if args.floor is None else replace(EnvConfig(), sim=SimConfig.for_floor(args.floor))
     if args.backend == "ray":
-        from ..analysis.evaluate_ray import evaluate_ray
+        from ..analysis.sweep import evaluate_ray
 
         path = evaluate_ray(args.policy, args.out, cfg, designs=args.designs, env_config=env_config)
+    elif args.jobs > 1:
+        from ..analysis.sweep import evaluate_jobs
+
+        path = evaluate_jobs(args.policy, args.out, cfg, designs=args.designs, jobs=args.jobs, env_config=env_config)
     else:
         path = evaluate(args.policy, args.out, cfg, designs=args.designs, progress=not args.quiet,
                         env_config=env_config)
@@ -56,6 +60,8 @@ def register(sub, add) -> None:
                    help="designs (index 0-14 or name), each once (default: all 15)")
     add_config_flags(p, EvalConfig, EVAL_FLAGS)
     p.add_argument("--backend", choices=field_choices(TrainConfig, "backend"), default="local")
+    p.add_argument("--jobs", type=integer_in_range(1, 64), default=1,
+                   help="local processes, a design each at a time (same table as one; default 1)")
     p.add_argument("--floor", choices=field_choices(SimConfig, "floor"),
                    help="floor model (SimConfig.floor; default: SimConfig's), e.g. the one a policy trained on")
     p.add_argument("--quiet", action="store_true")

@@ -69,6 +69,17 @@ def test_evaluation_is_deterministic_and_complete(tmp_path):
     assert (tmp_path / "a" / "maps.csv").exists()
 
 
+def test_a_sweep_in_two_processes_gives_the_same_table(tmp_path):
+    """`evaluate_jobs` (each design in its own spawned process, the parts then assembled) writes the same trials.csv
+    as one process, and leaves no per-design folders behind."""
+    from legrepurpose.analysis.sweep import evaluate_jobs
+
+    one = evaluate("zero", tmp_path / "one", TINY, designs=[0, 11], progress=False)
+    two = evaluate_jobs("zero", tmp_path / "two", TINY, designs=[0, 11], jobs=2)
+    assert two.read_text() == one.read_text()
+    assert sorted(p.name for p in (tmp_path / "two").iterdir() if p.is_dir()) == ["parts"]
+
+
 def test_evaluation_records_flips_and_gait(tmp_path):
     """The zero-action robot standing on the start cells: it never flips (its up axis stays near vertical), no joint
     is ever at its action limit (every action is 0), its feet carry load (a slip share is defined, in [0, 1]), and
