@@ -9,7 +9,6 @@ and draws Fig. 9, Fig. 10 and Table II from those logs.
 """
 
 import argparse
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -28,12 +27,10 @@ if __name__ == "__main__":
         format_budget,
         format_comparison,
         format_following,
-        has_yaw_rates,
         ship_checkpoint,
         start_cell_comparison,
         tracking_budget,
     )
-    from legrepurpose.config import SimConfig, from_dict
     from legrepurpose.hardware.experiment import prune_trial_logs
 
     p = argparse.ArgumentParser(description=__doc__)
@@ -50,20 +47,14 @@ if __name__ == "__main__":
     print(f"shipped {policy_file}")
     policy = "shipped" if args.policy_out is None else policy_file  # results then name the package's policy
     py, cli = sys.executable, [sys.executable, "-m", "legrepurpose.cli"]
-    floor = SimConfig().floor
     run(py, REPO / "paper_figures" / "training_curve.py", "--results", out / "run", "--out", out / "training_curve.png")
     import shutil
 
     for name, pol in (("policy", policy), ("zero", "zero")):
         target = out / f"eval_start_{name}"
-        # A new policy needs a new sweep; the zero-action sweep is deterministic, and `evaluate` resumes it
-        # when its arguments match (and refuses it when they do not).
-        trials, meta = target / "trials.csv", target / "meta.json"
-        # An outdated table has no yaw rates (measured before TRIAL_COLUMNS had them), or ran on another floor
-        # model (tables without one ran on the height field, the only floor then).
-        outdated = trials.exists() and not has_yaw_rates(trials)
-        outdated |= meta.exists() and from_dict(SimConfig, json.loads(meta.read_text()).get("sim")).floor != floor
-        if target.exists() and (name == "policy" or outdated):
+        # Both sweeps are run anew: a new policy needs a new sweep, and the zero-action baseline changes with the
+        # model's code, which a sweep's arguments do not record (a minute on two cores).
+        if target.exists():
             shutil.rmtree(target)
         run(*cli, "evaluate", "--policy", pol, "--cells", "start", "--trials", args.trials, "--out", target,
             "--batch-robots", 4 * args.trials, "--quiet")
