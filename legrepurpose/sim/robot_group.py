@@ -185,6 +185,10 @@ class RobotGroup:
             for name in ("travel", "jacobian", "crank_angle", "crank_jacobian", "parallel_torque"))
         self._hot_poly = np.stack((self._crank_poly, self._crank_jacobian_poly, self._parallel_poly), 1)
         """[degree + 1, 3, n, 4]: the substep's three curves (`_substep_forces`)."""
+        self._hot_x = np.empty(self._hot_poly.shape[1:])
+        """[3, n, 4]: where `_substep_forces` puts the three curves' arguments."""
+        self._q, self._dq = np.empty((self.n, N_JOINTS)), np.empty((self.n, N_JOINTS))
+        """[n, 8]: where `_substep_forces` puts the servo angles and speeds (rad, rad/s)."""
         self.k_series_rot = np.array([[c.series_k_nm_per_rad for c in cs] for cs in curves])
         """Torsional stiffness of each series flexure at its crank (N m/rad)."""
         self.mass = np.array([d.total_mass_kg for d in self.designs])
@@ -364,22 +368,34 @@ class RobotGroup:
         Friction is not in the torques: the hips' is a PyBullet motor (`set_hip_friction`), the knees' is
         applied with stiction by the rotor step.
         """
-        s, dt = self.servo, self.cfg.physics_dt_s
         if self._backlash:
             return self._substep_forces_with_backlash()
-        q, dq = self.servo_angles, self.servo_speeds
+        s, knee = self.servo, self.knee
+        # The servo state into buffers of this substep (the properties' arrays, without their allocations).
+        q, dq, x = self._q, self._dq, self._hot_x
+        q[:, HIP_COLS], q[:, FOOT_COLS] = self.joint_pos[:, HIP_COLS], knee
+        dq[:, HIP_COLS], dq[:, FOOT_COLS] = self.joint_vel[:, HIP_COLS], self.knee_speed
         tau = laws.servo_drive_torque(self.q_des, q, dq, s.gain, s.limit, s.damping)
         # The three curves in one vectorised Horner pass: crank angle and ds/dtheta from the foot's position,
         # the parallel flexure's torque from the knee's angle.
-        s_f = self.joint_pos[:, FOOT_COLS]
-        crank, jacobian, tau_parallel = laws.polyval_rows(self._hot_poly, np.stack((s_f, s_f, self.knee)))
-        f_series, tau_series = laws.crank_series_spring(self.knee, self.knee_speed, crank, jacobian,
+        x[0] = x[1] = self.joint_pos[:, FOOT_COLS]
+        x[2] = knee
+        crank, jacobian, tau_knee = laws.polyval_rows(self._hot_poly, x)
+        f_series, tau_series = laws.crank_series_spring(knee, self.knee_speed, crank, jacobian,
                                                         self.joint_vel[:, FOOT_COLS], self.k_series_rot,
                                                         self.c_series)
-        tau_knee = tau[:, FOOT_COLS] + tau_parallel + tau_series
+        # tau_knee = servo + parallel + series, summed in that order (in the parallel torque's array).
+        np.add(tau[:, FOOT_COLS], tau_knee, out=tau_knee)
+        tau_knee += tau_series
+        return self._finish_substep(tau, dq, tau_knee, f_series)
+
+    def _finish_substep(self, tau: np.ndarray, dq: np.ndarray, tau_knee: np.ndarray, f_series: np.ndarray):
+        """The end of every substep's laws: the knee rotor's step under tau_knee [n, 4] (N m), the servo torques
+        [n, 8] kept, positive power added; returns the PyBullet efforts [n, 8] (hip torques, foot forces)."""
+        s = self.servo
         self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
-                                                          s.rotor_inertia[:, FOOT_COLS], dt, self.input_range,
-                                                          s.friction[:, FOOT_COLS])
+                                                          s.rotor_inertia[:, FOOT_COLS], self.cfg.physics_dt_s,
+                                                          self.input_range, s.friction[:, FOOT_COLS])
         efforts = tau.copy()
         efforts[:, FOOT_COLS] = f_series
         self.torque = tau
@@ -410,14 +426,7 @@ class RobotGroup:
                                                         self.c_series)
         # Summed in the rigid path's order, so that a band of 0 gives its result bit for bit.
         tau_knee = tau[:, FOOT_COLS] + np.where(engaged, self._tau_parallel, 0.0) + np.where(engaged, tau_series, 0.0)
-        self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
-                                                          s.rotor_inertia[:, FOOT_COLS], dt, self.input_range,
-                                                          s.friction[:, FOOT_COLS])
-        efforts = tau.copy()
-        efforts[:, FOOT_COLS] = f_series
-        self.torque = tau
-        self.power_sum += laws.positive_power(tau, dq)
-        return efforts
+        return self._finish_substep(tau, dq, tau_knee, f_series)
 
     def step(self) -> None:
         """Advance one control step (substeps x physics_dt_s); accumulates positive power."""
