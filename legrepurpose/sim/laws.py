@@ -95,47 +95,28 @@ def step_knee_rotor(theta, omega, tau_net, inertia, dt, upper, friction=0.0):
     new motion for the rest of the step (piecewise-constant torque, exactly). The
     stops are inelastic. Returns (theta, omega) after dt. Shapes [n, 4].
     """
-    # Every substep, in few numpy calls on whole arrays; the fix-ups touch only the elements that need them.
+    # Every substep: the rare cases (at rest, reversing) are fixed up only where they occur.
     direction = np.sign(omega)
-    still = direction == 0.0
-    if np.count_nonzero(still):  # nearly every substep: some knee is at rest
-        np.copyto(direction, np.sign(tau_net), where=still)
-    omega_new = friction * direction
-    np.subtract(tau_net, omega_new, out=omega_new)
-    omega_new *= dt / inertia
-    omega_new += omega
-    # Against `direction`: a moving rotor that would reverse, or one at rest that friction holds (|tau| < friction;
-    # at |tau| = friction the step gives 0 already). Both stop where |tau| <= friction.
-    turned = omega_new * direction < 0.0
-    if np.count_nonzero(turned):
-        moving = omega[turned]
-        if np.count_nonzero(moving):  # rare: a reversal
-            omega_new[turned] = _reversed_speed(moving, tau_net[turned], _at(inertia, turned), dt,
-                                                _at(friction, turned), direction[turned])
-        else:
-            omega_new[turned] = 0.0
-    theta = theta + dt * omega_new
+    at_rest = direction == 0.0
+    resting = np.count_nonzero(at_rest)
+    if resting:
+        direction = np.where(at_rest, np.sign(tau_net), direction)
+    omega_new = omega + (tau_net - friction * direction) * (dt / inertia)
+    reversed_ = omega_new * omega < 0.0  # never where at rest
+    reversing = np.count_nonzero(reversed_)
+    if reversing:
+        # Time to come to rest, then the remaining time under tau + friction (friction now opposes -direction).
+        t_rest = np.abs(omega) * inertia / np.where(reversed_, np.abs(tau_net) + friction, 1.0)
+        omega_new = np.where(reversed_, (dt - t_rest) * (tau_net + friction * direction) / inertia, omega_new)
+    if resting or reversing:
+        omega_new = np.where((at_rest | reversed_) & (np.abs(tau_net) <= friction), 0.0, omega_new)
+    omega = omega_new
+    theta = theta + dt * omega
     low, high = theta < 0.0, theta > upper
     if np.count_nonzero(low | high):  # rare: the stops are only checked in full when one is reached
         theta = np.where(low, 0.0, np.where(high, upper, theta))
-        omega_new = np.where((low & (omega_new < 0)) | (high & (omega_new > 0)), 0.0, omega_new)
-    return theta, omega_new
-
-
-def _reversed_speed(omega, tau_net, inertia, dt, friction, direction):
-    """`step_knee_rotor`'s speed after dt of rotors whose step turns them against `direction` (1-D arrays): 0 where
-    |tau_net| <= friction holds them, else the speed after coming to rest and turning back for the rest of dt."""
-    # Time to come to rest, then the remaining time under tau + friction (friction now opposes -direction).
-    t_rest = np.abs(omega) * inertia / (np.abs(tau_net) + friction)
-    turned_back = (dt - t_rest) * (tau_net + friction * direction) / inertia
-    return np.where(np.abs(tau_net) <= friction, 0.0, turned_back)
-
-
-def _at(a, mask):
-    """a's elements where mask holds (a broadcast to mask's shape; a scalar stays one)."""
-    if np.ndim(a) == 0:
-        return a
-    return (a if np.shape(a) == mask.shape else np.broadcast_to(a, mask.shape))[mask]
+        omega = np.where((low & (omega < 0)) | (high & (omega > 0)), 0.0, omega)
+    return theta, omega
 
 
 def yaw_rotation(yaw):
