@@ -42,20 +42,24 @@ def common_rows(ours: PerformanceMap, paper: PerformanceMap) -> tuple[np.ndarray
     return pairs[:, 0], pairs[:, 1]
 
 
-def _spearman(a, b) -> float:
+def _correlation(test, a, b) -> float:
+    """`test`'s (scipy.stats.spearmanr or pearsonr) statistic over the pairs where both a and b are finite; nan with
+    fewer than 3 such pairs or where either side is constant on them."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 3 or np.ptp(a[ok]) == 0 or np.ptp(b[ok]) == 0:
         return math.nan
-    return float(stats.spearmanr(a[ok], b[ok]).statistic)
+    return float(test(a[ok], b[ok]).statistic)
+
+
+def _spearman(a, b) -> float:
+    """Spearman's rank correlation of a and b (`_correlation`)."""
+    return _correlation(stats.spearmanr, a, b)
 
 
 def _pearson(a, b) -> float:
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    ok = np.isfinite(a) & np.isfinite(b)
-    if ok.sum() < 3 or np.ptp(a[ok]) == 0 or np.ptp(b[ok]) == 0:
-        return math.nan
-    return float(stats.pearsonr(a[ok], b[ok]).statistic)
+    """Pearson's correlation of a and b (`_correlation`)."""
+    return _correlation(stats.pearsonr, a, b)
 
 
 def _median(x: np.ndarray) -> float:
