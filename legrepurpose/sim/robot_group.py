@@ -29,6 +29,7 @@ limits, which we keep engaged under load (`_hold_foot_stops`).
 from __future__ import annotations
 
 import time
+from itertools import chain
 from operator import itemgetter
 
 import numpy as np
@@ -305,7 +306,9 @@ class RobotGroup:
         """[n, 4, 3] foot points (world; each foot's bottom, its link frame) from the state last read (after each
         substep): forward kinematics in numpy, at a fraction of `getLinkStates`' cost; equal to PyBullet's link
         frames (which it hands over as float32) to their precision (test)."""
-        pose = np.array([(*p, *q) for p, q in self._poses])
+        n = self.n
+        # [n, 7] (position, quaternion) from PyBullet's tuples through one flat iterator: half np.array's cost.
+        pose = np.fromiter(chain.from_iterable(chain.from_iterable(self._poses)), float, 7 * n).reshape(n, 7)
         hip, slide = self.joint_pos[:, HIP_COLS], self.joint_pos[:, FOOT_COLS]
         # The hip turns about -y; the slider runs along the thigh's z from the full leg length below the hip.
         z = slide - self._leg_length
@@ -393,9 +396,11 @@ class RobotGroup:
         """The end of every substep's laws: the knee rotor's step under tau_knee [n, 4] (N m), the servo torques
         [n, 8] kept, positive power added; returns the PyBullet efforts [n, 8] (hip torques, foot forces)."""
         s = self.servo
-        self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee,
-                                                          s.rotor_inertia[:, FOOT_COLS], self.cfg.physics_dt_s,
-                                                          self.input_range, s.friction[:, FOOT_COLS])
+        # Contiguous copies of the knees' columns: the rotor step's ufuncs on strided views cost about twice as much.
+        inertia = np.ascontiguousarray(s.rotor_inertia[:, FOOT_COLS])
+        friction = np.ascontiguousarray(s.friction[:, FOOT_COLS])
+        self.knee, self.knee_speed = laws.step_knee_rotor(self.knee, self.knee_speed, tau_knee, inertia,
+                                                          self.cfg.physics_dt_s, self.input_range, friction)
         efforts = tau.copy()
         efforts[:, FOOT_COLS] = f_series
         self.torque = tau
