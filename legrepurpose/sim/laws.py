@@ -76,7 +76,8 @@ def parallel_spring_torque(knee_angle_rad, k_nm_per_rad):
 
 
 def polyval_rows(coeffs, x):
-    """Per-element polynomials: coeffs [d + 1, ...] highest power first, x [...]; Horner's rule, vectorised."""
+    """Per-element polynomials: coeffs [d + 1, ...] (an array, or a sequence of d + 1 arrays) highest power first,
+    x [...]; Horner's rule, vectorised."""
     out = coeffs[0] * x
     for c in coeffs[1:-1]:
         out += c

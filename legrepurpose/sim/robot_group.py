@@ -186,6 +186,8 @@ class RobotGroup:
             for name in ("travel", "jacobian", "crank_angle", "crank_jacobian", "parallel_torque"))
         self._hot_poly = np.stack((self._crank_poly, self._crank_jacobian_poly, self._parallel_poly), 1)
         """[degree + 1, 3, n, 4]: the substep's three curves (`_substep_forces`)."""
+        self._hot_coeffs = tuple(self._hot_poly)
+        """`_hot_poly` as a tuple of its [3, n, 4] coefficient arrays: Horner's loop then makes no views."""
         self._hot_x = np.empty(self._hot_poly.shape[1:])
         """[3, n, 4]: where `_substep_forces` puts the three curves' arguments."""
         self._q, self._dq = np.empty((self.n, N_JOINTS)), np.empty((self.n, N_JOINTS))
@@ -383,7 +385,7 @@ class RobotGroup:
         # the parallel flexure's torque from the knee's angle.
         x[0] = x[1] = self.joint_pos[:, FOOT_COLS]
         x[2] = knee
-        crank, jacobian, tau_knee = laws.polyval_rows(self._hot_poly, x)
+        crank, jacobian, tau_knee = laws.polyval_rows(self._hot_coeffs, x)
         f_series, tau_series = laws.crank_series_spring(knee, self.knee_speed, crank, jacobian,
                                                         self.joint_vel[:, FOOT_COLS], self.k_series_rot,
                                                         self.c_series)
