@@ -1,4 +1,5 @@
-"""Training curve of a run (`training_curve`): mean r_v and unlocked curriculum cells per design against updates."""
+"""Training curves of a run: mean r_v and unlocked curriculum cells per design against updates (`training_curve`),
+and coverage against samples beside the paper's maps and the study's sample budget (`coverage_curve`)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,11 @@ from legrepurpose.figures.style import apply_style, require_results, save
 from legrepurpose.robot.design import DESIGNS, design_label
 from legrepurpose.tables import read_table
 from legrepurpose.task.limits import UNLOCK_THRESHOLD_RV
+
+STUDY_SAMPLES = 1.5e10
+"""Samples the study trained its policy on (paper, Sec. III)."""
+COVERAGE_AIM = 0.9
+"""Share of the paper's unlocked cells per design that the coverage aims at."""
 
 
 def read_log(path: str | Path) -> dict[str, np.ndarray]:
@@ -54,4 +60,48 @@ def training_curve(results_dir: str | Path, out_path: str | Path, window: int = 
     ax2.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     frames = int(log["frames"][-1])
     fig.suptitle(f"ours: training run {results_dir.resolve().name} ({int(upd[-1])} updates, {frames:,} samples)")
+    return save(fig, out_path)
+
+
+def coverage_curve(results_dir: str | Path, out_path: str | Path, window: int = 20) -> Path:
+    """Unlocked cells against training samples (log axis): ours in all and the least-covered design's share of the
+    paper's count for that design, with the paper's total, the 90 % aim and the study's 1.5e10 samples marked;
+    and the moving-mean training r_v. Reads results_dir/log.csv; returns the path."""
+    import matplotlib.pyplot as plt
+
+    from legrepurpose.analysis.maps import load_paper_maps
+
+    apply_style()
+    results_dir = require_results(results_dir)
+    log = read_log(results_dir / "log.csv")
+    paper = load_paper_maps()
+    paper_counts = np.array([np.count_nonzero(paper.design == i) for i in range(len(DESIGNS))], float)
+    ours = np.stack([log[f"unlocked_{i}"] for i in range(len(DESIGNS))], -1)
+    samples = log["frames"]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    ax1.plot(samples, ours.sum(-1), color="C0", label="ours: unlocked cells, all designs")
+    ax1.axhline(paper_counts.sum(), color="k", ls="--", lw=0.8, label=f"paper's maps: {int(paper_counts.sum())}")
+    ax1.axhline(COVERAGE_AIM * paper_counts.sum(), color="0.5", ls=":", lw=0.8, label="90 % of the paper's")
+    ax1.axvline(STUDY_SAMPLES, color="C3", lw=0.8, label="the study's 1.5e10 samples")
+    ax1.set_xscale("log")
+    ax1.set_xlim(right=STUDY_SAMPLES * 2)
+    ax1.set_xlabel("training samples")
+    ax1.set_ylabel("unlocked cells")
+    share = ours / paper_counts
+    ax1b = ax1.twinx()
+    ax1b.plot(samples, share.min(-1), color="C2", lw=0.8, label="ours: least-covered design, share of paper's")
+    ax1b.set_ylim(0, 1.05)
+    ax1b.set_ylabel("share of the paper's cells")
+    lines = ax1.get_legend_handles_labels()[0] + ax1b.get_legend_handles_labels()[0]
+    ax1.legend(lines, ax1.get_legend_handles_labels()[1] + ax1b.get_legend_handles_labels()[1], fontsize=6,
+               loc="upper left")
+    ax2.plot(samples, smooth(log["r_v"], window), color="C0", label=f"ours: training r_v ({window}-update mean)")
+    ax2.axvline(STUDY_SAMPLES, color="C3", lw=0.8, label="the study's 1.5e10 samples")
+    ax2.set_xscale("log")
+    ax2.set_xlim(right=STUDY_SAMPLES * 2)
+    ax2.set_xlabel("training samples")
+    ax2.set_ylabel("mean r_v per step")
+    ax2.legend(fontsize=7)
+    fig.subplots_adjust(wspace=0.5)
+    fig.suptitle(f"ours: coverage against training samples ({int(samples[-1]):,} so far)")
     return save(fig, out_path)

@@ -147,6 +147,41 @@ def test_training_curve_draws_a_log(tmp_path):
     plt.close("all")
 
 
+def test_coverage_curve_marks_the_paper_and_the_study_budget(tmp_path):
+    """figures.training.coverage_curve draws unlocked cells against samples with the paper's total cell count
+    (4121, from its reference maps) and the study's 1.5e10 samples marked, and the least-covered design's share."""
+    import matplotlib.pyplot as plt
+
+    from legrepurpose.figures import training
+    from legrepurpose.robot.design import DESIGNS
+
+    cols = ["update", "frames", "r_v", *(f"unlocked_{i}" for i in range(len(DESIGNS)))]
+    with open(tmp_path / "log.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for u in range(1, 31):
+            w.writerow([u, 1000 * u, 0.5 + u / 60, *[4 + u // 5] * len(DESIGNS)])
+    seen = {}
+    real_save = training.save
+
+    def spy(fig, out):
+        ax = fig.axes[0]
+        seen["hlines"] = [line.get_ydata()[0] for line in ax.get_lines()[1:3]]
+        seen["vline"] = ax.get_lines()[3].get_xdata()[0]
+        seen["share_max"] = max(fig.axes[2].get_lines()[0].get_ydata())
+        return real_save(fig, out)
+
+    training.save = spy
+    try:
+        out = training.coverage_curve(tmp_path, tmp_path / "coverage.png")
+    finally:
+        training.save = real_save
+    assert out.read_bytes()[:8] == PNG_MAGIC
+    assert seen["hlines"] == [4121, pytest.approx(0.9 * 4121)] and seen["vline"] == 1.5e10
+    assert 0 < seen["share_max"] <= 10 / 223
+    plt.close("all")
+
+
 # --- cells a design was never evaluated in ---
 
 
