@@ -111,12 +111,12 @@ class GaitRecorder:
         return np.concatenate([g.feet_world() for g in self.env.groups])
 
     def _floor_clearance(self, feet: np.ndarray) -> np.ndarray:
-        """[n, 4] height (m) of each foot's lowest point above the floor under its centre."""
+        """[n, 4] height (m) of each foot point (the foot's bottom, `RobotGroup.feet_world`) above the floor under it."""
         out = []
         for g, sl in zip(self.env.groups, self.env.slices, strict=True):
             ids = np.repeat(np.arange(g.n), 4)
             floor_z = g.floor.planes(ids, feet[sl, :, :2].reshape(-1, 2))[0].reshape(g.n, 4)
-            out.append(feet[sl, :, 2] - floor_z - g.floor.foot_radius[:, None])
+            out.append(feet[sl, :, 2] - floor_z)
         return np.concatenate(out)
 
     def _foot_loads(self) -> np.ndarray:
