@@ -111,7 +111,7 @@ class GaitRecorder:
         return np.concatenate([g.feet_world() for g in self.env.groups])
 
     def _floor_clearance(self, feet: np.ndarray) -> np.ndarray:
-        """[n, 4] height (m) of each foot point (the foot's bottom, `RobotGroup.feet_world`) above the floor under it."""
+        """[n, 4] height (m) of each foot point (the foot's bottom, `RobotGroup.feet_world`) above the floor."""
         out = []
         for g, sl in zip(self.env.groups, self.env.slices, strict=True):
             ids = np.repeat(np.arange(g.n), 4)
