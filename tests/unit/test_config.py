@@ -90,14 +90,16 @@ def test_a_version_0_train_config_upgrades_as_it_ran():
 
 @pytest.mark.parametrize("run", ["results/policy/run", "results/training_runs/laptop_entropy0.001_75min"])
 def test_the_checkouts_run_folders_still_read(run):
-    """Compatibility: the run configs kept under results/ (version 0) read, with the robots per client the trainer
-    used and the floor they trained on, and write back as the current version of the same config."""
+    """Compatibility: the run configs kept under results/ (version 0, or 1 once a resume rewrote them) read, with the
+    robots per client the trainer used and the floor they trained on, and write back as the current version of the
+    same config."""
     path = REPO / run / "config.json"
     if not path.is_file():
         pytest.skip("not a checkout with results/")
     d = json.loads(path.read_text())
     cfg = from_dict(TrainConfig, d)
-    assert cfg.env.robots_per_client == d["robots_per_client"]
+    used = d["robots_per_client"] if "version" not in d else d["env"]["robots_per_client"]
+    assert cfg.env.robots_per_client == used
     assert cfg.env.sim.floor == d["env"]["sim"].get("floor", "height_field")
     assert cfg.adam_eps == d.get("adam_eps", 1e-8) and cfg.lr == d["lr"]
     assert from_dict(TrainConfig, to_dict(cfg)) == cfg
