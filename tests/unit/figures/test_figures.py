@@ -116,6 +116,18 @@ def test_wrappers_hold_no_figure_logic():
         assert "__file__" not in text and "plt." not in text and "def " not in text, path.name
 
 
+def _write_log(folder) -> None:
+    """A 30-update log.csv (update, frames, r_v, unlocked_i per design) in folder."""
+    from legrepurpose.robot.design import DESIGNS
+
+    cols = ["update", "frames", "r_v", *(f"unlocked_{i}" for i in range(len(DESIGNS)))]
+    with open(folder / "log.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for u in range(1, 31):
+            w.writerow([u, 1000 * u, 0.5 + u / 60, *[4 + u // 5] * len(DESIGNS)])
+
+
 def test_training_curve_draws_a_log(tmp_path):
     """figures.training.training_curve draws a run's log.csv (update, frames, r_v, unlocked_i per design) and
     labels each design's line with design_label."""
@@ -124,12 +136,7 @@ def test_training_curve_draws_a_log(tmp_path):
     from legrepurpose.figures import training
     from legrepurpose.robot.design import DESIGNS, design_label
 
-    cols = ["update", "frames", "r_v", *(f"unlocked_{i}" for i in range(len(DESIGNS)))]
-    with open(tmp_path / "log.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(cols)
-        for u in range(1, 31):
-            w.writerow([u, 1000 * u, 0.5 + u / 60, *[4 + u // 5] * len(DESIGNS)])
+    _write_log(tmp_path)
     seen = {}
     real_save = training.save
 
@@ -153,14 +160,8 @@ def test_coverage_curve_marks_the_paper_and_the_study_budget(tmp_path):
     import matplotlib.pyplot as plt
 
     from legrepurpose.figures import training
-    from legrepurpose.robot.design import DESIGNS
 
-    cols = ["update", "frames", "r_v", *(f"unlocked_{i}" for i in range(len(DESIGNS)))]
-    with open(tmp_path / "log.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(cols)
-        for u in range(1, 31):
-            w.writerow([u, 1000 * u, 0.5 + u / 60, *[4 + u // 5] * len(DESIGNS)])
+    _write_log(tmp_path)
     seen = {}
     real_save = training.save
 
