@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..rl.checkpoint import latest_checkpoint
-from ..robot.design import DESIGNS
+from ..robot.design import DESIGNS, design_label
 from ..tables import read_table
 from ..task.limits import UNLOCK_THRESHOLD_RV
 from ..task.rewards import velocity_reward
@@ -171,3 +171,96 @@ def format_comparison(rows: list[dict]) -> str:
                  f"mean policy r_v {np.mean([r['policy_r_v'] for r in rows]):.3f}, "
                  f"zero-action {np.mean([r['zero_r_v'] for r in rows]):.3f}.")
     return "\n".join(lines)
+
+
+# ----- what holds coverage back ------------------------------------------------------------------
+MIN_CONVERGED_EPISODES = 40
+"""A frontier cell with this many finished episodes has an EMA that reads the policy (the start weighs 0.9^40 =
+1.5 % at the curriculum's alpha 0.1), not a lack of visits."""
+
+
+def coverage_limits(run_dir, window_samples: float = 10e6,
+                    min_episodes: int = MIN_CONVERGED_EPISODES) -> dict:
+    """What limits a run's curriculum coverage, from its latest checkpoint and log.
+
+    Per design: the paper's cell count and 90 % of it (the aim), our unlocked cells, and the curriculum's frontier
+    split by `envs.curriculum.frontier_counts` into cells the policy has been scored in often enough (so below the
+    threshold because of what it does there) and cells with too few episodes yet. Over the run: unlocked cells per
+    million samples in the last `window_samples` of the log, and at that rate the samples and hours (at the
+    window's own samples per hour) that the missing cells would take.
+    """
+    import torch
+
+    from ..envs.curriculum import frontier_counts
+    from ..figures.training import read_log
+    from .agreement import COVERAGE_TARGET
+    from .maps import load_paper_maps
+
+    run_dir = Path(run_dir)
+    ckpt = latest_checkpoint(run_dir)
+    state = torch.load(ckpt, map_location="cpu", weights_only=False)["curriculum"]
+    threshold = float(state["config"]["threshold_rv"])
+    counts = frontier_counts(state["unlocked"], state["ema"], state["count"], threshold, min_episodes)
+    paper = load_paper_maps()
+    n = len(counts["unlocked"])
+    paper_cells = np.array([np.count_nonzero(paper.design == d) for d in range(n)])
+    aim = np.ceil(COVERAGE_TARGET * paper_cells).astype(int)
+    log = read_log(run_dir / "log.csv")
+    frames, hours = log["frames"], log["time_s"] / 3600.0
+    total = np.stack([log[f"unlocked_{d}"] for d in range(n)], -1).sum(-1)
+    recent = frames >= frames[-1] - window_samples
+    first = int(np.argmax(recent))
+    d_samples = float(frames[-1] - frames[first])
+    d_cells = float(total[-1] - total[first])
+    # time_s restarts at each resume: sum the positive steps of the window instead.
+    d_hours = float(np.clip(np.diff(hours[first:]), 0.0, None).sum())
+    missing = int(np.clip(aim - counts["unlocked"], 0, None).sum())
+    per_million = d_cells / (d_samples / 1e6) if d_samples > 0 else float("nan")
+    samples_needed = missing / per_million * 1e6 if per_million > 0 else float("inf")
+    hours_needed = samples_needed / (d_samples / d_hours) if d_hours > 0 and d_samples > 0 else float("inf")
+    rows = []
+    for d in range(n):
+        rows.append({"design": d, "label": design_label(d), "paper_cells": int(paper_cells[d]), "aim": int(aim[d]),
+                     **{k: (float(v[d]) if k == "frontier_median_ema" else int(v[d])) for k, v in counts.items()}})
+    return {"checkpoint": ckpt.name, "update": int(log["update"][-1]), "samples": int(frames[-1]),
+            "threshold_rv": threshold, "min_episodes": int(min_episodes), "designs": rows,
+            "window": {"samples": d_samples, "hours": d_hours, "new_cells": d_cells,
+                       "cells_per_million_samples": per_million},
+            "missing_cells": missing, "samples_to_aim": samples_needed, "hours_to_aim": hours_needed}
+
+
+def format_coverage_limits(c: dict) -> str:
+    """`coverage_limits` as markdown."""
+    w = c["window"]
+    cols = ["design", "label", "paper_cells", "aim", "unlocked", "passed", "frontier", "frontier_converged",
+            "frontier_unvisited", "frontier_median_ema", "locked_next"]
+    tot = {k: sum(r[k] for r in c["designs"]) for k in cols[2:] if k != "frontier_median_ema"}
+    lines = [f"# What holds coverage back: ours, {c['checkpoint']} ({c['samples']:,} samples)", "",
+             f"A cell unlocks its axis neighbours once the EMA of its episodes' mean r_v passes "
+             f"{c['threshold_rv']:.4g}. The frontier is the unlocked cells that have not passed. 'converged': at "
+             f"least {c['min_episodes']} finished episodes, so the EMA reads what the policy does there; "
+             f"'unvisited': fewer, so samples alone would settle them. 'locked_next': locked cells beside an "
+             f"unlocked one. The aim is 90 % of the paper's cell count per design.", "",
+             f"Totals: {tot['unlocked']} unlocked against an aim of {tot['aim']} ({c['missing_cells']} missing "
+             f"over the designs short of it); {tot['passed']} passed, {tot['frontier_converged']} converged and "
+             f"{tot['frontier_unvisited']} unvisited frontier cells.", "",
+             f"Rate over the last {w['samples'] / 1e6:.1f} M samples ({w['hours']:.2f} h of training): "
+             f"{w['new_cells']:.0f} new cells, {w['cells_per_million_samples']:.1f} per million samples. At that "
+             f"rate the missing cells take {c['samples_to_aim'] / 1e6:.0f} M more samples, about "
+             f"{c['hours_to_aim']:.0f} h on this machine.", "",
+             "| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
+    for r in c["designs"]:
+        lines.append("| " + " | ".join(f"{r[k]:.2f}" if k == "frontier_median_ema" else str(r[k]) for k in cols)
+                     + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_coverage_limits(run_dir, out_dir) -> Path:
+    """Write out_dir/coverage_limits.md and .json for a run; returns the markdown's path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    c = coverage_limits(run_dir)
+    (out / "coverage_limits.json").write_text(json.dumps(c, indent=1) + "\n")
+    path = out / "coverage_limits.md"
+    path.write_text(format_coverage_limits(c))
+    return path

@@ -120,6 +120,38 @@ def sample_force_and_command(cells: np.ndarray, rng: np.random.Generator,
     return force, np.stack([vx, wz], axis=-1)
 
 
+def frontier_counts(unlocked: np.ndarray, ema: np.ndarray, count: np.ndarray, threshold: float,
+                    min_episodes: int) -> dict[str, np.ndarray]:
+    """Per design [D] counts of what holds the curriculum back, from its state arrays [D, *grid].
+
+    - ``unlocked``: cells open for training; ``passed``: unlocked with EMA above `threshold` (their
+      neighbours are open);
+    - ``frontier``: unlocked but not passed; of these, ``frontier_converged`` have at least `min_episodes`
+      finished episodes, so their EMA no longer remembers its start (weight (1 - alpha)^n) and reads what
+      the policy does there, while ``frontier_unvisited`` have fewer: more samples alone would settle them;
+    - ``locked_next``: locked cells with an unlocked axis neighbour (what the next passes would open);
+    - ``frontier_median_ema``: the median EMA over the frontier cells (NaN if none).
+    """
+    unlocked = np.asarray(unlocked, bool)
+    d = unlocked.shape[0]
+    passed = unlocked & (np.asarray(ema) > threshold)
+    frontier = unlocked & ~passed
+    converged = frontier & (np.asarray(count) >= min_episodes)
+    grown = np.zeros_like(unlocked)
+    for axis in range(1, unlocked.ndim):
+        for shift in (1, -1):
+            moved = np.roll(unlocked, shift, axis=axis)
+            edge = [slice(None)] * unlocked.ndim
+            edge[axis] = 0 if shift == 1 else -1
+            moved[tuple(edge)] = False
+            grown |= moved
+    flat = lambda m: m.reshape(d, -1).sum(axis=1)  # noqa: E731
+    median = np.array([np.median(ema[i][frontier[i]]) if frontier[i].any() else np.nan for i in range(d)])
+    return {"unlocked": flat(unlocked), "passed": flat(passed), "frontier": flat(frontier),
+            "frontier_converged": flat(converged), "frontier_unvisited": flat(frontier & ~converged),
+            "locked_next": flat(grown & ~unlocked), "frontier_median_ema": median}
+
+
 # ---------------------------------------------------------------- state
 
 class ForceCurriculum:
