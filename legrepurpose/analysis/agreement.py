@@ -35,16 +35,6 @@ FX_REGIONS_N = tuple(float(f) for f in np.unique(np.abs(F_CENTRES_N)))
 """|fx| cell centres (N) that name the force regions: 0.5, 1.5, 2.5, 3.5."""
 
 
-def _paper_name(paper) -> str:
-    """How the report names the paper's maps: the package's reference file by its package path (no machine path)."""
-    from .maps import paper_maps_path
-
-    path = paper.meta.get("path", paper.source)
-    if str(path) == str(paper_maps_path()):
-        return "legrepurpose/data/reference/paper_maps.csv (package data)"
-    return str(path)
-
-
 def common_rows(ours: PerformanceMap, paper: PerformanceMap) -> tuple[np.ndarray, np.ndarray]:
     """Row indices (i into ours, j into paper) of the (design, cell) pairs both maps have, in ours' order."""
     pairs = [(i, paper.row_of(d, *c)) for i, (d, c) in enumerate(zip(ours.design, ours.cell, strict=True))]
@@ -163,7 +153,7 @@ def agreement(ours: PerformanceMap, paper: PerformanceMap) -> dict:
     coverage = coverage_by_design(ours, paper)
     per_design = _per_design(ours, paper, i, j)
     out = {
-        "ours": ours.meta.get("path", ours.source), "paper": _paper_name(paper),
+        "ours": ours.meta.get("path", ours.source), "paper": paper.meta.get("path", paper.source),
         "common_cells": len(i), "ours_cells": len(ours), "paper_cells": len(paper),
         "coverage": coverage, "designs_meeting_coverage": sum(r["meets"] for r in coverage),
         "spearman_design_total_velocity_reward": _spearman([r["ours_total_velocity_reward"] for r in per_design],

@@ -21,7 +21,7 @@ Numpy, scipy and the csv module only: no torch, no pybullet.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -59,6 +59,11 @@ CONFIDENCE = 0.95
 
 OPTIONAL_FIELDS = ("cot_median", "cot_ci95_low", "cot_ci95_high", "n_flipped", "mean_vx_m_per_s")
 """`PerformanceMap` fields that default to NaN (unknown) and are stored under their own names."""
+
+
+PAPER_MAPS_NAME = "legrepurpose/data/reference/paper_maps.csv (package data)"
+"""How the package's copy of the paper's maps names itself (`meta["path"]`): its path in the package, the same on
+every machine, for reports to print."""
 
 
 def paper_maps_path() -> Path:
@@ -241,8 +246,12 @@ def load_maps(path: str | Path, source: str = "ours") -> PerformanceMap:
 
 
 def load_paper_maps(path: str | Path | None = None) -> PerformanceMap:
-    """The paper's reference maps (source 'paper'); default the package's copy."""
-    return load_maps(paper_maps_path() if path is None else path, source="paper")
+    """The paper's reference maps (source 'paper'); default the package's copy, whose meta["path"] is then its
+    package path (`PAPER_MAPS_NAME`) rather than this machine's; a given path is kept as given."""
+    if path is not None:
+        return load_maps(path, source="paper")
+    pmap = load_maps(paper_maps_path(), source="paper")
+    return replace(pmap, meta={**pmap.meta, "path": PAPER_MAPS_NAME})
 
 
 def t_halfwidth(std: np.ndarray, n: np.ndarray, confidence: float = CONFIDENCE) -> np.ndarray:

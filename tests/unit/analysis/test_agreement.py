@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from legrepurpose.analysis.agreement import COVERAGE_TARGET, agreement, write_agreement
-from legrepurpose.analysis.maps import load_paper_maps
+from legrepurpose.analysis.maps import PAPER_MAPS_NAME, load_paper_maps, paper_maps_path
 
 
 @pytest.fixture(scope="module")
@@ -86,3 +86,20 @@ def test_analyze_against_paper_writes_agreement_next_to_the_maps(paper, tmp_path
     assert main(["analyze", "--maps", str(tmp_path), "--against", "paper"]) == 0
     assert (tmp_path / "agreement.md").exists() and (tmp_path / "agreement.json").exists()
     assert "agreement.md" in capsys.readouterr().out
+
+
+def test_the_paper_maps_name_themselves_in_the_report(paper, tmp_path):
+    """The package's copy of the paper's maps names itself by its package path (meta["path"], the same on every
+    machine) and the report's header line prints that name, as results/maps/agreement.md does; a copy loaded from a
+    given path is named by that path."""
+    assert paper.meta["path"] == PAPER_MAPS_NAME == "legrepurpose/data/reference/paper_maps.csv (package data)"
+    ours, _, _ = perturbed(paper, 5, 0.3, 3, 0.7)
+    md, _ = write_agreement(ours, paper, tmp_path / "default")
+    header = md.read_text().splitlines()[2]
+    assert header.startswith(f"Ours: `perturbed` ({len(ours)} cells); the paper's: `{PAPER_MAPS_NAME}` "
+                             f"({len(paper)} cells); ")
+    assert str(paper_maps_path()) not in md.read_text()
+    copy = tmp_path / "paper_copy.csv"
+    copy.write_bytes(paper_maps_path().read_bytes())
+    a = agreement(ours, load_paper_maps(copy))
+    assert a["paper"] == str(copy) and a["paper_cells"] == len(paper)
