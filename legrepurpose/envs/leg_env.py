@@ -31,9 +31,8 @@ from ..sim.bullet import new_client
 from ..sim.floors import Terrain
 from ..sim.robot_group import FOOT, HIP, N_JOINTS, RobotGroup, ServoParams
 from ..task import commands, observation, rewards
+from ..task.limits import ACTION_SCALE_RAD
 
-ACTION_SCALE_RAD = 0.5
-"""Desired joint angle = nominal + ACTION_SCALE_RAD x action."""
 HIP_WINDOW_STEPS = 100
 """Hip asymmetry is averaged over the last second."""
 INFO_KEYS = ("episode_rv_mean", "vx", "wz", "power")

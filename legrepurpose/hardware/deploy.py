@@ -5,11 +5,12 @@ ENABLE 1, then, for `duration_s` seconds of the robot's own clock (the
 telemetry time stamps, so dropped frames do not stretch a trial), builds the
 observation of each new sample with `observation.build_observation` (real
 sensors bring their own noise and latency: none is added), runs the policy
-and sends target = nominal + 0.5 x action, clipped to the joint limits
-before it leaves the host (rounded inward to float32, so the firmware never
-has to clip). However the trial ends (its clock, Ctrl-C, an exception, a
-telemetry timeout, a watchdog trip, a lost port) ENABLE 0 and STREAM 0 are
-sent (`link.safe_stop()`) before the port closes.
+and sends target = nominal + 0.5 x action (`task.limits.ACTION_SCALE_RAD`),
+clipped to the joint limits before it leaves the host (rounded inward to
+float32, so the firmware never has to clip). However the trial ends (its
+clock, Ctrl-C, an exception, a telemetry timeout, a watchdog trip, a lost
+port) ENABLE 0 and STREAM 0 are sent (`link.safe_stop()`) before the port
+closes.
 
 A trial folder (`trial_log.TrialLog`) holds, each file flushed row by row so
 a crash keeps what came before:
@@ -46,14 +47,11 @@ from legrepurpose.hardware.link import LinkConfig, LinkTimeout, RobotLink, Robot
 from legrepurpose.hardware.trial_log import TrialLog
 from legrepurpose.hardware.virtual_config import is_virtual_robot_id
 from legrepurpose.robot.design import Design, DesignError, get_design
-from legrepurpose.task.limits import INPUT_LIMITS, INPUT_UNITS
+from legrepurpose.task.limits import ACTION_SCALE_RAD, INPUT_LIMITS, INPUT_UNITS
 from legrepurpose.task.observation import advance_clock, build_observation, design_vector, sensor_vector
 
 _log = logging.getLogger(__name__)
 
-ACTION_SCALE_RAD = 0.5
-"""Target = nominal + ACTION_SCALE_RAD x action; the value of legrepurpose.envs.leg_env (which imports torch),
-tested equal."""
 CONTROL_PERIOD_S = 0.01
 """The policy's step: 100 Hz, as in training."""
 TELEMETRY_HZ = 100

@@ -541,11 +541,23 @@ def test_hardware_layer_imports_neither_torch_nor_pybullet():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
 
 
-def test_action_scale_matches_the_env():
-    """deploy's ACTION_SCALE_RAD equals legrepurpose.envs.leg_env's (read from its source: importing it needs torch)."""
-    from legrepurpose.hardware.deploy import ACTION_SCALE_RAD
+def test_action_scale_has_one_home_read_by_the_env_and_the_host():
+    """One home for the action scale: task.limits defines ACTION_SCALE_RAD (the study's 0.5 rad), the env and the
+    host import it from there and neither assigns its own (their sources, read: importing the env needs torch); the
+    host's targets move by exactly that scale per unit action, and clip the action to [-1, 1]."""
+    from legrepurpose.hardware.deploy import targets_from_action
+    from legrepurpose.task.limits import ACTION_SCALE_RAD
 
-    tree = ast.parse((REPO / "legrepurpose" / "envs" / "leg_env.py").read_text())
-    values = [n.value.value for n in tree.body if isinstance(n, ast.Assign)
-              and any(getattr(t, "id", None) == "ACTION_SCALE_RAD" for t in n.targets)]
-    assert values == [ACTION_SCALE_RAD]
+    assert ACTION_SCALE_RAD == 0.5
+    for module in ("envs/leg_env.py", "hardware/deploy.py"):
+        tree = ast.parse((REPO / "legrepurpose" / module).read_text())
+        assigned = [n for n in ast.walk(tree) if isinstance(n, (ast.Assign, ast.AnnAssign))
+                    and any(getattr(t, "id", None) == "ACTION_SCALE_RAD"
+                            for t in (n.targets if isinstance(n, ast.Assign) else [n.target]))]
+        imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
+                    and any(a.name == "ACTION_SCALE_RAD" for a in n.names)]
+        assert not assigned and [m.rsplit(".", 1)[-1] for m in imported] == ["limits"], module
+    nominal, wide = np.linspace(-0.2, 0.2, 8), np.full(8, 10.0)
+    action = np.array([-3.0, -1.0, -0.5, 0.0, 0.25, 0.5, 1.0, 3.0])
+    np.testing.assert_allclose(targets_from_action(action, nominal, -wide, wide),
+                               nominal + ACTION_SCALE_RAD * np.clip(action, -1, 1), rtol=0, atol=1e-15)
