@@ -1,7 +1,14 @@
-"""Evaluation sweep: metrics on hand-built trajectories, determinism, resume, and the CLI smoke path."""
+"""Evaluation sweep: metrics on hand-built trajectories, determinism, resume, the CLI smoke path, and pool workers
+that die with their parent."""
 
 import csv
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +18,7 @@ from legrepurpose.config import EvalConfig
 from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2, JOINT_NAMES
 from legrepurpose.task.metrics import cost_of_transport, trial_metrics
 
+REPO = Path(__file__).resolve().parents[3]
 TINY = EvalConfig(trials=2, cells="start", batch_robots=8, seconds=0.3, settle_seconds=0.1, seed=3)
 
 
@@ -290,3 +298,64 @@ def test_tracking_budget_separates_mean_error_from_variation_within_a_trial(tmp_
     assert "wz error alone" in format_budget("policy", yaw)
     with pytest.raises(ValueError, match="mean_wz"):
         tracking_budget(_write_csv(tmp_path / "c.csv", ("r_v", "vx_cmd", "wz_cmd", "mean_vx"), [(1, 0, 0, 0)]))
+
+
+POOL_TASKS = '''"""Tasks for a pool started by the tests: where a worker runs, and a long sleep."""
+import os
+import time
+
+
+def pid_after(seconds):
+    time.sleep(seconds)
+    return os.getpid()
+'''
+POOL_PARENT = '''import sys, time
+from legrepurpose.analysis.sweep import worker_pool
+from pool_tasks import pid_after
+with worker_pool(2) as pool:
+    seen = set()
+    while len(seen) < 2:  # every worker has started (its initializer ran before its first task)
+        seen |= set(pool.map(pid_after, [0.2, 0.2], chunksize=1))
+    pool.map_async(time.sleep, [60, 60], chunksize=1)  # both busy, as in a design's evaluation
+    time.sleep(0.2)
+    print(*sorted(seen), flush=True)
+    time.sleep(60)
+'''
+
+
+def _alive(pid: int) -> bool:
+    """Whether process `pid` still runs: it exists (`os.kill(pid, 0)`) and is not a zombie (exited, unreaped)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:  # no /proc (not Linux): existence is all there is to go by
+        return not Path("/proc").is_dir()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_pool_workers_die_with_their_parent(tmp_path, sig):
+    """`sweep.worker_pool`: a parent process whose two workers are busy in a 60 s task is killed (SIGKILL: no
+    handler runs) or terminated (SIGTERM: its handler terminates the pool); within 5 s both workers are gone."""
+    (tmp_path / "pool_tasks.py").write_text(POOL_TASKS)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO), os.environ.get("PYTHONPATH", "")])}
+    parent = subprocess.Popen([sys.executable, "-c", POOL_PARENT], stdout=subprocess.PIPE, text=True, env=env)
+    workers = []
+    try:
+        workers = [int(p) for p in parent.stdout.readline().split()]
+        assert len(workers) == 2 and all(_alive(p) for p in workers)
+        parent.send_signal(sig)
+        assert parent.wait(timeout=5) == (-signal.SIGKILL if sig == signal.SIGKILL else 128 + signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not any(_alive(p) for p in workers), workers
+    finally:  # leave nothing running, whatever failed
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        for p in workers:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
