@@ -47,6 +47,17 @@ def read_table(path: str | Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def read_columns(path: str | Path) -> dict:
+    """A table's columns as float numpy arrays (empty and 'nan' fields are NaN); ValueError for a table with no
+    rows."""
+    import numpy as np
+
+    rows = read_table(path)
+    if not rows:
+        raise ValueError(f"{path}: no rows")
+    return {k: np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows]) for k in rows[0]}
+
+
 def write_table(path: str | Path, rows, columns) -> Path:
     """Write dict rows under the header `columns` (gzip-compressed when `path` ends in .gz); returns `path`.
 

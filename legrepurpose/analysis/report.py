@@ -11,7 +11,7 @@ import numpy as np
 
 from ..rl.checkpoint import latest_checkpoint
 from ..robot.design import DESIGNS, design_label
-from ..tables import read_table
+from ..tables import read_columns, read_table
 from ..task.limits import UNLOCK_THRESHOLD_RV
 from ..task.rewards import velocity_reward
 
@@ -192,7 +192,6 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     import torch
 
     from ..envs.curriculum import frontier_counts
-    from ..figures.training import read_log
     from .agreement import COVERAGE_TARGET
     from .maps import load_paper_maps
 
@@ -205,7 +204,7 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     n = len(counts["unlocked"])
     paper_cells = np.array([np.count_nonzero(paper.design == d) for d in range(n)])
     aim = np.ceil(COVERAGE_TARGET * paper_cells).astype(int)
-    log = read_log(run_dir / "log.csv")
+    log = read_columns(run_dir / "log.csv")
     frames, hours = log["frames"], log["time_s"] / 3600.0
     total = np.stack([log[f"unlocked_{d}"] for d in range(n)], -1).sum(-1)
     recent = frames >= frames[-1] - window_samples

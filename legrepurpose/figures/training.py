@@ -7,23 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
+from legrepurpose.analysis.agreement import COVERAGE_TARGET
 from legrepurpose.figures.style import apply_style, require_results, save
 from legrepurpose.robot.design import DESIGNS, design_label
-from legrepurpose.tables import read_table
+from legrepurpose.tables import read_columns
 from legrepurpose.task.limits import UNLOCK_THRESHOLD_RV
 
 STUDY_SAMPLES = 1.5e10
 """Samples the study trained its policy on (paper, Sec. III)."""
-COVERAGE_AIM = 0.9
-"""Share of the paper's unlocked cells per design that the coverage aims at."""
-
-
-def read_log(path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a run's log.csv (or log.csv.gz) as float arrays."""
-    rows = read_table(path)
-    if not rows:
-        raise ValueError(f"{path}: no rows")
-    return {k: np.array([float(r[k]) if r[k] not in ("", "nan") else np.nan for r in rows]) for k in rows[0]}
 
 
 def smooth(x: np.ndarray, window: int) -> np.ndarray:
@@ -42,7 +33,7 @@ def training_curve(results_dir: str | Path, out_path: str | Path, window: int = 
 
     apply_style()
     results_dir = require_results(results_dir)
-    log = read_log(results_dir / "log.csv")
+    log = read_columns(results_dir / "log.csv")
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
     upd = log["update"]
     ax1.plot(upd, log["r_v"], color="0.8", lw=0.8, label="per update (stochastic policy)")
@@ -73,7 +64,7 @@ def coverage_curve(results_dir: str | Path, out_path: str | Path, window: int = 
 
     apply_style()
     results_dir = require_results(results_dir)
-    log = read_log(results_dir / "log.csv")
+    log = read_columns(results_dir / "log.csv")
     paper = load_paper_maps()
     paper_counts = np.array([np.count_nonzero(paper.design == i) for i in range(len(DESIGNS))], float)
     ours = np.stack([log[f"unlocked_{i}"] for i in range(len(DESIGNS))], -1)
@@ -81,7 +72,7 @@ def coverage_curve(results_dir: str | Path, out_path: str | Path, window: int = 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
     ax1.plot(samples, ours.sum(-1), color="C0", label="ours: unlocked cells, all designs")
     ax1.axhline(paper_counts.sum(), color="k", ls="--", lw=0.8, label=f"paper's maps: {int(paper_counts.sum())}")
-    ax1.axhline(COVERAGE_AIM * paper_counts.sum(), color="0.5", ls=":", lw=0.8, label="90 % of the paper's")
+    ax1.axhline(COVERAGE_TARGET * paper_counts.sum(), color="0.5", ls=":", lw=0.8, label="90 % of the paper's")
     ax1.axvline(STUDY_SAMPLES, color="C3", lw=0.8, label="the study's 1.5e10 samples")
     ax1.set_xscale("log")
     ax1.set_xlim(right=STUDY_SAMPLES * 2)

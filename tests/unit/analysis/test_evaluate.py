@@ -359,3 +359,40 @@ def test_pool_workers_die_with_their_parent(tmp_path, sig):
         for p in workers:
             if _alive(p):
                 os.kill(p, signal.SIGKILL)
+
+
+def test_coverage_limits_counts_the_frontier_and_projects_the_rate(tmp_path):
+    """coverage_limits on a hand-made run: per-design counts come from the checkpoint's curriculum state, the aim is
+    ceil(0.9 x the paper's cells), the rate is the window's new cells per million samples, and the hours sum the
+    log's time steps across a resume (where time_s restarts), so the projection is missing / rate x hours per
+    sample."""
+    import torch
+
+    from legrepurpose.analysis.maps import load_paper_maps
+    from legrepurpose.analysis.report import coverage_limits, format_coverage_limits
+    from legrepurpose.envs.curriculum import ForceCurriculum
+
+    cur = ForceCurriculum(len(DESIGNS))  # 4 start cells per design, EMA 0, no episodes
+    cur.ema[0, 1, 1, 3, 3], cur.count[0, 1, 1, 3, 3] = 1.5, 100
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    torch.save({"curriculum": cur.state_dict()}, run / "checkpoints" / "ckpt_0000003.pt")
+    n = len(DESIGNS)
+    header = ["update", "frames", "time_s", *(f"unlocked_{d}" for d in range(n))]
+    # 3 updates of 1e6 samples; a resume restarts time_s between the second and third (1 h + 1 h in all).
+    log = [[1, 1e6, 3600.0, *([2] * n)], [2, 2e6, 7200.0, *([3] * n)], [3, 3e6, 3600.0, *([4] * n)]]
+    (run / "log.csv").write_text("\n".join(",".join(str(v) for v in r) for r in [header, *log]) + "\n")
+    c = coverage_limits(run, window_samples=2e6)
+    paper = load_paper_maps()
+    aim = [int(np.ceil(0.9 * np.count_nonzero(paper.design == d))) for d in range(n)]
+    assert [r["aim"] for r in c["designs"]] == aim
+    assert [r["unlocked"] for r in c["designs"]] == [4] * n
+    assert c["designs"][0]["passed"] == 1 and c["designs"][0]["frontier_unvisited"] == 3
+    assert c["designs"][1]["passed"] == 0 and c["designs"][1]["frontier_converged"] == 0
+    assert c["window"]["new_cells"] == 2 * n and c["window"]["cells_per_million_samples"] == pytest.approx(n)
+    assert c["window"]["hours"] == pytest.approx(1.0)  # the restart's negative step is not counted
+    missing = sum(a - 4 for a in aim)
+    assert c["missing_cells"] == missing
+    assert c["samples_to_aim"] == pytest.approx(missing / n * 1e6)
+    assert c["hours_to_aim"] == pytest.approx(c["samples_to_aim"] / 2e6)
+    assert f"{missing} missing" in format_coverage_limits(c)

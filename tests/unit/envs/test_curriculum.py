@@ -21,6 +21,7 @@ from legrepurpose.envs.curriculum import (
     axis_neighbours,
     cell_centres,
     ema_update,
+    frontier_counts,
 )
 
 GRID = (3, 3, 8, 8)
@@ -369,3 +370,26 @@ def test_update_from_batch_applies_episodes_in_time_order():
     for x in (1.0, 0.5, 2.0):  # t = 0 (robot 0), t = 1 (robot 1), t = 2 (robot 0)
         expected = expected + 0.1 * (x - expected)
     assert cur.ema[0, 1, 1, 3, 3] == pytest.approx(expected, abs=1e-12)
+
+
+def test_frontier_counts_split_the_unlocked_cells_by_hand():
+    """frontier_counts on a hand-built state: passed = EMA above threshold; the rest of the unlocked cells split by
+    episode count at min_episodes; locked_next = locked cells with an unlocked axis neighbour (an interior cell has
+    8, a corner cell 4 inside the grid); the median EMA is over the frontier only."""
+    shape = (2, *GRID)
+    unlocked = np.zeros(shape, bool)
+    ema = np.zeros(shape)
+    count = np.zeros(shape, int)
+    # Design 0: one interior cell, passed; its 8 neighbours are locked.
+    unlocked[0, 1, 1, 3, 3], ema[0, 1, 1, 3, 3], count[0, 1, 1, 3, 3] = True, 1.5, 100
+    # Design 1: a corner cell scored often but below, and an interior cell with few episodes.
+    unlocked[1, 0, 0, 0, 0], ema[1, 0, 0, 0, 0], count[1, 0, 0, 0, 0] = True, 0.9, 40
+    unlocked[1, 1, 1, 4, 4], ema[1, 1, 1, 4, 4], count[1, 1, 1, 4, 4] = True, 0.3, 39
+    c = frontier_counts(unlocked, ema, count, threshold=1.21, min_episodes=40)
+    assert c["unlocked"].tolist() == [1, 2]
+    assert c["passed"].tolist() == [1, 0]
+    assert c["frontier"].tolist() == [0, 2]
+    assert c["frontier_converged"].tolist() == [0, 1]
+    assert c["frontier_unvisited"].tolist() == [0, 1]
+    assert c["locked_next"].tolist() == [8, 4 + 8]
+    assert np.isnan(c["frontier_median_ema"][0]) and c["frontier_median_ema"][1] == pytest.approx(0.6)
