@@ -2,7 +2,8 @@
 
 Writes the deployable policy file (`legrepurpose/data/shipped/policy.pt`, or --policy-out), makes
 results/policy/run/ the one resumable copy of the run (its files and latest checkpoint), draws the
-training curve and compares the policy with zero action on the start cells. Then (with --hardware)
+training and coverage curves, writes what holds coverage back (coverage_limits.md) and compares the
+policy with zero action on the start cells. Then (with --hardware)
 runs the paper's experiment against the virtual robot for designs 2, 8 and 11 with the shipped policy,
 into results/hardware/virtual/, keeps one example trial folder per design (trials.csv has every trial)
 and draws Fig. 9, Fig. 10 and Table II from those logs.
@@ -30,6 +31,7 @@ if __name__ == "__main__":
         ship_checkpoint,
         start_cell_comparison,
         tracking_budget,
+        write_coverage_limits,
     )
     from legrepurpose.hardware.experiment import prune_trial_logs
 
@@ -48,6 +50,8 @@ if __name__ == "__main__":
     policy = "shipped" if args.policy_out is None else policy_file  # results then name the package's policy
     py, cli = sys.executable, [sys.executable, "-m", "legrepurpose.cli"]
     run(py, REPO / "paper_figures" / "training_curve.py", "--results", out / "run", "--out", out / "training_curve.png")
+    run(py, REPO / "paper_figures" / "coverage_curve.py", "--results", out / "run", "--out", out / "coverage_curve.png")
+    print(write_coverage_limits(out / "run", out).read_text())
     import shutil
 
     for name, pol in (("policy", policy), ("zero", "zero")):
