@@ -13,6 +13,7 @@ its pool before it exits (`worker_pool`).
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -40,13 +41,30 @@ def design_part(policy: str, out_dir: str, cfg: EvalConfig, design: int, env_con
     return str(folder / "parts" / f"design_{design:02d}.csv")
 
 
-def _gather(out: Path, designs: list[int], run_tasks) -> None:
-    """Run `run_tasks(todo)` for the designs without a part, then move each task's part into out/parts."""
+def _gather(out: Path, designs: list[int], run_tasks) -> float:
+    """Run `run_tasks(todo)` for the designs without a part, then move each task's part into out/parts; returns
+    the wall time (s) it took."""
+    t0 = time.time()
     (out / "parts").mkdir(parents=True, exist_ok=True)
     todo = [d for d in designs if not (out / "parts" / f"design_{d:02d}.csv").exists()]
     for d, part in run_tasks(todo):
         shutil.copy(part, out / "parts" / f"design_{d:02d}.csv")
         shutil.rmtree(Path(part).parents[1])
+    return time.time() - t0
+
+
+def _assemble(policy: str, out: Path, cfg: EvalConfig, designs: list[int], env_config, fan_out_s: float,
+              **backend) -> Path:
+    """`evaluate` over the gathered parts, then meta.json's elapsed_s made the whole sweep's wall time (the fan-out
+    and the assembly; `evaluate` alone would time only the assembly) and the backend recorded."""
+    t0 = time.time()
+    trials = evaluate(policy, out, cfg, designs=designs, progress=False, env_config=env_config)
+    meta_path = out / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["elapsed_s"] = fan_out_s + time.time() - t0
+    meta.update(backend)
+    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    return trials
 
 
 PARENT_POLL_S = 1.0
@@ -117,8 +135,8 @@ def evaluate_jobs(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs:
         with worker_pool(jobs) as pool:
             yield from pool.imap_unordered(_design_task, [(policy, str(out), cfg, d, env_config) for d in todo])
 
-    _gather(out, designs, run_tasks)
-    return evaluate(policy, out, cfg, designs=designs, progress=False, env_config=env_config)
+    return _assemble(policy, out, cfg, designs, env_config, _gather(out, designs, run_tasks), backend="local",
+                     jobs=jobs)
 
 
 def evaluate_ray(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list[int] | None = None,
@@ -135,5 +153,4 @@ def evaluate_ray(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: 
     def run_tasks(todo):
         return zip(todo, ray.get([task.remote(policy, str(out), cfg, d, env_config) for d in todo]))
 
-    _gather(out, designs, run_tasks)
-    return evaluate(policy, out, cfg, designs=designs, progress=False, env_config=env_config)
+    return _assemble(policy, out, cfg, designs, env_config, _gather(out, designs, run_tasks), backend="ray")

@@ -79,13 +79,18 @@ def test_evaluation_is_deterministic_and_complete(tmp_path):
 
 def test_a_sweep_in_two_processes_gives_the_same_table(tmp_path):
     """`evaluate_jobs` (each design in its own spawned process, the parts then assembled) writes the same trials.csv
-    as one process, and leaves no per-design folders behind."""
+    as one process, and leaves no per-design folders behind; its meta.json times the whole sweep (at least the
+    wall time of the call, not the assembly alone) and names the backend and the jobs."""
     from legrepurpose.analysis.sweep import evaluate_jobs
 
     one = evaluate("zero", tmp_path / "one", TINY, designs=[0, 11], progress=False)
+    t0 = time.time()
     two = evaluate_jobs("zero", tmp_path / "two", TINY, designs=[0, 11], jobs=2)
+    wall = time.time() - t0
     assert two.read_text() == one.read_text()
     assert sorted(p.name for p in (tmp_path / "two").iterdir() if p.is_dir()) == ["parts"]
+    meta = json.loads((tmp_path / "two" / "meta.json").read_text())
+    assert 0.5 * wall <= meta["elapsed_s"] <= wall and meta["backend"] == "local" and meta["jobs"] == 2
 
 
 def test_evaluation_records_flips_and_gait(tmp_path):
