@@ -6,8 +6,11 @@ cells; every value comparison is made over the cells both maps have
 (common cells), so that a design's coverage does not masquerade as its
 performance. The Section III-A numbers (friction-cone ratio, parent-average
 prediction) are those of `map_analysis`, computed on each map in full.
-Targets (`TARGETS`) are stated met or not. `write_agreement` writes
-agreement.md and agreement.json. Numpy and scipy only.
+Targets (`TARGETS`) are stated met or not. Given the training episodes per
+cell (the curriculum's `count`), the common cells are also binned by how
+often the policy trained there (`EXPOSURE_BINS`), so a lab can read whether
+the gap to the paper shrinks with training (training) or not (our model).
+`write_agreement` writes agreement.md and agreement.json. Numpy and scipy only.
 """
 
 from __future__ import annotations
@@ -33,6 +36,14 @@ TABLE2_DESIGNS = (2, 8, 11)
 """The designs of the paper's Table II."""
 FX_REGIONS_N = tuple(float(f) for f in np.unique(np.abs(F_CENTRES_N)))
 """|fx| cell centres (N) that name the force regions: 0.5, 1.5, 2.5, 3.5."""
+EXPOSURE_BINS = ((0, 40, "< 40"), (40, 200, "40-199"), (200, 1000, "200-999"), (1000, math.inf, ">= 1000"))
+"""Training-episode bins of the common cells: (lowest count, first count above, name), counts of finished training
+episodes per (design, cell)."""
+EXPOSURE_MIN_BIN_CELLS = 50
+"""A bin takes part in the exposure verdict only with at least this many common cells."""
+EXPOSURE_SHRINK_RATIO = 0.75
+"""The gap shrinks with exposure where the mean |r_v difference| of the most-trained bin with at least
+EXPOSURE_MIN_BIN_CELLS cells is below this share of that of the least-trained such bin."""
 
 
 def common_rows(ours: PerformanceMap, paper: PerformanceMap) -> tuple[np.ndarray, np.ndarray]:
@@ -147,8 +158,53 @@ def _section3(pmap: PerformanceMap) -> dict:
             "parent_prediction_cot_relative_error": mean("average_cot_relative_error")}
 
 
-def agreement(ours: PerformanceMap, paper: PerformanceMap) -> dict:
-    """Every agreement number of ours with the paper's maps (see the module docstring); JSON-ready but for NaN."""
+def _cell_episodes(ours: PerformanceMap, i: np.ndarray, episodes) -> np.ndarray:
+    """Training episodes [len(i)] of our rows i, read from `episodes` [n_designs, 3, 3, 8, 8] (int, >= 0)."""
+    episodes = np.asarray(episodes)
+    designs = int(ours.design.max()) + 1 if len(ours) else 0
+    if episodes.ndim != 5 or episodes.shape[1:] != (3, 3, 8, 8) or episodes.shape[0] < designs:
+        raise ValueError(f"agreement: 'episodes' has shape {episodes.shape}, expected (n_designs, 3, 3, 8, 8) with "
+                         f"n_designs >= {designs} (the maps' designs)")
+    if not np.issubdtype(episodes.dtype, np.integer) or (episodes < 0).any():
+        raise ValueError("agreement: 'episodes' must hold integer counts >= 0 (finished training episodes per cell)")
+    return episodes[(ours.design[i], *ours.cell[i].T)].astype(np.int64)
+
+
+def _exposure_verdict(bins: list[dict]) -> str:
+    """'shrinks', 'does not shrink' or 'undecided' (fewer than two bins with EXPOSURE_MIN_BIN_CELLS cells): the
+    mean |difference| of the most-trained such bin against EXPOSURE_SHRINK_RATIO x that of the least-trained."""
+    big = [b for b in bins if b["common_cells"] >= EXPOSURE_MIN_BIN_CELLS]
+    if len(big) < 2:
+        return "undecided"
+    low, high = big[0]["mean_abs_velocity_reward_difference"], big[-1]["mean_abs_velocity_reward_difference"]
+    return "shrinks" if high < EXPOSURE_SHRINK_RATIO * low else "does not shrink"
+
+
+def _by_exposure(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: np.ndarray, episodes) -> dict:
+    """The common cells binned by training episodes (EXPOSURE_BINS): per bin the cell count, mean and mean |r_v
+    difference| (ours - paper), per-cell Pearson of r_v and both maps' mean r_v; the Spearman of log10(1 + episodes)
+    with the difference over all common cells; and the verdict (`_exposure_verdict`)."""
+    n = _cell_episodes(ours, i, episodes)
+    a, b = ours.velocity_reward[i], paper.velocity_reward[j]
+    diff = a - b
+    bins = []
+    for lo, hi, name in EXPOSURE_BINS:
+        m = (n >= lo) & (n < hi)
+        bins.append({"episodes": name, "common_cells": int(m.sum()),
+                     "mean_velocity_reward_difference": _mean_finite(diff[m]),
+                     "mean_abs_velocity_reward_difference": _mean_finite(np.abs(diff[m])),
+                     "cell_pearson_velocity_reward": _pearson(a[m], b[m]),
+                     "ours_mean_velocity_reward": _mean_finite(a[m]), "paper_mean_velocity_reward": _mean_finite(b[m])})
+    return {"bins": bins, "spearman_log_episodes_velocity_reward_difference": _spearman(np.log10(1.0 + n), diff),
+            "verdict": _exposure_verdict(bins)}
+
+
+def agreement(ours: PerformanceMap, paper: PerformanceMap, episodes=None) -> dict:
+    """Every agreement number of ours with the paper's maps (see the module docstring); JSON-ready but for NaN.
+
+    episodes: optional int array [n_designs, 3, 3, 8, 8] of finished training episodes per (design, cell) (the
+    training curriculum's `count`); given, the result has "by_exposure" (`_by_exposure`).
+    """
     i, j = common_rows(ours, paper)
     coverage = coverage_by_design(ours, paper)
     per_design = _per_design(ours, paper, i, j)
@@ -168,6 +224,8 @@ def agreement(ours: PerformanceMap, paper: PerformanceMap) -> dict:
         "designs_differing_most": [r["design"] for r in sorted(
             per_design, key=lambda r: -r["mean_abs_velocity_reward_difference"])][:3],
     }
+    if episodes is not None:
+        out["by_exposure"] = _by_exposure(ours, paper, i, j, episodes)
     out["targets"] = {k: {"target": t, "value": out[k], "met": bool(out[k] >= t)} for k, t in TARGETS.items()}
     return out
 
@@ -195,8 +253,33 @@ def _md_table(rows: list[dict], columns: list[str], floatfmt: str = ".3f") -> st
     return "\n".join(lines)
 
 
+EXPOSURE_READINGS = {
+    "shrinks": "The gap shrinks with exposure: training explains part of it.",
+    "does not shrink": "The gap does not shrink with exposure: training does not explain it.",
+    "undecided": f"Fewer than two bins have {EXPOSURE_MIN_BIN_CELLS} cells: exposure cannot be read from these maps.",
+}
+"""agreement.md's sentence for each exposure verdict (`_exposure_verdict`)."""
+
+
+def _format_exposure(e: dict) -> list[str]:
+    """agreement.md's lines of the "by training exposure" section."""
+    return [
+        "", "## By training exposure", "",
+        "Common cells binned by their finished training episodes (the training curriculum's count per design and "
+        "cell); differences are ours - paper.", "",
+        _md_table(e["bins"], ["episodes", "common_cells", "mean_velocity_reward_difference",
+                              "mean_abs_velocity_reward_difference", "cell_pearson_velocity_reward",
+                              "ours_mean_velocity_reward", "paper_mean_velocity_reward"]),
+        "", f"Spearman of log10(1 + episodes) with the r_v difference: "
+        f"{e['spearman_log_episodes_velocity_reward_difference']:.3f}.", "",
+        EXPOSURE_READINGS[e["verdict"]] + f" (Rule: shrinks where the mean |difference| of the most-trained bin with "
+        f">= {EXPOSURE_MIN_BIN_CELLS} cells is below {EXPOSURE_SHRINK_RATIO}x that of the least-trained one.)",
+    ]
+
+
 def format_agreement(a: dict) -> str:
-    """agreement.md: the numbers of `agreement` as Markdown, targets stated met or not."""
+    """agreement.md: the numbers of `agreement` as Markdown, targets stated met or not; the exposure section only
+    where `a` has one."""
     t = a["targets"]
 
     def verdict(key):
@@ -231,6 +314,7 @@ def format_agreement(a: dict) -> str:
                                 "paper_maps_average_cot", "table2_average_cot"]),
         "", "## Mean r_v difference (ours - paper) by force region", "",
         _md_table(a["by_force_region"], ["abs_fx_N", "common_cells", "mean_velocity_reward_difference"]),
+        *(_format_exposure(a["by_exposure"]) if "by_exposure" in a else []),
         "", "## Section III-A numbers, each map in full", "",
         _md_table([{"map": "ours", **s3o}, {"map": "paper", **s3p}],
                   ["map", "friction_cone_ratio_min", "friction_cone_ratio_max", "parent_prediction_designs",
@@ -239,9 +323,10 @@ def format_agreement(a: dict) -> str:
     ])
 
 
-def write_agreement(ours: PerformanceMap, paper: PerformanceMap, out_dir) -> tuple[Path, Path]:
-    """Write agreement.md and agreement.json into `out_dir`; returns their paths."""
-    a = agreement(ours, paper)
+def write_agreement(ours: PerformanceMap, paper: PerformanceMap, out_dir, episodes=None) -> tuple[Path, Path]:
+    """Write agreement.md and agreement.json into `out_dir` (with the exposure section where `episodes` is given,
+    see `agreement`); returns their paths."""
+    a = agreement(ours, paper, episodes)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     md, js = out / "agreement.md", out / "agreement.json"

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..argcheck import existing_path, finite_in_range, integer_in_range, output_dir
+from ..argcheck import existing_dir, existing_path, finite_in_range, integer_in_range, output_dir
 from ..tables import write_table
 
 FORCE_RANGE_N = (0.0, 20.0)
@@ -55,6 +55,36 @@ def _trial_sections(trials: Path) -> tuple[str, list[dict]]:
         summary
 
 
+def _maps_trained_updates(maps_path: Path) -> int:
+    """`trained_updates` of the meta.json beside our maps (in DIR, or beside the file); ValueError naming --run and
+    the file where it is missing."""
+    import json
+
+    meta = (maps_path if maps_path.is_dir() else maps_path.parent) / "meta.json"
+    updates = json.loads(meta.read_text()).get("trained_updates") if meta.is_file() else None
+    if not isinstance(updates, int):
+        raise ValueError(f"analyze: --run needs the maps' trained_updates to check they come from that run; {meta} "
+                         "has none")
+    return updates
+
+
+def _training_episodes(run_dir: Path, maps_path: Path):
+    """Finished training episodes per (design, cell) [n_designs, 3, 3, 8, 8] of the latest checkpoint of run_dir
+    (its curriculum's `count`); ValueError naming --run and both updates when the maps come from another update."""
+    import numpy as np
+
+    from ..rl.checkpoint import latest_checkpoint, read_checkpoint
+
+    ckpt = latest_checkpoint(run_dir)
+    state = read_checkpoint(ckpt, keys=("update", "curriculum"))
+    maps_updates = _maps_trained_updates(maps_path)
+    if int(state["update"]) != maps_updates:
+        raise ValueError(f"analyze: --run {run_dir}: its latest checkpoint {ckpt.name} is at update "
+                         f"{int(state['update'])} but the maps were made by a policy trained for {maps_updates} "
+                         "updates (maps of another policy)")
+    return np.asarray(state["curriculum"]["count"])
+
+
 def cmd_analyze(args) -> int:
     from ..analysis import map_analysis, maps
 
@@ -62,6 +92,10 @@ def cmd_analyze(args) -> int:
         raise ValueError("analyze: give exactly one of --maps DIR (our maps) and --source paper (the paper's)")
     if args.against == "paper" and args.maps is None:
         raise ValueError("analyze: --against paper compares our maps with the paper's; give --maps DIR")
+    if args.run is not None and args.against != "paper":
+        raise ValueError("analyze: --run RUN_DIR adds the training exposure to agreement.md; it needs --against "
+                         "paper")
+    episodes = None if args.run is None else _training_episodes(Path(args.run), Path(args.maps))
     pmap = maps.load_paper_maps() if args.source == "paper" else maps.load_maps_dir(args.maps)
     report = map_analysis.format_report(pmap)
     gait_rows: list[dict] = []
@@ -79,7 +113,7 @@ def cmd_analyze(args) -> int:
 
         maps_path = Path(args.maps)
         where = Path(args.out) if args.out else (maps_path if maps_path.is_dir() else maps_path.parent)
-        md, js = write_agreement(pmap, maps.load_paper_maps(), where)
+        md, js = write_agreement(pmap, maps.load_paper_maps(), where, episodes)
         print(f"wrote {md} and {js.name}")
     if args.out:
         out = Path(args.out)
@@ -119,3 +153,6 @@ def register(sub, add) -> None:
                                                   "agreement.md; default for that: next to the maps)")
     p.add_argument("--against", choices=["paper"], default=None,
                    help="write agreement.md and agreement.json: our maps (--maps) against the paper's")
+    p.add_argument("--run", type=existing_dir,
+                   help="with --against: a training run folder whose latest checkpoint (at the maps' trained "
+                        "updates) gives agreement.md the training episodes per cell")

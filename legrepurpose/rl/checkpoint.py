@@ -45,11 +45,12 @@ def _torch_load(path: Path):
                                    f"{type(e).__name__}: {detail})") from None
 
 
-def read_checkpoint(path: str | Path) -> dict:
-    """A training checkpoint's state; UnreadableCheckpoint naming the file if it is unreadable or incomplete."""
+def read_checkpoint(path: str | Path, keys: tuple[str, ...] = CHECKPOINT_KEYS) -> dict:
+    """A training checkpoint's state; UnreadableCheckpoint naming the file if it is unreadable or lacks one of
+    `keys` (default: all a resume needs; a reader of some parts names those)."""
     path = Path(path)
     state = _torch_load(path)
-    missing = [k for k in CHECKPOINT_KEYS if not isinstance(state, dict) or k not in state]
+    missing = [k for k in keys if not isinstance(state, dict) or k not in state]
     if missing:
         raise UnreadableCheckpoint(f"{path} is not a training checkpoint (missing {', '.join(missing)})")
     return state
