@@ -439,6 +439,43 @@ def test_parser_errors_are_one_line(capsys):
         assert_one_line(code, lines, name)
 
 
+def _maps_and_run(tmp_path: Path, maps_updates: int | None, run_update: int) -> tuple[Path, Path]:
+    """A maps folder (the paper's first three designs) whose meta.json records `maps_updates` (no meta.json for
+    None), and a run folder whose one checkpoint is a hand-made {"update", "curriculum"} dict."""
+    import numpy as np
+    import torch
+
+    from legrepurpose.analysis.maps import load_paper_maps, save_maps
+
+    paper = load_paper_maps()
+    maps_dir, run = tmp_path / "maps", tmp_path / "run"
+    save_maps(paper.subset(paper.design < 3), maps_dir / "maps.csv")
+    if maps_updates is not None:
+        (maps_dir / "meta.json").write_text(json.dumps({"trained_updates": maps_updates}))
+    (run / "checkpoints").mkdir(parents=True)
+    count = np.full((15, 3, 3, 8, 8), 5, dtype=np.int64)
+    torch.save({"update": run_update, "curriculum": {"count": count}}, run / "checkpoints" / "ckpt_0000009.pt")
+    return maps_dir, run
+
+
+@pytest.mark.parametrize("maps_updates, names", [(7, ["--run", "update 9", "7 updates"]),
+                                                 (None, ["--run", "meta.json"])])
+def test_analyze_refuses_a_run_whose_update_is_not_the_maps(maps_updates, names, tmp_path, capsys):
+    """`analyze --maps DIR --against paper --run RUN_DIR` whose latest checkpoint is at another update than the
+    maps' trained_updates (maps of another policy), or maps without that record: one line naming --run and both
+    updates (or meta.json), and no agreement.md written."""
+    maps_dir, run = _maps_and_run(tmp_path, maps_updates, 9)
+    argv = ["analyze", "--maps", str(maps_dir), "--against", "paper", "--run", str(run)]
+    assert_one_line(*answer(argv, capsys), *names)
+    assert not (maps_dir / "agreement.md").exists()
+
+
+def test_analyze_refuses_run_without_against(tmp_path, capsys):
+    """`analyze --maps DIR --run RUN_DIR` without --against paper: one line naming --run and --against."""
+    maps_dir, run = _maps_and_run(tmp_path, 9, 9)
+    assert_one_line(*answer(["analyze", "--maps", str(maps_dir), "--run", str(run)], capsys), "--run", "--against")
+
+
 # ---------------------------------------------------------------- PyBullet's own output
 
 def test_building_a_sim_prints_no_argv0_line(capfd):

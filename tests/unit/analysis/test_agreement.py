@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from legrepurpose.analysis.agreement import COVERAGE_TARGET, agreement, write_agreement
+from legrepurpose.analysis.agreement import COVERAGE_TARGET, agreement, format_agreement, write_agreement
 from legrepurpose.analysis.maps import PAPER_MAPS_NAME, load_paper_maps, paper_maps_path
 
 
@@ -103,3 +103,128 @@ def test_the_paper_maps_name_themselves_in_the_report(paper, tmp_path):
     copy.write_bytes(paper_maps_path().read_bytes())
     a = agreement(ours, load_paper_maps(copy))
     assert a["paper"] == str(copy) and a["paper_cells"] == len(paper)
+
+
+# ---------------------------------------------------------------- training exposure
+
+BIN_EPISODES = ((0, 39, 7), (40, 199, 120), (200, 999, 500), (1000, 100_000))
+"""Episode counts cycled through the cells of each exposure bin (its edges among them)."""
+
+
+def exposed(paper, sizes, shifts):
+    """The paper's first sum(sizes) rows (design 0) as the paper's map, ours equal to it but for known r_v
+    differences, and the training episodes: bin b takes the next sizes[b] rows, its episodes cycled from
+    BIN_EPISODES[b] and its differences alternating +a, -c for shifts[b] = (a, c)."""
+    rows = np.arange(len(paper)) < sum(sizes)
+    ref = replace(paper.subset(rows), meta={"path": "paper rows"})
+    assert set(ref.design.tolist()) == {0}
+    episodes = np.zeros((15, 3, 3, 8, 8), dtype=np.int64)
+    diff, start = np.zeros(len(ref)), 0
+    for size, counts, (a, c) in zip(sizes, BIN_EPISODES, shifts, strict=True):
+        k = np.arange(size)
+        cells = ref.cell[start:start + size]
+        episodes[(0, *cells.T)] = np.resize(counts, size)
+        diff[start:start + size] = np.where(k % 2 == 0, a, -c)
+        start += size
+    ours = replace(ref, velocity_reward=ref.velocity_reward + diff, source="ours", meta={"path": "exposed"})
+    return ours, ref, episodes
+
+
+def test_exposure_bins_hold_their_cells_and_known_differences(paper):
+    """Bins of 60, 70, 56 and 20 cells (episode edges 39/40, 199/200, 999/1000 included) whose differences
+    alternate +a, -c: each bin counts its cells, its mean difference is (a - c) / 2 and its mean |difference|
+    (a + c) / 2, our mean r_v is the paper's mean there plus the mean difference; a bin shifted by a constant keeps
+    Pearson 1; the gap (0.4 in the least-trained bin, 0.15 in the most-trained bin of >= 50 cells) shrinks."""
+    sizes, shifts = (60, 70, 56, 20), ((0.6, 0.2), (0.3, 0.1), (0.25, 0.05), (0.1, -0.1))
+    ours, ref, episodes = exposed(paper, sizes, shifts)
+    e = agreement(ours, ref, episodes)["by_exposure"]
+    assert [b["episodes"] for b in e["bins"]] == ["< 40", "40-199", "200-999", ">= 1000"]
+    start = 0
+    for b, size, (a, c) in zip(e["bins"], sizes, shifts, strict=True):
+        assert b["common_cells"] == size
+        assert b["mean_velocity_reward_difference"] == pytest.approx((a - c) / 2)
+        assert b["mean_abs_velocity_reward_difference"] == pytest.approx((abs(a) + abs(c)) / 2)
+        paper_mean = ref.velocity_reward[start:start + size].mean()
+        assert b["paper_mean_velocity_reward"] == pytest.approx(paper_mean)
+        assert b["ours_mean_velocity_reward"] == pytest.approx(paper_mean + (a - c) / 2)
+        start += size
+    assert e["bins"][3]["cell_pearson_velocity_reward"] == pytest.approx(1.0)
+    assert e["bins"][0]["cell_pearson_velocity_reward"] < 1.0
+    assert e["verdict"] == "shrinks"
+
+
+def test_the_exposure_verdict_reads_the_bins_of_at_least_50_cells(paper):
+    """The verdict compares the least- and most-trained bins of >= 50 cells: a most-trained gap of 0.35 against
+    0.4 does not shrink (the 20-cell bin's 0.0 gap is left out); with a single bin of >= 50 cells it is undecided;
+    the markdown says which."""
+    ours, ref, episodes = exposed(paper, (60, 70, 56, 20), ((0.6, 0.2), (0.3, 0.1), (0.35, 0.35), (0.0, 0.0)))
+    a = agreement(ours, ref, episodes)
+    assert a["by_exposure"]["verdict"] == "does not shrink"
+    assert "The gap does not shrink with exposure" in format_agreement(a)
+    ours, ref, episodes = exposed(paper, (60, 40, 30, 20), ((0.6, 0.2), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
+    a = agreement(ours, ref, episodes)
+    assert a["by_exposure"]["verdict"] == "undecided"
+    assert "exposure cannot be read" in format_agreement(a)
+
+
+def test_the_exposure_spearman_follows_a_difference_that_grows_with_episodes(paper):
+    """Differences that rise with each cell's (distinct) episodes give a Spearman of +1 with log10(1 + episodes);
+    falling ones give -1."""
+    ours, ref, episodes = exposed(paper, (60, 70, 56, 20), ((0.0, 0.0),) * 4)
+    n = 7 * np.arange(len(ref))[::-1]
+    episodes[(ref.design, *ref.cell.T)] = n
+    for sign in (1.0, -1.0):
+        rising = replace(ours, velocity_reward=ref.velocity_reward + sign * 1e-6 * n)
+        e = agreement(rising, ref, episodes)["by_exposure"]
+        assert e["spearman_log_episodes_velocity_reward_difference"] == pytest.approx(sign)
+
+
+def test_without_episodes_the_report_is_unchanged(paper, tmp_path):
+    """Without episodes there is no exposure key and no section; with them, agreement.md is the same text with the
+    section inserted before Section III-A, and agreement.json gains only "by_exposure"."""
+    ours, ref, episodes = exposed(paper, (60, 70, 56, 20), ((0.6, 0.2), (0.3, 0.1), (0.25, 0.05), (0.1, -0.1)))
+    md, js = write_agreement(ours, ref, tmp_path / "plain")
+    md_e, js_e = write_agreement(ours, ref, tmp_path / "exposure", episodes)
+    plain, with_exposure = md.read_text(), md_e.read_text()
+    assert "By training exposure" not in plain and "by_exposure" not in agreement(ours, ref)
+    start = with_exposure.index("\n## By training exposure")
+    end = with_exposure.index("\n## Section III-A")
+    assert with_exposure[:start] + with_exposure[end:] == plain
+    data, data_e = json.loads(js.read_text()), json.loads(js_e.read_text())
+    assert data == {k: v for k, v in data_e.items() if k != "by_exposure"}
+
+
+@pytest.mark.parametrize("episodes, words", [(np.zeros((15, 3, 3, 8), int), "shape"),
+                                             (np.zeros((15, 3, 3, 8, 8)), "integer"),
+                                             (-np.ones((15, 3, 3, 8, 8), int), ">= 0")])
+def test_bad_episodes_are_refused_naming_them(paper, episodes, words):
+    """Episodes of another shape, not integers, or negative: ValueError naming 'episodes'."""
+    with pytest.raises(ValueError, match=f"'episodes'.*{words}"):
+        agreement(paper, paper, episodes)
+
+
+def _run_with_checkpoint(run_dir, update: int, count: np.ndarray):
+    """A run folder whose only checkpoint is a hand-made dict with the given update and curriculum count."""
+    import torch
+
+    (run_dir / "checkpoints").mkdir(parents=True)
+    torch.save({"update": update, "curriculum": {"count": count}}, run_dir / "checkpoints" / f"ckpt_{update:07d}.pt")
+    return run_dir
+
+
+def test_analyze_against_paper_with_run_adds_the_exposure_of_its_checkpoint(paper, tmp_path, capsys):
+    """`analyze --maps DIR --against paper --run RUN_DIR` where the checkpoint's update is the maps'
+    trained_updates: agreement.md has the exposure section and agreement.json bins every common cell by the
+    checkpoint's counts (all 250 episodes here: one bin)."""
+    from legrepurpose.analysis.maps import save_maps
+    from legrepurpose.cli import main
+
+    maps_dir = tmp_path / "maps"
+    save_maps(paper.subset(paper.design < 3), maps_dir / "maps.csv")
+    (maps_dir / "meta.json").write_text(json.dumps({"trained_updates": 12}))
+    run = _run_with_checkpoint(tmp_path / "run", 12, np.full((15, 3, 3, 8, 8), 250, dtype=np.int64))
+    assert main(["analyze", "--maps", str(maps_dir), "--against", "paper", "--run", str(run)]) == 0
+    assert "## By training exposure" in (maps_dir / "agreement.md").read_text()
+    bins = json.loads((maps_dir / "agreement.json").read_text())["by_exposure"]["bins"]
+    assert [b["common_cells"] for b in bins] == [0, 0, int((paper.design < 3).sum()), 0]
+    capsys.readouterr()
