@@ -88,24 +88,27 @@ def test_tables_read_plain_and_gzipped_csv_alike(tmp_path):
 
 
 def test_compressed_results_feed_their_readers():
-    """The compressed results tables are read where they are cited: the unlocked maps aggregate from
-    trials.csv.gz to the package's shipped maps' cells, the checkpoint evaluations give per-design r_v, and an
-    earlier run's log.csv.gz draws a training curve's columns."""
+    """The results tables are read where they are cited: results/maps/maps.csv is the package's shipped maps
+    (same cells, same values) and, where the trials table is kept, it aggregates to them; the checkpoint
+    evaluations give per-design r_v, and an earlier run's log.csv.gz draws a training curve's columns."""
     import numpy as np
 
-    from legrepurpose.analysis.maps import load_maps, load_maps_dir
+    from legrepurpose.analysis.maps import load_maps, maps_from_trials
     from legrepurpose.analysis.report import per_design_rv
     from legrepurpose.resources import shipped_maps_path
+    from legrepurpose.tables import table_exists
 
-    unlocked = REPO / "results" / "maps" / "unlocked"
-    if not (unlocked / "trials.csv.gz").is_file():
-        pytest.skip("no compressed maps in this checkout")
-    ours, shipped = load_maps_dir(unlocked), load_maps(shipped_maps_path())
-    assert len(ours.design) == len(shipped.design) > 0
-    order = np.lexsort((*ours.cell.T[::-1], ours.design))
+    folder = REPO / "results" / "maps"
+    shipped = load_maps(shipped_maps_path())
     ref = np.lexsort((*shipped.cell.T[::-1], shipped.design))
-    assert np.array_equal(ours.cell[order], shipped.cell[ref])
-    np.testing.assert_allclose(ours.velocity_reward[order], shipped.velocity_reward[ref], atol=1e-5)
+    kept = [load_maps(folder / "maps.csv")]
+    if table_exists(folder / "trials.csv"):
+        kept.append(maps_from_trials(folder / "trials.csv"))
+    for ours in kept:
+        assert len(ours.design) == len(shipped.design) > 0
+        order = np.lexsort((*ours.cell.T[::-1], ours.design))
+        assert np.array_equal(ours.cell[order], shipped.cell[ref])
+        np.testing.assert_allclose(ours.velocity_reward[order], shipped.velocity_reward[ref], atol=1e-5)
     rv = per_design_rv(REPO / "results" / "policy" / "checkpoint_evals" / "ckpt_4547_box_floor" / "trials.csv")
     assert len(rv) == 15 and np.mean([v[0] for v in rv.values()]) == pytest.approx(1.260, abs=5e-4)
     log = read_table(REPO / "results" / "training_runs" / "laptop_entropy0.001_75min" / "log.csv")
