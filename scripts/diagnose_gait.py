@@ -120,18 +120,23 @@ def summarise(rows: list[dict]) -> list[dict]:
     return out
 
 
-def write_markdown(summary: list[dict], rows: list[dict], path: Path, policy: str, trials: int) -> None:
+def write_markdown(summary: list[dict], rows: list[dict], path: Path, policy: str, trials: int,
+                   update: int | None = None) -> None:
     """The summary table (means over designs) as markdown."""
     cols = ["condition", "hip_limit", "r_v", "mean_vx", "hip_at_limit_share", "front_hip_action", "rear_hip_action",
             "front_hip_raw", "rear_hip_raw", "raw_beyond_1_share", "swing_clearance_mm", "slip_load_share",
             "flipped_share"]
-    lines = [f"# Hips at their action limit: policy `{policy}`, {len(set(r['design'] for r in rows))} designs, "
+    designs = sorted({r["design"] for r in rows})
+    command = (f"python scripts/diagnose_gait.py --policy {policy} --trials {trials} --designs "
+               + " ".join(str(d) for d in designs) + f" --out {path.parent.as_posix()}")
+    at = "" if update is None else f" (update {update})"
+    lines = [f"# Hips at their action limit: policy `{policy}`{at}, designs {', '.join(str(d) for d in designs)}, "
              f"{trials} trials per condition", "",
              "Means over designs. Hip action +1 swings a foot forward (front legs) and -1 backward (rear legs): "
              "+1 front and -1 rear is a splayed stance. `*_raw` is the policy's unclipped mean; the sim clips "
              "it to [-1, 1] and here further to the hip limit. Settled window: as the maps' "
              "(`EvalConfig.settle_seconds`). Regenerate: "
-             "`python scripts/diagnose_gait.py --policy shipped --trials 8 --out results/gait`.",
+             f"`{command}`.",
              "", "| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
     for s in summary:
         lines.append("| " + " | ".join(s[c] if isinstance(s[c], str) else f"{s[c]:.3g}" for c in cols) + " |")
@@ -153,11 +158,15 @@ def main() -> None:
     designs = check_designs(args.designs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    from legrepurpose.rl.policy_file import read_policy_file
+
+    update = read_policy_file(args.policy)[1].get("update")
     rows = run(args.policy, args.trials, designs, args.seed)
     summary = summarise(rows)
-    (out / "hip_limit_diagnosis.json").write_text(json.dumps({"policy": args.policy, "trials": args.trials,
-                                                              "summary": summary, "rows": rows}, indent=1) + "\n")
-    write_markdown(summary, rows, out / "hip_limit_diagnosis.md", args.policy, args.trials)
+    (out / "hip_limit_diagnosis.json").write_text(json.dumps({"policy": args.policy, "update": update,
+                                                              "trials": args.trials, "summary": summary,
+                                                              "rows": rows}, indent=1) + "\n")
+    write_markdown(summary, rows, out / "hip_limit_diagnosis.md", args.policy, args.trials, update)
     print((out / "hip_limit_diagnosis.md").read_text())
 
 
