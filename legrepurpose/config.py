@@ -228,9 +228,17 @@ class EnvConfig:
     termination: Termination = param(doc="When an episode ends early.", factory=Termination)
     gait_clock_hz: float = param(0.0, "Frequency of the gait clock appended to the observation (observation "
                                  "module); 0 = none, the study's.", low=0.0, high=10.0)
+    action_bound: float = param(1.0, "Actions are clipped to [-this, this] before the joint targets nominal + "
+                                "ACTION_SCALE_RAD x action are formed (then clipped to the joint limits); in (0, 3]. "
+                                "1: hip targets within +-0.5 rad of nominal, what the shipped policy trained with; "
+                                "the study's env does not clip at all, and 3 matches its observation clip.",
+                                low=0.0, high=3.0)
 
     def __post_init__(self):
         check_fields(self)
+        if not self.action_bound > 0.0:
+            raise ValueError(f"env config: field 'action_bound' = {self.action_bound!r} is outside the allowed range "
+                             "(0, 3]")
 
 
 @dataclass(frozen=True)
@@ -410,13 +418,13 @@ PRESETS = {"smoke": smoke, "laptop": laptop, "paper": paper}
 TRAIN_FLAGS = ("num_workers", "robots_per_worker", "steps_per_update", "total_updates", "max_minutes", "seed",
                "backend", "checkpoint_every", "init_std", "gait_noise_std", "gait_noise_steps", "gait_noise_min",
                "init_actor", "critic_warmup_updates", "lr", "entropy_coef", "symmetry", "mirror_loss_coef",
-               "env.gait_clock_hz")
+               "env.gait_clock_hz", "env.action_bound")
 """The TrainConfig fields (dotted: nested) that `legrepurpose train` sets from flags over its preset."""
 RESUME_OVERRIDABLE = ("max_minutes", "total_updates", "checkpoint_every", "entropy_coef", "steps_per_update",
-                      "symmetry", "mirror_loss_coef")
-"""Fields a resume may change. The first three only say how long to run; `entropy_coef`, `steps_per_update`,
-`symmetry` and `mirror_loss_coef` change the training itself from the resume on, and each such change is
-recorded in the run's `resumes.jsonl` (rl.runner.train)."""
+                      "symmetry", "mirror_loss_coef", "env.action_bound")
+"""Fields (dotted: nested) a resume may change. The first three only say how long to run; `entropy_coef`,
+`steps_per_update`, `symmetry`, `mirror_loss_coef` and `env.action_bound` change the training itself from the
+resume on, and each such change is recorded in the run's `resumes.jsonl` (rl.runner.train)."""
 
 
 # ---------------------------------------------------------------- warm start and evaluation

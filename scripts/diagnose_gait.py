@@ -68,7 +68,7 @@ def run(policy_spec: str, trials: int, designs: list[int], seed: int) -> list[di
     from legrepurpose.analysis.evaluate import run_trials
     from legrepurpose.config import EnvConfig, EvalConfig
     from legrepurpose.envs.leg_env import make_env
-    from legrepurpose.rl.policy import gait_clock_hz
+    from legrepurpose.rl.policy import action_bound, gait_clock_hz
     from legrepurpose.rl.policy_file import load_policy
     from legrepurpose.robot.design import DESIGNS
     from legrepurpose.task.metrics import settle_steps
@@ -76,7 +76,8 @@ def run(policy_spec: str, trials: int, designs: list[int], seed: int) -> list[di
     torch.set_num_threads(1)
     policy = load_policy(policy_spec)
     cfg = EvalConfig(trials=trials, cells="start")
-    env = make_env(max(trials, 4), seed=seed, config=replace(EnvConfig(), gait_clock_hz=gait_clock_hz(policy)))
+    env = make_env(max(trials, 4), seed=seed, config=replace(EnvConfig(), gait_clock_hz=gait_clock_hz(policy),
+                                                              action_bound=action_bound(policy)))
     rows = []
     try:
         for d in designs:

@@ -128,10 +128,12 @@ def foot_depth_m(group) -> np.ndarray:
     return depth
 
 
-def write_small_checkpoint(path, update: int = 4, clock_hz: float = 6.0, unlock_extra: int = 3, seed: int = 0):
+def write_small_checkpoint(path, update: int = 4, clock_hz: float = 6.0, unlock_extra: int = 3, seed: int = 0,
+                           action_bound: float | None = None):
     """Write a training checkpoint of the trainer's layout (actor, curriculum, config, sizes) without training:
     a freshly initialised actor (seeded) for the observation the gait clock implies, and a curriculum with the
-    start cells plus `unlock_extra` more cells of design 1 unlocked. Returns the path."""
+    start cells plus `unlock_extra` more cells of design 1 unlocked; its env config holds `action_bound` unless
+    None (as configs written before the field). Returns the path."""
     import torch
 
     from legrepurpose.envs.curriculum import ForceCurriculum
@@ -151,7 +153,9 @@ def write_small_checkpoint(path, update: int = 4, clock_hz: float = 6.0, unlock_
         cur.unlocked[1][tuple(cell)] = True
     state = {"update": update, "frames": 1000 * update, "lr": 1e-4, "actor": actor.state_dict(),
              "critic": {}, "optimizer": {}, "curriculum": cur.state_dict(),
-             "config": {"env": {"gait_clock_hz": clock_hz, "sim": {"floor": "box"}}}, "obs_dim": obs_dim,
+             "config": {"env": {"gait_clock_hz": clock_hz, "sim": {"floor": "box"},
+                                **({} if action_bound is None else {"action_bound": action_bound})}},
+             "obs_dim": obs_dim,
              "act_dim": 8, "design_names": [d.name for d in DESIGNS]}
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(state, path)

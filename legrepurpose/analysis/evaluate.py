@@ -177,7 +177,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     from tqdm import tqdm
 
     from ..envs.leg_env import make_env
-    from ..rl.policy import gait_clock_hz
+    from ..rl.policy import action_bound, gait_clock_hz
     from ..rl.policy_file import policy_from_state, read_policy_file
     from ..runinfo import file_sha256, package_versions
     from . import maps
@@ -206,8 +206,9 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
                 cfg, meta["policy_sha256"], meta["designs"], env_config.sim):
             raise ValueError(f"evaluate: {out} holds a sweep with other arguments; use another --out")
     policy_fn = load_policy_fn(policy) if policy == "zero" else policy_from_state(policy_file, state)
-    # The policy's own observation contract (gait clock or not) decides the env's observation.
-    env_config = replace(env_config, gait_clock_hz=gait_clock_hz(policy_fn))
+    # The policy's own observation contract (gait clock or not) decides the env's observation, and the bound it
+    # trained with the env's action clip.
+    env_config = replace(env_config, gait_clock_hz=gait_clock_hz(policy_fn), action_bound=action_bound(policy_fn))
     env = make_env(cfg.batch_robots, seed=cfg.seed, config=env_config)
     # Written once the inputs are checked and the policy has loaded: a failed start leaves no meta.json that would
     # refuse the corrected rerun.

@@ -59,10 +59,11 @@ def make_policy(spec: str, seed: int = 0):
 
 
 def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization: bool = True, visuals: bool = False,
-                     gait_clock_hz: float = 0.0):
+                     gait_clock_hz: float = 0.0, action_bound: float = 1.0):
     """(env, first tensordict): `make_env(1)` for one episode of `inputs.seconds`, reset with the task inputs.
 
-    `gait_clock_hz` is the policy's observation contract (`rl.policy.gait_clock_hz`).
+    `gait_clock_hz` is the policy's observation contract (`rl.policy.gait_clock_hz`) and `action_bound` its action
+    clip (`rl.policy.action_bound`).
     """
     import torch
     from tensordict import TensorDict
@@ -72,7 +73,7 @@ def make_rollout_env(design, inputs: RolloutInputs, seed: int = 0, randomization
     from ..robot.design import DESIGNS, get_design
 
     steps = max(int(round(inputs.validate().seconds * 100)), 1)
-    cfg = EnvConfig(episode_steps=steps, robots_per_client=1, gait_clock_hz=gait_clock_hz)
+    cfg = EnvConfig(episode_steps=steps, robots_per_client=1, gait_clock_hz=gait_clock_hz, action_bound=action_bound)
     if not randomization:
         cfg = replace(cfg, randomization=Randomization.none())
     env = make_env(1, seed=seed, config=cfg, visuals=visuals)
@@ -97,7 +98,8 @@ def run_rollout(design, inputs: RolloutInputs, policy: str = "zero", gif: str | 
 
     act = make_policy(policy, seed)
     env, td = make_rollout_env(design, inputs, seed, randomization, visuals=gif is not None,
-                               gait_clock_hz=float(getattr(act, "gait_clock_hz", 0.0)))
+                               gait_clock_hz=float(getattr(act, "gait_clock_hz", 0.0)),
+                               action_bound=float(getattr(act, "action_bound", 1.0)))
     force = [inputs.px, inputs.pz, inputs.fx, inputs.fz]
     recorder = None
     if gif is not None:

@@ -27,7 +27,7 @@ def cmd_train(args) -> int:
 
     given = config_overrides(args, TRAIN_FLAGS)
     cfg = with_overrides(PRESETS[args.preset](), given)
-    overrides = {k: v for k, v in given.items() if "." not in k}
+    overrides = dict(given)  # a resume keeps only the RESUME_OVERRIDABLE ones (rl.checkpoint.resume_config)
     if args.floor is not None:
         cfg = with_overrides(cfg, {"env.sim": SimConfig.for_floor(args.floor)})
         overrides["floor"] = args.floor

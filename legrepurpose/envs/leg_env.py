@@ -10,6 +10,10 @@ present (a curriculum or an evaluation sets them), else sampled:
   (`legrepurpose.sim.load_frame`: the heading frame while upright, held while the robot is tipped);
 - ``"velocity_command"`` float32 [n, 2]: vx (m/s), wz (rad/s).
 
+An ``"action"`` [n, 8] is clipped to [-b, b] (b = `EnvConfig.action_bound`, the action spec's bounds) and sets
+the joint targets nominal + `task.limits.ACTION_SCALE_RAD` x action, which the robot group clips to the joint
+limits; the observation's last action is the clipped one.
+
 Besides ``"observation"`` [n, 46] the env reports, per step, each reward
 term under ``("reward_terms", name)``, the running episode mean of r_v
 (``"episode_rv_mean"``), and metrics for evaluation: load-frame ``"vx"``,
@@ -94,7 +98,9 @@ class LegEnv(EnvBase):
             **{k: scalar.clone() for k in INFO_KEYS},
             shape=(n,),
         )
-        self.action_spec = Bounded(-1.0, 1.0, shape=(n, N_JOINTS), dtype=f32)
+        # The env clips to these bounds itself; the collector samples the actor's Gaussian and does not.
+        bound = self.cfg.action_bound
+        self.action_spec = Bounded(-bound, bound, shape=(n, N_JOINTS), dtype=f32)
         self.reward_spec = Unbounded(shape=(n, 1), dtype=f32)
         self.done_spec = Composite(
             done=Categorical(2, shape=(n, 1), dtype=torch.bool),
@@ -220,7 +226,8 @@ class LegEnv(EnvBase):
             g.set_wrench(force[sl], moment[sl])
 
     def _step(self, tensordict: TensorDict) -> TensorDict:
-        action = np.clip(tensordict.get("action").cpu().numpy().astype(float), -1.0, 1.0)
+        bound = self.cfg.action_bound
+        action = np.clip(tensordict.get("action").cpu().numpy().astype(float), -bound, bound)
         nominal = self._nominal()
         targets = nominal + ACTION_SCALE_RAD * action
         for g, sl in zip(self.groups, self.slices):

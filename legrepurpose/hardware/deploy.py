@@ -5,7 +5,8 @@ ENABLE 1, then, for `duration_s` seconds of the robot's own clock (the
 telemetry time stamps, so dropped frames do not stretch a trial), builds the
 observation of each new sample with `observation.build_observation` (real
 sensors bring their own noise and latency: none is added), runs the policy
-and sends target = nominal + 0.5 x action (`task.limits.ACTION_SCALE_RAD`),
+and sends target = nominal + 0.5 x action (`task.limits.ACTION_SCALE_RAD`; the
+action clipped to the policy's `action_bound`, 1 by default, as in training),
 clipped to the joint limits before it leaves the host (rounded inward to
 float32, so the firmware never has to clip). However the trial ends (its
 clock, Ctrl-C, an exception, a telemetry timeout, a watchdog trip, a lost
@@ -107,9 +108,11 @@ def float32_safe_limits(design: Design) -> tuple[np.ndarray, np.ndarray]:
     return lo32.astype(np.float64), hi32.astype(np.float64)
 
 
-def targets_from_action(action: np.ndarray, nominal_q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Joint targets (rad) = clip(nominal + ACTION_SCALE_RAD x clip(action, -1, 1), lower, upper); shapes [..., 8]."""
-    return np.clip(nominal_q + ACTION_SCALE_RAD * np.clip(action, -1.0, 1.0), lower, upper)
+def targets_from_action(action: np.ndarray, nominal_q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                        action_bound: float = 1.0) -> np.ndarray:
+    """Joint targets (rad) = clip(nominal + ACTION_SCALE_RAD x clip(action, -b, b), lower, upper) with b the policy's
+    `action_bound` (`EnvConfig.action_bound`, as in training); shapes [..., 8]."""
+    return np.clip(nominal_q + ACTION_SCALE_RAD * np.clip(action, -action_bound, action_bound), lower, upper)
 
 
 def _as_float(value) -> float:
@@ -164,6 +167,8 @@ class Controller:
         # as in the simulation (`env.EnvConfig.gait_clock_hz`), from phase 0 at the trial's start.
         self.clock_hz = float(getattr(policy, "gait_clock_hz", 0.0))
         self.clock_phase = np.zeros(1)
+        # Actions are clipped to the bound the policy trained with (`env.EnvConfig.action_bound`; 1 by default).
+        self.action_bound = float(getattr(policy, "action_bound", 1.0))
 
     def observation(self, tel: p.Telemetry) -> np.ndarray:
         """[1, 46] float32 observation of one telemetry sample ([1, 48] for a policy with a gait clock)."""
@@ -178,9 +183,9 @@ class Controller:
         action = np.asarray(self.policy(self.observation(tel)), dtype=np.float64)
         if action.size != p.N_JOINTS or not np.all(np.isfinite(action)):
             raise ValueError(f"policy must return 8 finite actions; got {action!r}")
-        self.last_action = np.clip(action.reshape(1, p.N_JOINTS), -1.0, 1.0)
+        self.last_action = np.clip(action.reshape(1, p.N_JOINTS), -self.action_bound, self.action_bound)
         self.clock_phase = advance_clock(self.clock_phase, self.clock_hz, CONTROL_PERIOD_S)
-        return targets_from_action(self.last_action, self.nominal, self.lower, self.upper)[0]
+        return targets_from_action(self.last_action, self.nominal, self.lower, self.upper, self.action_bound)[0]
 
 
 # --- the trial ---

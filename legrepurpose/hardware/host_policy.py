@@ -37,6 +37,11 @@ class NamedPolicy:
         """The gait clock the policy expects in its observation (0: none, the study's 46 floats)."""
         return float(getattr(self.fn, "gait_clock_hz", 0.0))
 
+    @property
+    def action_bound(self) -> float:
+        """The clip of the policy's actions, [-this, this] (`EnvConfig.action_bound`; 1: the default)."""
+        return float(getattr(self.fn, "action_bound", 1.0))
+
 
 def resolve_policy(policy) -> NamedPolicy:
     """'zero', a policy file ('shipped', a deployable policy or a checkpoint; loaded with torch, here only), a

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from ..config import FLOOR_CONTACTS, RESUME_OVERRIDABLE, TrainConfig, from_dict, to_dict
+from ..config import FLOOR_CONTACTS, RESUME_OVERRIDABLE, TrainConfig, from_dict, to_dict, with_overrides
 from ..runinfo import git_state
 
 CHECKPOINT_KEYS = ("update", "frames", "lr", "actor", "critic", "optimizer", "reward_normalizer", "curriculum",
@@ -131,8 +131,8 @@ def resume_config(run_dir: str | Path, overrides: dict | None = None) -> tuple[T
     saved = json.loads((Path(run_dir) / "config.json").read_text())
     allowed = {k: v for k, v in (overrides or {}).items() if k in RESUME_OVERRIDABLE}
     before = from_dict(TrainConfig, saved)
-    cfg = replace(before, **allowed)
-    changed = {k: [getattr(before, k), v] for k, v in allowed.items() if getattr(before, k) != v}
+    cfg = with_overrides(before, allowed)
+    changed = {k: [_value_at(before, k), v] for k, v in allowed.items() if _value_at(before, k) != v}
     floor = (overrides or {}).get("floor")
     if floor is not None and floor != before.env.sim.floor:
         # Another floor model from here on, with the contact settings it is built for.
@@ -141,6 +141,13 @@ def resume_config(run_dir: str | Path, overrides: dict | None = None) -> tuple[T
         keys = ("floor", *FLOOR_CONTACTS[floor])
         changed["env.sim"] = [{k: getattr(before.env.sim, k) for k in keys}, {k: getattr(sim, k) for k in keys}]
     return cfg, changed
+
+
+def _value_at(cfg, path: str):
+    """The value of a dotted field path of `cfg` (e.g. "env.action_bound")."""
+    for name in path.split("."):
+        cfg = getattr(cfg, name)
+    return cfg
 
 
 def record_resume(run_dir: Path, cfg: TrainConfig, update: int, changed: dict, log_rows_dropped: int = 0) -> None:

@@ -2,7 +2,7 @@
 
 Sizes come from the env's specs. The actor is a Gaussian over the 8 actions
 with a learned, state-independent standard deviation; the env clips actions
-to [-1, 1]. The critic is a separate MLP of the same hidden sizes.
+to [-b, b] (`EnvConfig.action_bound`, 1 by default). The critic is a separate MLP of the same hidden sizes.
 `actor_head` is the one way to the actor's network (its `GaussianHead`);
 `DeterministicPolicy` runs the head's mean action. Policy files are read and
 written by `rl.policy_file`; `rl.resolve.resolve_policy` turns a policy
@@ -157,22 +157,26 @@ def make_actor_critic(env, gait_noise_std: float = 0.0, init_log_std: float = IN
 
 
 class DeterministicPolicy:
-    """numpy in, numpy out: the actor's mean action, clipped to [-1, 1] (deployment and evaluation).
+    """numpy in, numpy out: the actor's mean action, clipped to [-action_bound, action_bound] (deployment and
+    evaluation).
 
     `gait_clock_hz` is the observation contract the policy was trained with
-    (0: the study's 46 floats; else the gait clock is appended): whoever
-    builds its observations (evaluation env, host controller) reads it here.
+    (0: the study's 46 floats; else the gait clock is appended) and
+    `action_bound` the clip of its actions (`EnvConfig.action_bound`): whoever
+    builds its observations or steps its env (evaluation env, host
+    controller) reads them here.
     """
 
-    def __init__(self, head: GaussianHead, gait_clock_hz: float = 0.0):
+    def __init__(self, head: GaussianHead, gait_clock_hz: float = 0.0, action_bound: float = 1.0):
         self.head = head.eval()
         self.gait_clock_hz = float(gait_clock_hz)
+        self.action_bound = float(action_bound)
         self.obs_dim = head.mlp[0].in_features
 
     @torch.no_grad()
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         loc = self.head(torch.as_tensor(np.asarray(obs, np.float32)))[0]
-        return loc.clamp(-1.0, 1.0).numpy().astype(np.float64)
+        return loc.clamp(-self.action_bound, self.action_bound).numpy().astype(np.float64)
 
 
 def actor_head(actor: ProbabilisticActor) -> GaussianHead:
@@ -189,3 +193,9 @@ def head_state_dict(actor_state: dict) -> dict:
 def gait_clock_hz(policy) -> float:
     """The gait clock frequency a policy callable expects in its observation (0 for 'zero' and plain callables)."""
     return float(getattr(policy, "gait_clock_hz", 0.0))
+
+
+def action_bound(policy) -> float:
+    """The action clip a policy callable was trained with (`EnvConfig.action_bound`; 1 for 'zero' and plain
+    callables)."""
+    return float(getattr(policy, "action_bound", 1.0))

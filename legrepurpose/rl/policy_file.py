@@ -126,10 +126,27 @@ def _head_from_state(path: Path, state: dict) -> tuple[GaussianHead, float]:
     return head, clock_hz
 
 
+def action_bound_of(path: Path, state: dict) -> float:
+    """The action clip b (actions in [-b, b]) a policy file's contents record: a deployable policy's action.high
+    (action.low = -b), a checkpoint's train config (env.action_bound); 1 for files written before the bound was a
+    setting. PolicyFileError unless -low = high = b lies in (0, 3] (`EnvConfig.action_bound`)."""
+    if is_deployable(state):
+        action = state.get("action", {})
+        low, high = float(action.get("low", -1.0)), float(action.get("high", 1.0))
+    else:
+        high = float(state.get("config", {}).get("env", {}).get("action_bound", 1.0))
+        low = -high
+    if not (low == -high and 0.0 < high <= 3.0):
+        raise PolicyFileError(f"policy file {path}: action bounds [{low:g}, {high:g}] are not [-b, b] with b in "
+                              "(0, 3]")
+    return high
+
+
 def policy_from_state(path: Path, state: dict) -> DeterministicPolicy:
-    """The deterministic policy of a policy file already read (`read_policy_file`)."""
+    """The deterministic policy of a policy file already read (`read_policy_file`), clipping to the file's action
+    bound (`action_bound_of`)."""
     head, clock_hz = _head_from_state(Path(path), state)
-    return DeterministicPolicy(head, clock_hz)
+    return DeterministicPolicy(head, clock_hz, action_bound_of(Path(path), state))
 
 
 def load_policy(path: str | Path) -> DeterministicPolicy:
@@ -171,7 +188,8 @@ def deployable_policy(checkpoint: str | Path, source_run: str | None = None) -> 
     which the deterministic policy does not use) and everything needed to run it and to say where it came from.
 
     Keys: format, format_version; actor_head (state dict), network (class, hidden sizes, activation),
-    obs_dim, act_dim, gait_clock_hz, action (how the deterministic action is formed); unlocked_cells (per design,
+    obs_dim, act_dim, gait_clock_hz, action (how the deterministic action is formed, and its bounds low = -b,
+    high = b: the run's `EnvConfig.action_bound`, 1 for runs from before it was a setting); unlocked_cells (per design,
     [k, 4] cell indices) and design_names; update, frames; train_config (the run's config); provenance (source run,
     checkpoint name and sha256, update, samples, floor model, the training code's and the writer's git commits).
     """
@@ -183,6 +201,7 @@ def deployable_policy(checkpoint: str | Path, source_run: str | None = None) -> 
     if is_deployable(state):
         raise PolicyFileError(f"policy file {path}: already a deployable policy, not a training checkpoint")
     head, clock_hz = _head_from_state(path, state)
+    bound = action_bound_of(path, state)
     cells = unlocked_cells(state, len(DESIGNS), path)
     config = state.get("config", {})
     run_dir = Path(source_run) if source_run is not None else path.parent.parent
@@ -199,8 +218,8 @@ def deployable_policy(checkpoint: str | Path, source_run: str | None = None) -> 
         "network": {"class": type(head).__name__, "activation": "ELU",
                     "hidden": [m.out_features for m in head.mlp.modules() if isinstance(m, nn.Linear)][:-1]},
         "obs_dim": int(state["obs_dim"]), "act_dim": int(state["act_dim"]), "gait_clock_hz": clock_hz,
-        "action": {"deterministic": "mean of the Gaussian (actor_head's mlp), clipped to [-1, 1]",
-                   "low": -1.0, "high": 1.0},
+        "action": {"deterministic": f"mean of the Gaussian (actor_head's mlp), clipped to [{-bound:g}, {bound:g}]",
+                   "low": -bound, "high": bound},
         "unlocked_cells": [torch.as_tensor(c, dtype=torch.int16) for c in cells],
         "design_names": list(state.get("design_names", [d.name for d in DESIGNS])),
         "update": state.get("update"), "frames": state.get("frames"), "train_config": config,

@@ -47,6 +47,11 @@ class ResolvedPolicy:
         """The gait clock the policy expects in its observation (0: none, the study's 46 floats)."""
         return float(getattr(self.fn, "gait_clock_hz", 0.0))
 
+    @property
+    def action_bound(self) -> float:
+        """The clip of the policy's actions, [-this, this] (`EnvConfig.action_bound`; 1: the default)."""
+        return float(getattr(self.fn, "action_bound", 1.0))
+
 
 def resolve_policy(spec: str | os.PathLike, seed: int = 0, allow_random: bool = True) -> ResolvedPolicy:
     """'zero', 'random' (unless allow_random is False: then it names a file), 'shipped' or a policy file as a

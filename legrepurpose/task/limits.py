@@ -8,8 +8,9 @@ INPUT_UNITS: dict[str, str] = {"vx": "m/s", "wz": "rad/s", "px": "m", "pz": "m",
 """Unit of each task input in INPUT_LIMITS."""
 
 ACTION_SCALE_RAD = 0.5
-"""Desired joint angle (rad) = nominal + ACTION_SCALE_RAD x clip(action, -1, 1), for every joint: the study's value.
-The env (`legrepurpose.envs.leg_env`) and the host on the robot (`legrepurpose.hardware.deploy`) both read it here."""
+"""Desired joint angle (rad) = nominal + ACTION_SCALE_RAD x clip(action, -b, b), for every joint: the study's value
+(b: `EnvConfig.action_bound`, 1 by default). The env (`legrepurpose.envs.leg_env`) and the host on the robot
+(`legrepurpose.hardware.deploy`) both read it here."""
 
 UNLOCK_THRESHOLD_RV = 1.21
 """EMA of episode-mean r_v (max 2) above which a curriculum cell unlocks its neighbours (paper II-B.2); the

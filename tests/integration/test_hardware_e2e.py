@@ -544,7 +544,8 @@ def test_hardware_layer_imports_neither_torch_nor_pybullet():
 def test_action_scale_has_one_home_read_by_the_env_and_the_host():
     """One home for the action scale: task.limits defines ACTION_SCALE_RAD (the study's 0.5 rad), the env and the
     host import it from there and neither assigns its own (their sources, read: importing the env needs torch); the
-    host's targets move by exactly that scale per unit action, and clip the action to [-1, 1]."""
+    host's targets move by exactly that scale per unit action, and clip the action to [-1, 1] by default and to
+    [-2, 2] for a policy with action_bound 2 (then to the joint limits)."""
     from legrepurpose.hardware.deploy import targets_from_action
     from legrepurpose.task.limits import ACTION_SCALE_RAD
 
@@ -561,3 +562,10 @@ def test_action_scale_has_one_home_read_by_the_env_and_the_host():
     action = np.array([-3.0, -1.0, -0.5, 0.0, 0.25, 0.5, 1.0, 3.0])
     np.testing.assert_allclose(targets_from_action(action, nominal, -wide, wide),
                                nominal + ACTION_SCALE_RAD * np.clip(action, -1, 1), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(targets_from_action(action, nominal, -wide, wide, action_bound=2.0),
+                               nominal + ACTION_SCALE_RAD * np.clip(action, -2, 2), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(targets_from_action(np.full(8, 1.5), nominal, -wide, wide, action_bound=2.0),
+                               nominal + 0.75, rtol=0, atol=1e-15)
+    narrow = np.full(8, 0.6)
+    np.testing.assert_array_equal(targets_from_action(np.full(8, 3.0), nominal, -narrow, narrow, action_bound=2.0),
+                                  narrow)

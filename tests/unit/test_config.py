@@ -138,10 +138,32 @@ def test_every_declared_range_is_enforced(case):
 
 TIED_BOUNDS = {("SimConfig", "robot_spacing_m", 0.5), ("SimConfig", "floor_cell_m", 50.0),
                ("SimConfig", "floor_size_m", 100.0),
-               ("CurriculumConfig", "smoothing", 0.0)}
+               ("CurriculumConfig", "smoothing", 0.0), ("EnvConfig", "action_bound", 0.0)}
 """Declared bounds that a rule tying the field to another (or an open end) refuses with the defaults: spacing at
 least the floor's side (4 m; a 100 m floor then needs more than the 6 m), cells at most half of it, smoothing in
-(0, 1]."""
+(0, 1], the action bound in (0, 3]."""
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, 4.0, float("nan")])
+def test_an_action_bound_outside_0_to_3_is_refused_naming_the_field_and_range(value):
+    """Validation: EnvConfig.action_bound must lie in (0, 3]: 0, a negative, 4 and NaN are refused naming the field
+    and the range; 3 and a small positive bound are accepted."""
+    with pytest.raises(ValueError, match=r"env config: field 'action_bound' = .* is outside the allowed range "
+                                         r"[\[(]0(\.0)?, 3(\.0)?\]"):
+        EnvConfig(action_bound=value)
+    assert EnvConfig(action_bound=3.0).action_bound == 3.0 and EnvConfig(action_bound=0.01).action_bound == 0.01
+
+
+def test_a_config_written_before_the_action_bound_reads_with_bound_1():
+    """Compatibility: a train config (of either version) whose env section has no action_bound, as every run's
+    before the field existed, reads with 1.0, the clip those runs trained with."""
+    for keep_version in (True, False):
+        old = to_dict(config.smoke())
+        del old["env"]["action_bound"]
+        if not keep_version:
+            del old["version"]
+        assert from_dict(TrainConfig, old).env.action_bound == 1.0
+    assert from_dict(EnvConfig, {"gait_clock_hz": 6.0}).action_bound == 1.0
 
 
 @pytest.mark.parametrize("case", CHOICES, ids=_id)
@@ -208,7 +230,8 @@ def test_train_flags_exist_for_every_overridable_field_and_parse_to_the_same_con
     argv += [x for p in TRAIN_FLAGS for x in (_flag(p), _other_value(TrainConfig, p)[1])]
     expected = dataclasses.replace(
         config.smoke(), **{p: v for p, v in values.items() if "." not in p},
-        env=dataclasses.replace(config.smoke().env, gait_clock_hz=values["env.gait_clock_hz"]))
+        env=dataclasses.replace(config.smoke().env, gait_clock_hz=values["env.gait_clock_hz"],
+                                action_bound=values["env.action_bound"]))
     assert with_overrides(config.smoke(), config_overrides(_parse(argv), TRAIN_FLAGS)) == expected
     assert config_overrides(_parse(["train", "--preset", "smoke"]), TRAIN_FLAGS) == {}
 

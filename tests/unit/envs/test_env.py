@@ -517,3 +517,64 @@ def test_env_on_box_floors_draws_rough_floors_under_the_feet():
         gap = -foot_depth_m(g)
         assert np.all(np.abs(gap) < 5e-4), np.round(gap * 1e3, 2)
     env.close()
+
+
+# ---------------------------------------------------------------- the action bound
+
+def _stepped(bound: float, actions: torch.Tensor) -> tuple[list[TensorDict], np.ndarray]:
+    """(each step's "next" tensordict, the group's q_des [T, n, 8] after each step) of a quiet 2-robot env with
+    `EnvConfig.action_bound` = bound driven through actions [T, 2, 8] from a fixed reset."""
+    env = make_env(2, config=dataclasses.replace(QUIET, action_bound=bound))
+    td = env.reset(task_td(design=[0, 11], force=np.zeros((2, 4)), command=np.zeros((2, 2))))
+    out, q_des = [], []
+    for a in actions:
+        td["action"] = a
+        td = env.step(td)["next"]
+        out.append(td.clone())  # before the next action (and step) is written into it
+        q_des.append(np.concatenate([g.q_des for g in env.groups]))
+    env.close()
+    return out, np.stack(q_des)
+
+
+def test_the_action_bound_only_clips_the_action():
+    """With the default bound (1) actions beyond +-1 give the bit-identical trajectory of the same actions clipped
+    to [-1, 1] by hand, and a bound of 2 with actions inside [-1, 1] gives that trajectory too: the bound changes
+    the clip and nothing else; the spec's bounds are [-b, b]."""
+    wide = random_actions(15, 2, seed=3) * 2.0
+    clipped = wide.clamp(-1.0, 1.0)
+    (a, qa), (b, qb), (c, qc) = _stepped(1.0, wide), _stepped(1.0, clipped), _stepped(2.0, clipped)
+    assert np.array_equal(qa, qb) and np.array_equal(qa, qc)
+    for x, y, z in zip(a, b, c):
+        for key in x.keys(True, True):
+            assert torch.equal(x[key], y[key]) and torch.equal(x[key], z[key]), key
+    for bound in (1.0, 2.0):
+        env = make_env(1, config=dataclasses.replace(QUIET, action_bound=bound))
+        spec = env.full_action_spec[env.action_key]
+        assert float(spec.space.low.min()) == float(spec.space.low.max()) == -bound
+        assert float(spec.space.high.min()) == float(spec.space.high.max()) == bound
+        env.close()
+
+
+def test_targets_with_bound_2_are_nominal_plus_half_a_radian_per_unit_action_up_to_the_bound():
+    """Closed form, bound 2: a hip action of 1.5 sets q_des = nominal + 0.75 rad, 3.0 and -3.0 are clipped to
+    nominal +-1.0 rad (2 x ACTION_SCALE_RAD), a knee action of 3 is clipped to the bound and then to the knee's
+    joint limit (its input range); the observation's last action is the action clipped to [-2, 2]."""
+    action = torch.tensor([[1.5, 0.0, 3.0, 0.0, -3.0, 0.0, 0.0, 3.0]] * 2)
+    out, q_des = _stepped(2.0, action[None])
+    env = make_env(2, config=dataclasses.replace(QUIET, action_bound=2.0))
+    env.reset(task_td(design=[0, 11], force=np.zeros((2, 4)), command=np.zeros((2, 2))))
+    nominal, upper = env._nominal(), np.concatenate([g.upper for g in env.groups])
+    env.close()
+    expected = nominal + np.array([0.75, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 1.0])
+    expected[:, 7] = np.minimum(expected[:, 7], upper[:, 7])
+    assert np.all(nominal[:, 7] + 1.0 > upper[:, 7])  # so the knee shows the joint-limit clip
+    np.testing.assert_allclose(q_des[0], expected, rtol=0, atol=1e-15)
+    last = out[0]["observation"][:, observation.SLICES["last_action"]].numpy()
+    np.testing.assert_array_equal(last, np.clip(action.numpy(), -2.0, 2.0))
+
+
+def test_check_env_specs_with_a_wider_bound():
+    """make_env with action_bound 3 passes check_env_specs (its random actions fill [-3, 3])."""
+    env = make_env(2, config=EnvConfig(robots_per_client=2, action_bound=3.0))
+    check_env_specs(env)
+    env.close()

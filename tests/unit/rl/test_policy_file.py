@@ -260,3 +260,53 @@ def test_the_cli_takes_the_word_shipped_where_it_checks_a_policy_file():
     from legrepurpose import cli
 
     assert cli.main(["rollout", "--design", "2", "--policy", "shipped", "--seconds", "0.2", "--vx", "0.2"]) == 0
+
+
+def test_a_bound_2_checkpoint_deploys_with_its_bound_and_every_consumer_clips_there(tmp_path, monkeypatch):
+    """The deployable file of a checkpoint trained with action_bound 2 records action low/high -2/2; the policy
+    loaded from either file clamps the mean action to [-2, 2] exactly (means beyond 2 at 2, those between 1 and 2
+    kept), the host's policy and controller clip at 2 (target = nominal + 0.5 x clip(action, -2, 2), clipped to
+    the joint limits) and evaluation builds its env with bound 2; a checkpoint without the field keeps 1."""
+    from legrepurpose.analysis.evaluate import evaluate
+    from legrepurpose.config import EvalConfig
+    from legrepurpose.envs import leg_env
+    from legrepurpose.hardware import protocol as p
+    from legrepurpose.hardware.deploy import Controller, float32_safe_limits
+    from legrepurpose.hardware.host_policy import resolve_policy as host_policy
+
+    ckpt = write_small_checkpoint(tmp_path / "run" / "checkpoints" / "ckpt_0000004.pt", action_bound=2.0)
+    deployable = write_deployable(ckpt, tmp_path / "policy.pt")
+    action = torch.load(deployable, weights_only=True)["action"]
+    assert (action["low"], action["high"]) == (-2.0, 2.0) and "[-2, 2]" in action["deterministic"]
+    obs = np.random.default_rng(7).normal(0.0, 5.0, (512, 48)).astype(np.float32)  # means beyond 2 occur
+    with torch.no_grad():
+        raw = load_policy(ckpt).head(torch.as_tensor(obs))[0].numpy()
+    assert np.any(np.abs(raw) > 2.0) and np.any((np.abs(raw) > 1.0) & (np.abs(raw) < 2.0))
+    for policy in (load_policy(ckpt), load_policy(deployable), host_policy(str(deployable))):
+        assert policy.action_bound == 2.0
+        assert np.array_equal(policy(obs), np.clip(raw, -2.0, 2.0).astype(np.float64))
+
+    design = DESIGNS[2]
+    host = host_policy(str(deployable))
+    ctl = Controller(design, lambda o: np.array([[1.5, 0.0, 3.0, 0.0, -3.0, 0.0, 0.0, 3.0]]), 0.0, 0.0, 0.0, 0.0)
+    ctl.action_bound = host.action_bound  # as the host's policy declares it
+    tel = p.Telemetry(t_us=0, q_rad=(0.0,) * 8, dq_rad_per_s=(0.0,) * 8, current_a=(0.0,) * 8,
+                      gyro_rad_per_s=(0.0, 0.0, 0.0), gravity=(0.0, 0.0, -1.0), battery_v=7.4, status=0)
+    lower, upper = float32_safe_limits(design)
+    nominal = np.array(design.nominal_joint_angles_rad())
+    expected = np.clip(nominal + np.array([0.75, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 1.0]), lower, upper)
+    np.testing.assert_allclose(ctl.step(tel), expected, rtol=0, atol=1e-15)
+    assert np.array_equal(ctl.last_action, [[1.5, 0.0, 2.0, 0.0, -2.0, 0.0, 0.0, 2.0]])
+    assert Controller(design, host, 0.0, 0.0, 0.0, 0.0).action_bound == 2.0
+
+    built = []
+
+    def make_env(n, seed=0, config=None):  # the config evaluation builds its env from; then stop
+        built.append(config)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(leg_env, "make_env", make_env)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(str(deployable), tmp_path / "eval", EvalConfig(cells="start"), designs=[2], progress=False)
+    assert built[0].action_bound == 2.0 and built[0].gait_clock_hz == 6.0
+    assert load_policy(write_small_checkpoint(tmp_path / "old" / "ckpt_0000004.pt")).action_bound == 1.0

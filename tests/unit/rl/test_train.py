@@ -175,6 +175,24 @@ def test_resume_on_another_floor_records_it_and_trains_on_it(tmp_path):
     assert torch.load(latest_checkpoint(tmp_path / "r"), weights_only=False)["update"] == 2
 
 
+def test_a_resume_with_action_bound_2_records_it_and_trains_with_it(tmp_path):
+    """`legrepurpose train --resume DIR --action-bound 2` (a nested field a resume may change) writes
+    env.action_bound 2 to config.json, which the envs are built from, trains on (the new checkpoint's config holds
+    it) and records {"env.action_bound": [1.0, 2.0]} in resumes.jsonl; nothing else of the env changes."""
+    from legrepurpose import cli
+
+    cfg = dataclasses.replace(smoke(), total_updates=1, checkpoint_every=1)
+    fresh_train(cfg, tmp_path / "r")
+    assert cli.main(["train", "--resume", str(tmp_path / "r"), "--action-bound", "2", "--total-updates", "2",
+                     "--quiet"]) == 0
+    saved = from_dict(TrainConfig, json.loads((tmp_path / "r" / "config.json").read_text()))
+    assert saved.env == dataclasses.replace(cfg.env, action_bound=2.0)
+    line = json.loads((tmp_path / "r" / "resumes.jsonl").read_text().splitlines()[-1])
+    assert line["from_update"] == 1 and line["changed"] == {"total_updates": [1, 2], "env.action_bound": [1.0, 2.0]}
+    last = torch.load(latest_checkpoint(tmp_path / "r"), weights_only=False)
+    assert last["update"] == 2 and last["config"]["env"]["action_bound"] == 2.0
+
+
 def test_entropy_coefficient_out_of_range_is_refused():
     """A negative entropy_coef is refused with a message naming the field and its range."""
     with pytest.raises(ValueError, match=r"'entropy_coef' = -0.1 is outside the allowed range \[0.0, 1.0\]"):
