@@ -1,11 +1,12 @@
-"""Why do the hips sit at their action limit? The shipped policy under tighter hip limits, and what it asks for.
+"""Why do the hips sit at their action limit? The shipped policy under other hip limits, and what it asks for.
 
 For every design, three conditions (standing: no command, no force; walking: 0.3 m/s, no force; the start cells'
-forces and commands), each run with the hips' action clipped to +-1 (as trained), +-0.75 and +-0.5 (the knees
-untouched). Per condition and limit it reports r_v, forward speed, the hips' share of steps at the limit, the mean
-hip angle of front and rear legs, how far beyond 1 the policy's unclipped mean asks for, foot clearance and the
-slipping load share. If the policy only rested against the limit, tightening it would cost little; if it uses
-the range, r_v falls.
+forces and commands), each run with the hips' action clipped to +-2 and +-1.5 (wider than trained: the policy's
+unclipped mean is executed up to there), +-1 (as trained), +-0.75 and +-0.5; the knees stay clipped at the
+policy's own bound. Per condition and limit it reports r_v, forward speed, the hips' share of steps at the
+limit, the mean hip angle of front and rear legs, how far beyond 1 the policy's unclipped mean asks for, foot
+clearance and the slipping load share. If the policy only rested against the limit, tightening it would cost
+little; if it uses the range, r_v falls. Wider limits run actions the policy never had executed in training.
 
     python scripts/diagnose_gait.py --policy shipped --trials 8 --out results/gait
 """
@@ -20,16 +21,16 @@ from pathlib import Path
 import numpy as np
 
 CONDITIONS = ("standing", "walking", "start_cells")
-HIP_LIMITS = (1.0, 0.75, 0.5)
+HIP_LIMITS = (2.0, 1.5, 1.0, 0.75, 0.5)
 
 
 class HipLimitedPolicy:
     """The deterministic policy's mean, with the hips clipped to +-limit; records the unclipped hip means."""
 
-    def __init__(self, policy, limit: float):
+    def __init__(self, policy, limit: float, bound: float):
         import torch
 
-        self.policy, self.limit, self.torch = policy, float(limit), torch
+        self.policy, self.limit, self.bound, self.torch = policy, float(limit), float(bound), torch
         self.raw: list[np.ndarray] = []
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
@@ -38,8 +39,8 @@ class HipLimitedPolicy:
         with self.torch.no_grad():
             loc = self.policy.head(self.torch.as_tensor(np.asarray(obs, np.float32)))[0].numpy().astype(float)
         self.raw.append(loc[:, HIP_COLS].copy())
-        action = np.clip(loc, -1.0, 1.0)
-        action[:, HIP_COLS] = np.clip(action[:, HIP_COLS], -self.limit, self.limit)
+        action = np.clip(loc, -self.bound, self.bound)
+        action[:, HIP_COLS] = np.clip(loc[:, HIP_COLS], -self.limit, self.limit)
         return action
 
 
@@ -76,15 +77,17 @@ def run(policy_spec: str, trials: int, designs: list[int], seed: int) -> list[di
     torch.set_num_threads(1)
     policy = load_policy(policy_spec)
     cfg = EvalConfig(trials=trials, cells="start")
+    bound = action_bound(policy)
+    # The env lets the widest hip limit through; the wrapper clips the knees at the policy's own bound.
     env = make_env(max(trials, 4), seed=seed, config=replace(EnvConfig(), gait_clock_hz=gait_clock_hz(policy),
-                                                              action_bound=action_bound(policy)))
+                                                              action_bound=max(bound, *HIP_LIMITS)))
     rows = []
     try:
         for d in designs:
             for c, name in enumerate(CONDITIONS):
                 cells, forces, commands = condition_inputs(name, trials, np.random.default_rng([seed, d, c]))
                 for limit in HIP_LIMITS:
-                    fn = HipLimitedPolicy(policy, limit)
+                    fn = HipLimitedPolicy(policy, limit, bound)
                     m = run_trials(env, fn, d, cells, forces, commands, cfg, seed=seed + 1000 * d + c)
                     raw = np.stack(fn.raw, axis=1)[: len(cells)]  # [k, T, 4] FL FR RL RR
                     raw = raw[:, settle_steps(cfg.settle_seconds, env.cfg.sim.control_dt_s):]
@@ -135,7 +138,7 @@ def write_markdown(summary: list[dict], rows: list[dict], path: Path, policy: st
              f"{trials} trials per condition", "",
              "Means over designs. Hip action +1 swings a foot forward (front legs) and -1 backward (rear legs): "
              "+1 front and -1 rear is a splayed stance. `*_raw` is the policy's unclipped mean; the sim clips "
-             "it to [-1, 1] and here further to the hip limit. Settled window: as the maps' "
+             "it to the trained bound [-1, 1], and the hips here to the row's limit. Settled window: as the maps' "
              "(`EvalConfig.settle_seconds`). Regenerate: "
              f"`{command}`.",
              "", "| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]

@@ -91,21 +91,22 @@ def test_bench_env_script_runs_on_a_tiny_budget(tmp_path):
 
 
 def test_diagnose_gait_script_runs_and_keeps_the_hips_inside_each_limit(tmp_path):
-    """scripts/diagnose_gait.py runs one design end to end and writes its tables: 3 conditions x 3 hip limits; in
-    every row the hips' clipped mean action lies inside the row's limit, and the share of steps at the limit is at
-    least the share where the unclipped mean passes 1 (each such step is at a limit of 1 or less)."""
+    """scripts/diagnose_gait.py runs one design end to end and writes its tables: 3 conditions x 5 hip limits; in
+    every row the hips' clipped mean action lies inside the row's limit, and at limits of 1 or less the share of
+    steps at the limit is at least the share where the unclipped mean passes 1 (each such step is at the limit)."""
     script = REPO / "scripts" / "diagnose_gait.py"
     done = subprocess.run([sys.executable, str(script), "--trials", "4", "--designs", "2", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=600, cwd=REPO)
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "hip_limit_diagnosis.json").read_text())
     rows = result["rows"]
-    assert len(rows) == 9 and (tmp_path / "hip_limit_diagnosis.md").exists()
+    assert len(rows) == 15 and (tmp_path / "hip_limit_diagnosis.md").exists()
     assert {(r["condition"], r["hip_limit"]) for r in rows} == {
-        (c, h) for c in ("standing", "walking", "start_cells") for h in (1.0, 0.75, 0.5)}
+        (c, h) for c in ("standing", "walking", "start_cells") for h in (2.0, 1.5, 1.0, 0.75, 0.5)}
     for r in rows:
         assert max(abs(r["front_hip_action"]), abs(r["rear_hip_action"])) <= r["hip_limit"] + 1e-9
-        assert r["hip_at_limit_share"] >= r["raw_beyond_1_share"]
+        if r["hip_limit"] <= 1.0:
+            assert r["hip_at_limit_share"] >= r["raw_beyond_1_share"]
 
 
 def test_diagnose_gait_script_refuses_bad_trials(tmp_path):
