@@ -62,20 +62,18 @@ def condition_inputs(name: str, trials: int, rng: np.random.Generator) -> tuple[
     return cells, forces, commands
 
 
-def run(policy_spec: str, trials: int, designs: list[int], seed: int) -> list[dict]:
-    """One row per (design, condition, hip limit)."""
+def run(policy, trials: int, designs: list[int], seed: int) -> list[dict]:
+    """One row per (design, condition, hip limit) of a deterministic policy (`rl.policy_file.load_policy`)."""
     import torch
 
     from legrepurpose.analysis.evaluate import run_trials
     from legrepurpose.config import EnvConfig, EvalConfig
     from legrepurpose.envs.leg_env import make_env
     from legrepurpose.rl.policy import action_bound, gait_clock_hz
-    from legrepurpose.rl.policy_file import load_policy
     from legrepurpose.robot.design import DESIGNS
     from legrepurpose.task.metrics import settle_steps
 
     torch.set_num_threads(1)
-    policy = load_policy(policy_spec)
     cfg = EvalConfig(trials=trials, cells="start")
     bound = action_bound(policy)
     # The env lets the widest hip limit through; the wrapper clips the knees at the policy's own bound.
@@ -162,10 +160,11 @@ def main() -> None:
     designs = check_designs(args.designs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from legrepurpose.rl.policy_file import read_policy_file
+    from legrepurpose.rl.policy_file import policy_from_state, read_policy_file
 
-    update = read_policy_file(args.policy)[1].get("update")
-    rows = run(args.policy, args.trials, designs, args.seed)
+    path, state = read_policy_file(args.policy)
+    update = state.get("update")
+    rows = run(policy_from_state(path, state), args.trials, designs, args.seed)
     summary = summarise(rows)
     (out / "hip_limit_diagnosis.json").write_text(json.dumps({"policy": args.policy, "update": update,
                                                               "trials": args.trials, "summary": summary,

@@ -82,10 +82,11 @@ def coverage_by_design(ours: PerformanceMap, paper: PerformanceMap) -> list[dict
     """Per design of the paper's map: our and the paper's unlocked-cell counts, the cells in both, and the share of
     the paper's cells we have (meets: share >= COVERAGE_TARGET)."""
     i, _ = common_rows(ours, paper)
+    n = max(paper.designs) + 1
+    paper_n, ours_n, common_n = paper.cells_per_design(n), ours.cells_per_design(n), ours.subset(i).cells_per_design(n)
     rows = []
     for d in paper.designs:
-        n_paper, n_ours = int((paper.design == d).sum()), int((ours.design == d).sum())
-        n_common = int((ours.design[i] == d).sum())
+        n_paper, n_ours, n_common = int(paper_n[d]), int(ours_n[d]), int(common_n[d])
         share = n_common / n_paper if n_paper else math.nan
         rows.append({"design": d, "label": design_label(d), "ours_cells": n_ours, "paper_cells": n_paper,
                      "common_cells": n_common, "share_of_paper": share, "meets": bool(share >= COVERAGE_TARGET)})
@@ -210,6 +211,7 @@ def agreement(ours: PerformanceMap, paper: PerformanceMap, episodes=None) -> dic
     per_design = _per_design(ours, paper, i, j)
     out = {
         "ours": ours.meta.get("path", ours.source), "paper": paper.meta.get("path", paper.source),
+        "ours_cot_gate": ours.meta.get("cot_gate"), "ours_cot_regated_from": ours.meta.get("cot_regated_from"),
         "common_cells": len(i), "ours_cells": len(ours), "paper_cells": len(paper),
         "coverage": coverage, "designs_meeting_coverage": sum(r["meets"] for r in coverage),
         "spearman_design_total_velocity_reward": _spearman([r["ours_total_velocity_reward"] for r in per_design],
@@ -277,6 +279,24 @@ def _format_exposure(e: dict) -> list[str]:
     ]
 
 
+COT_GATE_RULES = {
+    "measured": "where the measured |mean vx| > 0.1 m/s (the rule of the study's code, which made the paper's maps)",
+    "command": "where the commanded |vx| > 0.1 m/s (the paper's text; the study's code, which made its maps, "
+               "counted the measured speed instead, so the two COTs differ in rule as well as in model)",
+}
+
+
+def _cot_gate_line(a: dict) -> str:
+    """The report's sentence on which trials our COT counts (`EvalConfig.cot_gate`)."""
+    gate = a.get("ours_cot_gate")
+    if gate not in COT_GATE_RULES:
+        return "Our COT's counting rule is not recorded (no meta.json beside the maps)."
+    line = f"Our COT counts trials {COT_GATE_RULES[gate]}; cot_gate '{gate}'"
+    if a.get("ours_cot_regated_from"):
+        line += f", re-counted from a sweep run with '{a['ours_cot_regated_from']}'"
+    return line + "."
+
+
 def format_agreement(a: dict) -> str:
     """agreement.md: the numbers of `agreement` as Markdown, targets stated met or not; the exposure section only
     where `a` has one."""
@@ -292,6 +312,7 @@ def format_agreement(a: dict) -> str:
         f"Ours: `{a['ours']}` ({a['ours_cells']} cells); the paper's: `{a['paper']}` ({a['paper_cells']} cells); "
         f"{a['common_cells']} cells in both. Values are compared over the cells in both; the paper's numbers are "
         "its own (MuJoCo, 200 trials per cell), never mixed with ours.", "",
+        _cot_gate_line(a), "",
         "## Targets", "",
         f"- Spearman of the designs' total r_v: {verdict('spearman_design_total_velocity_reward')}",
         f"- Spearman of the designs' median COT: {verdict('spearman_design_median_cot')}",

@@ -5,9 +5,11 @@ randomised env as training, the force drawn uniformly within the cell and the
 velocity command as in training (vx opposite to fx, |vx| <= 0.3 m/s, |wz| <=
 0.3 rad/s). Per trial: mean r_v and cost of transport over t >= 1 s,
 COT = mean positive mechanical power / (m g |mean vx|) (`legrepurpose.task.metrics`). COT is counted only
-where the commanded |vx| > 0.1 m/s (the paper's rule, our default,
-`cot_gate="command"`); the study's code gated on the measured speed instead
-(`cot_gate="measured"`). A robot that fails (terminates) in a trial scores
+where the measured |mean vx| > 0.1 m/s (`cot_gate="measured"`, our default: the rule of the study's code,
+which made the paper's published maps and Table II); the paper's text states the commanded |vx| instead
+(`cot_gate="command"`), which also counts robots that stall under a load, at a COT that grows without bound
+as they stop. `regate_cot` re-counts a finished sweep under the other gate from the power, speed and
+command each trial keeps, without simulating again. A robot that fails (terminates) in a trial scores
 r_v = 0 for the rest of it and gets no COT. Each trial also records its gait
 (`legrepurpose.analysis.gait`): whether the robot flipped (a flipped robot is
 not terminated, so its r_v counts and the maps leave its COT and speed out),
@@ -32,8 +34,8 @@ import numpy as np
 
 from ..config import CurriculumConfig, EnvConfig, EvalConfig, SimConfig, from_dict, to_dict
 from ..robot.design import DESIGNS, JOINT_NAMES
-from ..tables import read_table, write_table
-from ..task.metrics import settle_steps, trial_metrics
+from ..tables import read_table, table_exists, table_path, write_table
+from ..task.metrics import gated_cot, settle_steps, trial_metrics
 from .gait import GAIT_COLUMNS, GaitRecorder
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
@@ -239,3 +241,40 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     meta["elapsed_s"] = time.time() - t0
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     return trials
+
+
+def regate_cot(out_dir, cot_gate: str) -> Path:
+    """Re-count the COT of a finished sweep in `out_dir` under `cot_gate` (`task.metrics.COT_GATES`) and rewrite
+    its trials (trials.csv or .csv.gz, and parts/), maps.csv and meta.json (config.cot_gate; `cot_regated_from`
+    keeps the gate it was run with). Each trial's COT comes from its own mean power, mean vx, command and
+    termination with the design's mass, as `run_trials` computed it, so nothing is simulated again. Returns the
+    trials table's path; ValueError for a folder with no finished sweep or an unknown gate."""
+    from . import maps
+
+    out = Path(out_dir)
+    meta_path, trials = out / "meta.json", out / "trials.csv"
+    if not meta_path.exists() or not table_exists(trials):
+        raise ValueError(f"evaluate: {out} holds no finished sweep (meta.json and trials.csv); run it first")
+    meta = json.loads(meta_path.read_text())
+    cfg = replace(from_dict(EvalConfig, meta["config"]), cot_gate=cot_gate).validate()
+    run_gate = meta.get("cot_regated_from", meta["config"].get("cot_gate", "command"))
+    tables = [table_path(trials), *sorted((out / "parts").glob("design_*.csv"))]
+    for path in tables:
+        rows = read_table(path)
+        if not rows:
+            continue
+        mass = np.array([DESIGNS[int(r["design"])].total_mass_kg for r in rows])
+        col = {k: np.array([float(r[k]) for r in rows]) for k in ("mean_power_w", "mean_vx", "vx_cmd")}
+        terminated = np.array([bool(int(float(r["terminated"]))) for r in rows])
+        cot = gated_cot(col["mean_power_w"], col["mean_vx"], col["vx_cmd"], terminated, mass, cot_gate,
+                        cfg.cot_min_speed_m_per_s)
+        for r, c in zip(rows, cot, strict=True):
+            r["cot"] = "" if np.isnan(c) else f"{c:.6g}"
+        write_table(path, rows, list(rows[0]))
+    maps.save_maps(maps.maps_from_trials(table_path(trials)), out / "maps.csv")
+    meta["config"] = to_dict(cfg)
+    meta.pop("cot_regated_from", None)
+    if run_gate != cot_gate:
+        meta["cot_regated_from"] = run_gate
+    meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    return table_path(trials)

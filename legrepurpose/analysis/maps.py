@@ -20,6 +20,7 @@ Numpy, scipy and the csv module only: no torch, no pybullet.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -168,6 +169,10 @@ class PerformanceMap:
     def designs(self) -> list[int]:
         """Design indices present, ascending."""
         return sorted(int(d) for d in np.unique(self.design))
+
+    def cells_per_design(self, n_designs: int) -> np.ndarray:
+        """(n_designs,) int: the number of cells of each design 0..n_designs-1 (0 where a design has none)."""
+        return np.bincount(self.design.astype(int), minlength=n_designs)[:n_designs]
 
     @cached_property
     def _index(self) -> dict[tuple[int, int, int, int, int], int]:
@@ -347,15 +352,24 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
 
 def load_maps_dir(results_dir: str | Path, source: str = "ours") -> PerformanceMap:
     """Our maps from a folder: DIR/maps.csv if present, else aggregated from DIR/trials.csv (or that file itself);
-    either may be stored as .csv.gz (`tables`)."""
+    either may be stored as .csv.gz (`tables`). The sweep's meta.json beside them, where there is one, gives
+    meta["cot_gate"] (and "cot_regated_from" for a re-counted sweep)."""
     p = Path(results_dir)
     if p.is_file():
-        return maps_from_trials(p) if p.name.startswith("trials") else load_maps(p, source)
-    if table_exists(p / "maps.csv"):
-        return load_maps(p / "maps.csv", source)
-    if table_exists(p / "trials.csv"):
-        return maps_from_trials(p / "trials.csv")
-    raise FileNotFoundError(f"{p}: neither maps.csv nor trials.csv found (run the evaluation first)")
+        pmap = maps_from_trials(p) if p.name.startswith("trials") else load_maps(p, source)
+    elif table_exists(p / "maps.csv"):
+        pmap = load_maps(p / "maps.csv", source)
+    elif table_exists(p / "trials.csv"):
+        pmap = maps_from_trials(p / "trials.csv")
+    else:
+        raise FileNotFoundError(f"{p}: neither maps.csv nor trials.csv found (run the evaluation first)")
+    sweep = (p if p.is_dir() else p.parent) / "meta.json"
+    if sweep.is_file():
+        meta = json.loads(sweep.read_text())
+        pmap.meta["cot_gate"] = (meta.get("config") or {}).get("cot_gate")
+        if "cot_regated_from" in meta:
+            pmap.meta["cot_regated_from"] = meta["cot_regated_from"]
+    return pmap
 
 
 def _fmt(x: float) -> str:

@@ -202,7 +202,7 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     counts = frontier_counts(state["unlocked"], state["ema"], state["count"], threshold, min_episodes)
     paper = load_paper_maps()
     n = len(counts["unlocked"])
-    paper_cells = np.array([np.count_nonzero(paper.design == d) for d in range(n)])
+    paper_cells = paper.cells_per_design(n)
     aim = np.ceil(COVERAGE_TARGET * paper_cells).astype(int)
     log = read_columns(run_dir / "log.csv")
     frames, hours = log["frames"], log["time_s"] / 3600.0

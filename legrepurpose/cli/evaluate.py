@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ..argcheck import add_config_flags, checkpoint_file, config_overrides, design_index, integer_in_range, output_dir
 from ..config import EvalConfig, SimConfig, TrainConfig
 from ..fields import field_choices
@@ -28,6 +30,14 @@ def cmd_evaluate(args) -> int:
     # Checked before torch or the policy load.
     check_designs(args.designs)
     cfg = eval_config(args)
+    if args.regate:
+        from ..analysis.evaluate import regate_cot
+
+        path = regate_cot(args.out, cfg.cot_gate)
+        print(f"re-counted the COT of {path} under cot_gate={cfg.cot_gate!r}; wrote {Path(args.out) / 'maps.csv'}")
+        return 0
+    if args.policy is None:
+        raise ValueError("evaluate: --policy is required (unless --regate)")
     if args.policy != "zero":
         checkpoint_file(args.policy, "evaluate: --policy", ("zero",))
 
@@ -53,7 +63,7 @@ def cmd_evaluate(args) -> int:
 def register(sub, add) -> None:
     """Add the `evaluate` subcommand."""
     p = add(sub, "evaluate", cmd_evaluate, "evaluate a policy over designs and force cells (performance maps)")
-    p.add_argument("--policy", required=True,
+    p.add_argument("--policy",
                    help="'shipped' (the package's policy), a policy file, or 'zero' for the zero-action baseline")
     p.add_argument("--out", type=output_dir, required=True, help="results folder (resumable)")
     p.add_argument("--designs", type=design_index, nargs="+",
@@ -65,3 +75,6 @@ def register(sub, add) -> None:
     p.add_argument("--floor", choices=field_choices(SimConfig, "floor"),
                    help="floor model (SimConfig.floor; default: SimConfig's), e.g. the one a policy trained on")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--regate", action="store_true",
+                   help="do not simulate: re-count the COT of the finished sweep in --out under --cot-gate, from the "
+                        "power, speed and command each trial kept")

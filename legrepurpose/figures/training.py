@@ -66,7 +66,7 @@ def coverage_curve(results_dir: str | Path, out_path: str | Path, window: int = 
     results_dir = require_results(results_dir)
     log = read_columns(results_dir / "log.csv")
     paper = load_paper_maps()
-    paper_counts = np.array([np.count_nonzero(paper.design == i) for i in range(len(DESIGNS))], float)
+    paper_counts = paper.cells_per_design(len(DESIGNS)).astype(float)
     ours = np.stack([log[f"unlocked_{i}"] for i in range(len(DESIGNS))], -1)
     samples = log["frames"]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))

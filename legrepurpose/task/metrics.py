@@ -3,7 +3,9 @@
 Paper II-C.1: per trial, mean r_v and cost of transport over the settled
 window t >= 1 s (the start-up transient left out), with
 COT = mean positive mechanical power / (m g |mean vx|). COT is counted only
-where the commanded |vx| > 0.1 m/s. The evaluation sweep, the rollout command
+where the commanded |vx| > 0.1 m/s by the paper's text; the study's code,
+which made the paper's published maps, counts it where the measured |mean vx|
+> 0.1 m/s instead (`gated_cot`, the two `cot_gate`s). The evaluation sweep, the rollout command
 and the hardware experiment all score through this module, so a simulated
 trial, a rollout and a real trial given the same power, mass and speed get
 the same COT.
@@ -43,6 +45,23 @@ def cost_of_transport(mean_power_w, mass_kg, mean_vx_m_per_s):
     return float(cot) if cot.ndim == 0 else cot
 
 
+COT_GATES = ("measured", "command")
+"""Which speed must exceed the minimum for a trial's COT to count: the measured |mean vx| (the study's code, which
+made the paper's maps) or the commanded |vx| (the paper's text)."""
+
+
+def gated_cot(mean_power_w, mean_vx_m_per_s, vx_cmd_m_per_s, terminated, mass_kg, cot_gate: str,
+              min_speed=COT_MIN_SPEED_M_PER_S):
+    """Per-trial COT (`cost_of_transport`) where the gate's speed (`COT_GATES`) exceeds min_speed and the trial
+    did not terminate; NaN elsewhere. Arrays broadcast."""
+    if cot_gate not in COT_GATES:
+        raise ValueError(f"cot_gate = {cot_gate!r} must be one of {COT_GATES}")
+    mean_vx = np.asarray(mean_vx_m_per_s, dtype=float)
+    speed = np.abs(np.asarray(vx_cmd_m_per_s, dtype=float)) if cot_gate == "command" else np.abs(mean_vx)
+    counted = (speed > min_speed) & ~np.asarray(terminated, dtype=bool)
+    return np.where(counted, cost_of_transport(mean_power_w, mass_kg, mean_vx), np.nan)
+
+
 def settle_steps(settle_s: float, dt_s: float) -> int:
     """Index of the first step of the settled window for a step of `dt_s` (s)."""
     return int(round(settle_s / dt_s))
@@ -62,10 +81,10 @@ def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot
     optionally the yaw rate wz).
 
     Averages run over steps >= settle_steps (`settled_mean`). Dead steps count
-    r_v = 0; a trial with any dead step has no COT. COT is counted where the
-    commanded |vx| (cot_gate 'command', the paper's rule) or the measured
-    |mean vx| (cot_gate 'measured', the study's code) exceeds min_speed, and
-    is NaN elsewhere and wherever `cost_of_transport` is. Returns dict of [n]
+    r_v = 0; a trial with any dead step has no COT. COT is `gated_cot`: counted
+    where the commanded |vx| (cot_gate 'command', the paper's text; the default
+    here, for single rollouts) or the measured |mean vx| (cot_gate 'measured',
+    the study's code; the evaluation sweep's default) exceeds min_speed. Returns dict of [n]
     arrays: r_v, mean_vx, mean_power_w, cot, terminated, and mean_wz (NaN
     without wz).
     """
@@ -73,9 +92,7 @@ def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot
     rv = settled_mean(r_v * alive, settle_steps)
     mean_vx, mean_p = settled_mean(vx, settle_steps), settled_mean(power, settle_steps)
     terminated = alive.min(1) < 1 if alive.shape[1] else np.zeros(len(alive), bool)
-    speed = np.abs(np.asarray(vx_cmd, float)) if cot_gate == "command" else np.abs(mean_vx)
-    counted = (speed > min_speed) & ~terminated
-    cot = np.where(counted, cost_of_transport(mean_p, mass_kg, mean_vx), np.nan)
+    cot = gated_cot(mean_p, mean_vx, vx_cmd, terminated, mass_kg, cot_gate, min_speed)
     mean_wz = settled_mean(wz, settle_steps) if wz is not None else np.full(len(rv), np.nan)
     return {"r_v": rv, "mean_vx": mean_vx, "mean_wz": mean_wz, "mean_power_w": mean_p, "cot": cot,
             "terminated": terminated}

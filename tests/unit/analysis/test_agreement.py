@@ -228,3 +228,22 @@ def test_analyze_against_paper_with_run_adds_the_exposure_of_its_checkpoint(pape
     bins = json.loads((maps_dir / "agreement.json").read_text())["by_exposure"]["bins"]
     assert [b["common_cells"] for b in bins] == [0, 0, int((paper.design < 3).sum()), 0]
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("gate, regated, words", [
+    ("measured", None, "where the measured |mean vx| > 0.1 m/s"),
+    ("command", None, "where the commanded |vx| > 0.1 m/s"),
+    ("measured", "command", "re-counted from a sweep run with 'command'"),
+    (None, None, "not recorded"),
+])
+def test_the_report_says_which_trials_our_cot_counts(paper, tmp_path, gate, regated, words):
+    """agreement.md states our COT's counting rule, read from the sweep's meta.json beside maps.csv (and that it
+    was re-counted, where it was); without a meta.json it says the rule is not recorded."""
+    from legrepurpose.analysis.maps import load_maps_dir, save_maps
+
+    save_maps(paper.subset(paper.design < 3), tmp_path / "maps.csv")
+    if gate is not None:
+        meta = {"config": {"cot_gate": gate}, **({"cot_regated_from": regated} if regated else {})}
+        (tmp_path / "meta.json").write_text(json.dumps(meta))
+    md, _ = write_agreement(load_maps_dir(tmp_path), paper, tmp_path)
+    assert words in md.read_text()

@@ -401,3 +401,81 @@ def test_coverage_limits_counts_the_frontier_and_projects_the_rate(tmp_path):
     assert c["samples_to_aim"] == pytest.approx(missing / n * 1e6)
     assert c["hours_to_aim"] == pytest.approx(c["samples_to_aim"] / 2e6)
     assert f"{missing} missing" in format_coverage_limits(c)
+
+
+def test_gated_cot_counts_by_the_chosen_speed_and_never_a_failed_trial():
+    """gated_cot: 'measured' counts |mean vx| > 0.1 whatever the command, 'command' counts |vx_cmd| > 0.1 whatever
+    the robot did, a terminated trial counts under neither, and a counted COT is P / (m g |v|)."""
+    from legrepurpose.task.metrics import gated_cot
+
+    power, vx, cmd = np.array([1.0, 1.0, 1.0]), np.array([0.2, 0.05, 0.2]), np.array([0.05, 0.2, 0.2])
+    alive = np.array([False, False, True])
+    expect = 1.0 / (0.5 * GRAVITY_M_PER_S2 * 0.2)
+    np.testing.assert_allclose(gated_cot(power, vx, cmd, alive, 0.5, "measured"), [expect, np.nan, np.nan])
+    np.testing.assert_allclose(gated_cot(power, vx, cmd, alive, 0.5, "command"),
+                               [np.nan, 1.0 / (0.5 * GRAVITY_M_PER_S2 * 0.05), np.nan])
+    with pytest.raises(ValueError, match="cot_gate"):
+        gated_cot(power, vx, cmd, alive, 0.5, "either")
+
+
+def _hand_sweep(out: Path, gate: str) -> list[dict]:
+    """A finished sweep folder written by hand: meta.json under `gate` and four trials of design 2 in one cell
+    (a stall under a 0.2 m/s command, a walk, a slow command the robot outran, a failed walk)."""
+    from legrepurpose.analysis.evaluate import _write_rows
+    from legrepurpose.config import to_dict
+
+    out.mkdir(parents=True)
+    mass = DESIGNS[2].total_mass_kg
+    rows = []
+    for trial, (vx, cmd, dead) in enumerate([(0.02, 0.2, 0), (0.15, 0.2, 0), (0.12, 0.05, 0), (0.15, 0.2, 1)]):
+        row = dict.fromkeys(TRIAL_COLUMNS, "")
+        row.update({"design": 2, "ix": 1, "iz": 1, "ifx": 3, "ifz": 3, "trial": trial, "px": 0.0, "pz": 0.0,
+                    "fx": -0.5, "fz": -0.5, "vx_cmd": cmd, "wz_cmd": 0.0, "r_v": 1.0, "mean_vx": vx, "mean_wz": 0.0,
+                    "mean_power_w": 0.8, "terminated": dead, "flipped": 0})
+        row.update({f"mean_abs_torque_{j}": 0.1 for j in JOINT_NAMES})
+        counted = not dead and abs(cmd if gate == "command" else vx) > 0.1
+        row["cot"] = 0.8 / (mass * GRAVITY_M_PER_S2 * vx) if counted else ""
+        rows.append(row)
+    _write_rows(out / "trials.csv", rows)
+    (out / "meta.json").write_text(json.dumps({"config": to_dict(EvalConfig(cot_gate=gate)), "trained_updates": 1}))
+    return rows
+
+
+def test_regate_recounts_a_finished_sweep_without_simulating_and_back(tmp_path):
+    """regate_cot: a sweep run under 'command' re-counted under 'measured' drops the stall and counts the outrun
+    slow command, each at P / (m g |v|) from its own columns; maps.csv and meta.json follow, and re-counting back
+    to 'command' restores the table's COTs and forgets the re-count."""
+    from legrepurpose.analysis.evaluate import regate_cot
+    from legrepurpose.analysis.maps import load_maps_dir
+
+    out = tmp_path / "sweep"
+    _hand_sweep(out, "command")
+    before = [r["cot"] for r in _read(out / "trials.csv")]
+    expected = [r["cot"] for r in _hand_sweep(tmp_path / "measured", "measured")]
+    regate_cot(out, "measured")
+    got = [r["cot"] for r in _read(out / "trials.csv")]
+    assert [g == "" for g in got] == [e == "" for e in expected] == [True, False, False, True]
+    np.testing.assert_allclose([float(g) for g in got if g], [e for e in expected if e != ""], rtol=1e-5)
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["config"]["cot_gate"] == "measured" and meta["cot_regated_from"] == "command"
+    pmap = load_maps_dir(out)
+    assert int(pmap.n_cot_trials[0]) == 2 and pmap.meta["cot_gate"] == "measured"
+    regate_cot(out, "command")
+    back = [r["cot"] for r in _read(out / "trials.csv")]
+    assert [b == "" for b in back] == [b == "" for b in before]
+    np.testing.assert_allclose([float(b) for b in back if b], [float(b) for b in before if b], rtol=1e-5)
+    assert "cot_regated_from" not in json.loads((out / "meta.json").read_text())
+
+
+def test_regate_cli_and_its_errors(tmp_path, capsys):
+    """`legrepurpose evaluate --out DIR --regate --cot-gate measured` re-counts a finished sweep; a folder without
+    one, and a sweep run without --policy, are answered with one line naming what is missing (exit 2)."""
+    from legrepurpose.cli import main
+
+    _hand_sweep(tmp_path / "sweep", "command")
+    assert main(["evaluate", "--out", str(tmp_path / "sweep"), "--regate", "--cot-gate", "measured"]) == 0
+    assert "cot_gate='measured'" in capsys.readouterr().out
+    assert main(["evaluate", "--out", str(tmp_path / "empty"), "--regate"]) == 2
+    assert "no finished sweep" in capsys.readouterr().err
+    assert main(["evaluate", "--out", str(tmp_path / "x"), "--cells", "start"]) == 2
+    assert "--policy is required" in capsys.readouterr().err

@@ -266,3 +266,13 @@ def test_split_half_reliability_matches_spearman_brown_of_the_known_signal_share
     r = split_half_reliability(TrialValues(cell, keys, rv, np.full(len(cell), np.nan)), np.random.default_rng(4), 10)
     assert r["cell_velocity_reward"] == pytest.approx(8 / 9, abs=0.02)
     assert spearman_brown(0.5) == pytest.approx(2 / 3)
+
+
+def test_cells_per_design_counts_each_design_and_sums_to_the_map(paper):
+    """cells_per_design: the paper's 15 counts sum to its 4121 cells, match a row count per design, and a design
+    absent from a map counts 0."""
+    counts = paper.cells_per_design(15)
+    assert counts.sum() == len(paper) == 4121
+    assert [int(c) for c in counts] == [int((paper.design == d).sum()) for d in range(15)]
+    one = paper.subset(paper.design == 3)
+    assert list(one.cells_per_design(5)) == [0, 0, 0, int(counts[3]), 0]
