@@ -263,6 +263,9 @@ def regate_cot(out_dir, cot_gate: str) -> Path:
         rows = read_table(path)
         if not rows:
             continue
+        missing = {"design", "mean_power_w", "mean_vx", "vx_cmd", "terminated", "cot"} - set(rows[0])
+        if missing:
+            raise ValueError(f"evaluate: {path} lacks the column(s) {sorted(missing)} a re-count needs")
         mass = np.array([DESIGNS[int(r["design"])].total_mass_kg for r in rows])
         col = {k: np.array([float(r[k]) for r in rows]) for k in ("mean_power_w", "mean_vx", "vx_cmd")}
         terminated = np.array([bool(int(float(r["terminated"]))) for r in rows])

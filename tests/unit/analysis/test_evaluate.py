@@ -469,7 +469,8 @@ def test_regate_recounts_a_finished_sweep_without_simulating_and_back(tmp_path):
 
 def test_regate_cli_and_its_errors(tmp_path, capsys):
     """`legrepurpose evaluate --out DIR --regate --cot-gate measured` re-counts a finished sweep; a folder without
-    one, and a sweep run without --policy, are answered with one line naming what is missing (exit 2)."""
+    one, a sweep run without --policy and a trials table without its power column are answered with one line
+    naming what is missing (exit 2)."""
     from legrepurpose.cli import main
 
     _hand_sweep(tmp_path / "sweep", "command")
@@ -479,3 +480,10 @@ def test_regate_cli_and_its_errors(tmp_path, capsys):
     assert "no finished sweep" in capsys.readouterr().err
     assert main(["evaluate", "--out", str(tmp_path / "x"), "--cells", "start"]) == 2
     assert "--policy is required" in capsys.readouterr().err
+    old = _read(tmp_path / "sweep" / "trials.csv")
+    with open(tmp_path / "sweep" / "trials.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[k for k in old[0] if k != "mean_power_w"], extrasaction="ignore")
+        w.writeheader()
+        w.writerows(old)
+    assert main(["evaluate", "--out", str(tmp_path / "sweep"), "--regate"]) == 2
+    assert "['mean_power_w']" in capsys.readouterr().err
