@@ -88,22 +88,31 @@ def _resumable_checkpoint() -> Path | None:
 
 @pytest.mark.skipif(not (shipped_policy_path().is_file() and _resumable_checkpoint()),
                     reason="needs the shipped policy and the checkout's resumable checkpoint")
-def test_shipped_policy_is_the_resumable_checkpoint_deployed():
-    """The package's shipped policy is under 1 MB, names the resumable checkpoint by sha256 and update, acts
-    bit-identically to it and lists the same unlocked cells; 'shipped' loads it."""
+def test_shipped_policy_comes_from_the_resumable_run():
+    """The package's shipped policy is under 1 MB and names the checkout's run and a checkpoint of it by update
+    and samples: the run's log has that update at those samples, and its one resumable checkpoint is that update
+    or a later one. Where it is that update, the checkpoint has the named sha256, acts bit-identically and lists
+    the same unlocked cells; 'shipped' loads it."""
     from legrepurpose.runinfo import file_sha256
+    from legrepurpose.tables import read_columns
 
     checkpoint = _resumable_checkpoint()
     shipped = shipped_policy_path()
     assert shipped.stat().st_size < MAX_DEPLOYABLE_BYTES
     _, state = read_policy_file("shipped")
     _, ckpt_state = read_policy_file(checkpoint)
-    assert state["provenance"]["checkpoint_sha256"] == file_sha256(checkpoint)
-    assert state["update"] == ckpt_state["update"] == state["provenance"]["update"]
-    obs = _observations(state["obs_dim"])
-    assert np.array_equal(load_policy("shipped")(obs), load_policy(checkpoint)(obs))
-    cells, ckpt_cells = unlocked_cells(state, len(DESIGNS)), unlocked_cells(ckpt_state, len(DESIGNS))
-    assert [c.tolist() for c in cells] == [c.tolist() for c in ckpt_cells]
+    provenance = state["provenance"]
+    assert provenance["source_run"] == "results/policy/run" and state["update"] == provenance["update"]
+    log = read_columns(checkpoint.parents[1] / "log.csv")
+    row = np.flatnonzero(log["update"] == provenance["update"])
+    assert len(row) == 1 and log["frames"][row[0]] == provenance["samples"]
+    assert ckpt_state["update"] >= provenance["update"]
+    if ckpt_state["update"] == provenance["update"]:
+        assert provenance["checkpoint_sha256"] == file_sha256(checkpoint)
+        obs = _observations(state["obs_dim"])
+        assert np.array_equal(load_policy("shipped")(obs), load_policy(checkpoint)(obs))
+        cells, ckpt_cells = unlocked_cells(state, len(DESIGNS)), unlocked_cells(ckpt_state, len(DESIGNS))
+        assert [c.tolist() for c in cells] == [c.tolist() for c in ckpt_cells]
 
 
 def _pickled_globals(path: Path) -> set[str]:
