@@ -350,6 +350,14 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
                           n_flipped=n_flipped, mean_vx_m_per_s=mean_vx)
 
 
+def sweep_meta(path: str | Path) -> tuple[Path, dict | None]:
+    """(path, contents) of the evaluation sweep's meta.json beside our maps: in `path` when it is a folder, else
+    beside the file; contents None where there is none."""
+    p = Path(path)
+    meta = (p if p.is_dir() else p.parent) / "meta.json"
+    return meta, (json.loads(meta.read_text()) if meta.is_file() else None)
+
+
 def load_maps_dir(results_dir: str | Path, source: str = "ours") -> PerformanceMap:
     """Our maps from a folder: DIR/maps.csv if present, else aggregated from DIR/trials.csv (or that file itself);
     either may be stored as .csv.gz (`tables`). The sweep's meta.json beside them, where there is one, gives
@@ -363,9 +371,8 @@ def load_maps_dir(results_dir: str | Path, source: str = "ours") -> PerformanceM
         pmap = maps_from_trials(p / "trials.csv")
     else:
         raise FileNotFoundError(f"{p}: neither maps.csv nor trials.csv found (run the evaluation first)")
-    sweep = (p if p.is_dir() else p.parent) / "meta.json"
-    if sweep.is_file():
-        meta = json.loads(sweep.read_text())
+    _, meta = sweep_meta(p)
+    if meta is not None:
         pmap.meta["cot_gate"] = (meta.get("config") or {}).get("cot_gate")
         if "cot_regated_from" in meta:
             pmap.meta["cot_regated_from"] = meta["cot_regated_from"]

@@ -58,10 +58,10 @@ def _trial_sections(trials: Path) -> tuple[str, list[dict]]:
 def _maps_trained_updates(maps_path: Path) -> int:
     """`trained_updates` of the meta.json beside our maps (in DIR, or beside the file); ValueError naming --run and
     the file where it is missing."""
-    import json
+    from ..analysis.maps import sweep_meta
 
-    meta = (maps_path if maps_path.is_dir() else maps_path.parent) / "meta.json"
-    updates = json.loads(meta.read_text()).get("trained_updates") if meta.is_file() else None
+    meta, contents = sweep_meta(maps_path)
+    updates = (contents or {}).get("trained_updates")
     if not isinstance(updates, int):
         raise ValueError(f"analyze: --run needs the maps' trained_updates to check they come from that run; {meta} "
                          "has none")
