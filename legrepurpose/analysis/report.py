@@ -177,6 +177,11 @@ def format_comparison(rows: list[dict]) -> str:
 MIN_CONVERGED_EPISODES = 40
 """A frontier cell with this many finished episodes has an EMA that reads the policy (the start weighs 0.9^40 =
 1.5 % at the curriculum's alpha 0.1), not a lack of visits."""
+MIN_CORRECTED_EPISODES = 5
+"""Episodes a frontier cell needs before its start-free EMA (`envs.curriculum.bias_corrected_ema`) is read as a
+score: fewer and one lucky episode decides."""
+BEST_EPISODE_RV = 2.0
+"""The highest episode-mean r_v (perfect tracking): its episodes-to-pass is the rule's floor for one cell."""
 
 
 def coverage_limits(run_dir, window_samples: float = 10e6,
@@ -188,20 +193,41 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     threshold because of what it does there) and cells with too few episodes yet. Over the run: unlocked cells per
     million samples in the last `window_samples` of the log, and at that rate the samples and hours (at the
     window's own samples per hour) that the missing cells would take.
+
+    Three limits, each with its number per design:
+
+    - samples: finished episodes per unlocked cell per hour (the window's episodes, designs drawn uniformly,
+      cells uniformly within a design), and the hours a cell needs at that rate to pass even with perfect
+      tracking (`BEST_EPISODE_RV`, whose episodes-to-pass from the EMA's start is the rule's floor);
+    - the rule: frontier cells held back only by the EMA's start at `initial_ema` (their start-free mean of at
+      least `MIN_CORRECTED_EPISODES` episodes is above the threshold);
+    - capability: converged frontier cells the paper's map scores above the threshold (its policy manages them,
+      ours does not yet) and those it scores below or lacks (the study's policy did not manage them either).
     """
     import torch
 
-    from ..envs.curriculum import frontier_counts
+    from ..envs.curriculum import bias_corrected_ema, episodes_to_pass, frontier_counts
     from .agreement import COVERAGE_TARGET
     from .maps import load_paper_maps
 
     run_dir = Path(run_dir)
     ckpt = latest_checkpoint(run_dir)
     state = torch.load(ckpt, map_location="cpu", weights_only=False)["curriculum"]
-    threshold = float(state["config"]["threshold_rv"])
-    counts = frontier_counts(state["unlocked"], state["ema"], state["count"], threshold, min_episodes)
+    cfg = state["config"]
+    threshold, alpha, start = float(cfg["threshold_rv"]), float(cfg["smoothing"]), float(cfg["initial_ema"])
+    unlocked, ema, count = (np.asarray(state[k]) for k in ("unlocked", "ema", "count"))
+    unlocked = unlocked.astype(bool)
+    counts = frontier_counts(unlocked, ema, count, threshold, min_episodes)
     paper = load_paper_maps()
     n = len(counts["unlocked"])
+    frontier = unlocked & ~(ema > threshold)
+    corrected = bias_corrected_ema(ema, count, alpha, start)
+    held_by_start = frontier & (count >= MIN_CORRECTED_EPISODES) & (np.nan_to_num(corrected) > threshold)
+    paper_rv = np.full(unlocked.shape, np.nan)
+    paper_rv[(paper.design, *paper.cell.T)] = paper.velocity_reward
+    converged = frontier & (count >= min_episodes)
+    paper_passes = converged & (np.nan_to_num(paper_rv) > threshold)
+    per_design = lambda m: m.reshape(n, -1).sum(axis=1)  # noqa: E731
     paper_cells = paper.cells_per_design(n)
     aim = np.ceil(COVERAGE_TARGET * paper_cells).astype(int)
     log = read_columns(run_dir / "log.csv")
@@ -213,6 +239,10 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     d_cells = float(total[-1] - total[first])
     # time_s restarts at each resume: sum the positive steps of the window instead.
     d_hours = float(np.clip(np.diff(hours[first:]), 0.0, None).sum())
+    episodes_per_hour = float(log["episodes"][first + 1:].sum()) / d_hours if "episodes" in log and d_hours > 0 \
+        else float("nan")
+    per_cell_hour = episodes_per_hour / n / np.maximum(counts["unlocked"], 1)
+    floor_episodes = float(episodes_to_pass(BEST_EPISODE_RV, threshold, alpha, start))
     missing = int(np.clip(aim - counts["unlocked"], 0, None).sum())
     per_million = d_cells / (d_samples / 1e6) if d_samples > 0 else float("nan")
     samples_needed = missing / per_million * 1e6 if per_million > 0 else float("inf")
@@ -220,11 +250,18 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     rows = []
     for d in range(n):
         rows.append({"design": d, "label": design_label(d), "paper_cells": int(paper_cells[d]), "aim": int(aim[d]),
-                     **{k: (float(v[d]) if k == "frontier_median_ema" else int(v[d])) for k, v in counts.items()}})
+                     **{k: (float(v[d]) if k == "frontier_median_ema" else int(v[d])) for k, v in counts.items()},
+                     "episodes_per_cell_hour": float(per_cell_hour[d]),
+                     "hours_to_pass_at_best": float(floor_episodes / per_cell_hour[d]),
+                     "frontier_held_by_start": int(per_design(held_by_start)[d]),
+                     "converged_paper_passes": int(per_design(paper_passes)[d]),
+                     "converged_paper_fails": int(per_design(converged & ~paper_passes)[d])})
     return {"checkpoint": ckpt.name, "update": int(log["update"][-1]), "samples": int(frames[-1]),
-            "threshold_rv": threshold, "min_episodes": int(min_episodes), "designs": rows,
+            "threshold_rv": threshold, "smoothing": alpha, "initial_ema": start,
+            "min_episodes": int(min_episodes), "min_corrected_episodes": MIN_CORRECTED_EPISODES,
+            "episodes_to_pass_at_best": floor_episodes, "designs": rows,
             "window": {"samples": d_samples, "hours": d_hours, "new_cells": d_cells,
-                       "cells_per_million_samples": per_million},
+                       "cells_per_million_samples": per_million, "episodes_per_hour": episodes_per_hour},
             "missing_cells": missing, "samples_to_aim": samples_needed, "hours_to_aim": hours_needed}
 
 
@@ -250,6 +287,29 @@ def format_coverage_limits(c: dict) -> str:
              "| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
     for r in c["designs"]:
         lines.append("| " + " | ".join(f"{r[k]:.2f}" if k == "frontier_median_ema" else str(r[k]) for k in cols)
+                     + " |")
+    lim = ["design", "episodes_per_cell_hour", "hours_to_pass_at_best", "frontier_held_by_start",
+           "converged_paper_passes", "converged_paper_fails"]
+    held = sum(r["frontier_held_by_start"] for r in c["designs"])
+    passes = sum(r["converged_paper_passes"] for r in c["designs"])
+    fails = sum(r["converged_paper_fails"] for r in c["designs"])
+    rate = [r["episodes_per_cell_hour"] for r in c["designs"]]
+    floor = [r["hours_to_pass_at_best"] for r in c["designs"]]
+    lines += ["", "## Samples, the rule, capability", "",
+              f"- Samples: {w['episodes_per_hour']:,.0f} finished episodes per hour in the window, "
+              f"{min(rate):.1f}-{max(rate):.1f} per unlocked cell per hour. A new cell's EMA starts at "
+              f"{c['initial_ema']:g} and, with alpha {c['smoothing']:g}, passes {c['threshold_rv']:.4g} after "
+              f"{c['episodes_to_pass_at_best']:.0f} episodes even at the best score ({BEST_EPISODE_RV:g}): "
+              f"{min(floor):.1f}-{max(floor):.1f} h per cell at that rate, before its neighbours can open.",
+              f"- The rule: {held} frontier cells have a start-free mean score (the EMA without its start, of at "
+              f"least {c['min_corrected_episodes']} episodes) above the threshold; only the EMA's start holds "
+              f"them back.",
+              f"- Capability: of the {passes + fails} converged frontier cells, the paper's map scores {passes} "
+              f"above the threshold (its policy manages them, ours does not yet) and {fails} below it or not at "
+              f"all.", "",
+              "| " + " | ".join(lim) + " |", "|" + " --- |" * len(lim)]
+    for r in c["designs"]:
+        lines.append("| " + " | ".join(f"{r[k]:.2f}" if isinstance(r[k], float) else str(r[k]) for k in lim)
                      + " |")
     return "\n".join(lines) + "\n"
 

@@ -92,6 +92,36 @@ def ema_update(ema: np.ndarray, x: np.ndarray, alpha: float) -> np.ndarray:
     return ema + alpha * (np.asarray(x) - ema)
 
 
+def episodes_to_pass(score, threshold: float, alpha: float, initial_ema: float = 0.0) -> np.ndarray:
+    """Episodes, each scoring `score`, that take an EMA from `initial_ema` above `threshold`.
+
+    After n such episodes the EMA is s + (e0 - s) (1 - alpha)^n, so n is the least integer with
+    (1 - alpha)^n < (s - threshold) / (s - e0): 0 where e0 already exceeds the threshold, inf where the score
+    does not. Elementwise over `score`; float, so that inf fits.
+    """
+    s = np.asarray(score, dtype=float)
+    if initial_ema > threshold:
+        return np.zeros_like(s)
+    out = np.full_like(s, np.inf)
+    above = s > threshold
+    if alpha >= 1.0:
+        out[above] = 1.0
+        return out
+    ratio = (s[above] - threshold) / (s[above] - initial_ema)
+    out[above] = np.floor(np.log(ratio) / np.log1p(-alpha)) + 1.0
+    return out
+
+
+def bias_corrected_ema(ema, count, alpha: float, initial_ema: float = 0.0) -> np.ndarray:
+    """The EMA without its start: (ema - e0 w^n) / (1 - w^n) with w = 1 - alpha, the mean of the n scores it has
+    folded in, weighted as the EMA weighs them (weights alpha w^(n-k) sum to 1 - w^n). NaN where n = 0."""
+    ema = np.asarray(ema, dtype=float)
+    n = np.asarray(count)
+    start = (1.0 - alpha) ** n
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, (ema - initial_ema * start) / (1.0 - start), np.nan)
+
+
 def sample_cells(unlocked: np.ndarray, designs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """One cell [n, 4] uniformly among the unlocked cells of each design; unlocked [D, *grid] bool, designs [n]."""
     designs = np.asarray(designs, dtype=np.int64).reshape(-1)

@@ -370,7 +370,9 @@ def test_coverage_limits_counts_the_frontier_and_projects_the_rate(tmp_path):
     """coverage_limits on a hand-made run: per-design counts come from the checkpoint's curriculum state, the aim is
     ceil(0.9 x the paper's cells), the rate is the window's new cells per million samples, and the hours sum the
     log's time steps across a resume (where time_s restarts), so the projection is missing / rate x hours per
-    sample."""
+    sample. The three limits: episodes per unlocked cell per hour are the window's episodes over designs and
+    cells; a frontier cell whose start-free mean is above the threshold is held by the EMA's start; a converged
+    frontier cell counts as one the paper's policy manages where the paper's map scores it above the threshold."""
     import torch
 
     from legrepurpose.analysis.maps import load_paper_maps
@@ -379,16 +381,20 @@ def test_coverage_limits_counts_the_frontier_and_projects_the_rate(tmp_path):
 
     cur = ForceCurriculum(len(DESIGNS))  # 4 start cells per design, EMA 0, no episodes
     cur.ema[0, 1, 1, 3, 3], cur.count[0, 1, 1, 3, 3] = 1.5, 100
+    cur.ema[1, 1, 1, 3, 3], cur.count[1, 1, 1, 3, 3] = 1.0, 6  # start-free mean 1.0 / (1 - 0.9^6) = 2.13
+    cur.ema[2, 1, 1, 3, 3], cur.count[2, 1, 1, 3, 3] = 1.0, 3  # start-free mean above, but too few episodes
+    paper = load_paper_maps()
+    row = np.flatnonzero((paper.design == 3) & np.all(paper.cell == [1, 1, 3, 3], axis=1))[0]
+    cur.ema[3, 1, 1, 3, 3], cur.count[3, 1, 1, 3, 3] = 0.5, 50  # converged below
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
     torch.save({"curriculum": cur.state_dict()}, run / "checkpoints" / "ckpt_0000003.pt")
     n = len(DESIGNS)
-    header = ["update", "frames", "time_s", *(f"unlocked_{d}" for d in range(n))]
+    header = ["update", "frames", "time_s", "episodes", *(f"unlocked_{d}" for d in range(n))]
     # 3 updates of 1e6 samples; a resume restarts time_s between the second and third (1 h + 1 h in all).
-    log = [[1, 1e6, 3600.0, *([2] * n)], [2, 2e6, 7200.0, *([3] * n)], [3, 3e6, 3600.0, *([4] * n)]]
+    log = [[1, 1e6, 3600.0, 7, *([2] * n)], [2, 2e6, 7200.0, 600, *([3] * n)], [3, 3e6, 3600.0, 0, *([4] * n)]]
     (run / "log.csv").write_text("\n".join(",".join(str(v) for v in r) for r in [header, *log]) + "\n")
     c = coverage_limits(run, window_samples=2e6)
-    paper = load_paper_maps()
     aim = [int(np.ceil(0.9 * np.count_nonzero(paper.design == d))) for d in range(n)]
     assert [r["aim"] for r in c["designs"]] == aim
     assert [r["unlocked"] for r in c["designs"]] == [4] * n
@@ -401,6 +407,14 @@ def test_coverage_limits_counts_the_frontier_and_projects_the_rate(tmp_path):
     assert c["samples_to_aim"] == pytest.approx(missing / n * 1e6)
     assert c["hours_to_aim"] == pytest.approx(c["samples_to_aim"] / 2e6)
     assert f"{missing} missing" in format_coverage_limits(c)
+    assert c["window"]["episodes_per_hour"] == pytest.approx(600.0)  # the window's episodes (600 + 0) over 1 h
+    assert c["designs"][0]["episodes_per_cell_hour"] == pytest.approx(600.0 / n / 4)
+    assert c["designs"][0]["hours_to_pass_at_best"] == pytest.approx(9 / (600.0 / n / 4))
+    assert [r["frontier_held_by_start"] for r in c["designs"][:3]] == [0, 1, 0]
+    paper_passes = int(paper.velocity_reward[row] > 1.21)
+    assert c["designs"][3]["converged_paper_passes"] == paper_passes
+    assert c["designs"][3]["converged_paper_fails"] == 1 - paper_passes
+    assert sum(r["converged_paper_passes"] + r["converged_paper_fails"] for r in c["designs"]) == 1
 
 
 def test_gated_cot_counts_by_the_chosen_speed_and_never_a_failed_trial():

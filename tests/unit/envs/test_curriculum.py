@@ -19,8 +19,10 @@ from legrepurpose.envs.curriculum import (
     CurriculumTransform,
     ForceCurriculum,
     axis_neighbours,
+    bias_corrected_ema,
     cell_centres,
     ema_update,
+    episodes_to_pass,
     frontier_counts,
 )
 
@@ -393,3 +395,33 @@ def test_frontier_counts_split_the_unlocked_cells_by_hand():
     assert c["frontier_unvisited"].tolist() == [0, 1]
     assert c["locked_next"].tolist() == [8, 4 + 8]
     assert np.isnan(c["frontier_median_ema"][0]) and c["frontier_median_ema"][1] == pytest.approx(0.6)
+
+
+def test_episodes_to_pass_is_the_first_fold_above_the_threshold():
+    """episodes_to_pass(s) is the least n whose n-th EMA step from the start exceeds the threshold: folding s in n
+    times passes, n - 1 times does not; a score at or below the threshold never passes, a start above it needs 0."""
+    scores = np.array([2.0, 1.5, 1.3, 1.22])
+    n = episodes_to_pass(scores, threshold=1.21, alpha=0.1)
+    for s, k in zip(scores, n):
+        ema = [0.0]
+        for _ in range(int(k)):
+            ema.append(ema[-1] + 0.1 * (s - ema[-1]))
+        assert ema[-1] > 1.21 >= ema[-2]
+    assert n[0] == 9  # 2 (1 - 0.9^n) > 1.21 first at n = 9
+    assert np.isinf(episodes_to_pass([1.21, 0.5], 1.21, 0.1)).all()
+    assert episodes_to_pass([0.0], 1.21, 0.1, initial_ema=1.5)[0] == 0
+    assert episodes_to_pass([1.5], 1.21, 1.0)[0] == 1
+
+
+def test_bias_corrected_ema_is_the_weighted_mean_of_the_folded_scores():
+    """The EMA a ForceCurriculum folds from a zero start, corrected by bias_corrected_ema, equals the mean of the
+    scores under the EMA's own weights alpha (1 - alpha)^(n - k); a cell with no episode has none (NaN)."""
+    cur = ForceCurriculum(1)
+    scores = np.array([0.3, 1.8, 1.1, 1.6, 0.9])
+    cells = np.tile([1, 1, 3, 3], (len(scores), 1))
+    cur.update(np.zeros(len(scores), int), cells, scores)
+    weights = 0.1 * 0.9 ** np.arange(len(scores))[::-1]
+    corrected = bias_corrected_ema(cur.ema, cur.count, alpha=0.1)
+    assert corrected[0, 1, 1, 3, 3] == pytest.approx(np.sum(weights * scores) / weights.sum(), abs=1e-12)
+    assert np.isnan(corrected[0, 1, 1, 3, 4])
+    assert bias_corrected_ema(1.0, 3, alpha=0.5, initial_ema=1.0) == pytest.approx(1.0)
