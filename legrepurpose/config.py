@@ -27,7 +27,7 @@ import numpy as np
 
 from .fields import check_fields, check_range, owner_name, param
 from .task.limits import INPUT_LIMITS, UNLOCK_THRESHOLD_RV
-from .task.metrics import COT_GATES, COT_MIN_SPEED_M_PER_S, SETTLE_S
+from .task.metrics import COT_GATES, COT_MIN_SPEED_M_PER_S, POWER_SAMPLINGS, SETTLE_S
 
 CONFIG_VERSION = 1
 """Version of the JSON form `to_dict` writes (`MIGRATIONS` upgrades older ones)."""
@@ -470,6 +470,9 @@ class EvalConfig:
     cot_gate: str = param("measured", "'measured': COT where |mean vx| > 0.1 m/s (the study's code, which made the "
                           "paper's maps); 'command': where |vx_cmd| > 0.1 m/s (the paper's text).",
                           choices=COT_GATES)
+    power_sampling: str = param("substep_mean", "COT's mean power: 'substep_mean' (every physics substep; ours) or "
+                                "'step_end' (one sample per control step, as the study's code).",
+                                choices=POWER_SAMPLINGS)
     cot_min_speed_m_per_s: float = param(COT_MIN_SPEED_M_PER_S, "COT is counted above this speed (`cot_gate`).",
                                          low=0.0, high=10.0)
     slip_speed_m_per_s: float = param(0.1, "A loaded foot moving faster than this horizontally counts as slipping "

@@ -212,6 +212,8 @@ def agreement(ours: PerformanceMap, paper: PerformanceMap, episodes=None) -> dic
     out = {
         "ours": ours.meta.get("path", ours.source), "paper": paper.meta.get("path", paper.source),
         "ours_cot_gate": ours.meta.get("cot_gate"), "ours_cot_regated_from": ours.meta.get("cot_regated_from"),
+        "ours_power_sampling": ours.meta.get("power_sampling"),
+        "ours_power_regated_from": ours.meta.get("power_regated_from"),
         "common_cells": len(i), "ours_cells": len(ours), "paper_cells": len(paper),
         "coverage": coverage, "designs_meeting_coverage": sum(r["meets"] for r in coverage),
         "spearman_design_total_velocity_reward": _spearman([r["ours_total_velocity_reward"] for r in per_design],
@@ -285,6 +287,12 @@ COT_GATE_RULES = {
                "counted the measured speed instead, so the two COTs differ in rule as well as in model)",
 }
 
+POWER_RULES = {
+    "substep_mean": "the mean over every physics substep (the study's code sampled one value per 10 ms control "
+                    "step, which reads lower where the servos' power peaks between samples)",
+    "step_end": "one sample at the end of each 10 ms control step (as the study's code)",
+}
+
 
 def _cot_gate_line(a: dict) -> str:
     """The report's sentence on which trials our COT counts (`EvalConfig.cot_gate`)."""
@@ -294,6 +302,11 @@ def _cot_gate_line(a: dict) -> str:
     line = f"Our COT counts trials {COT_GATE_RULES[gate]}; cot_gate '{gate}'"
     if a.get("ours_cot_regated_from"):
         line += f", re-counted from a sweep run with '{a['ours_cot_regated_from']}'"
+    power = a.get("ours_power_sampling")
+    if power in POWER_RULES:
+        line += f". Its mean power is {POWER_RULES[power]}; power_sampling '{power}'"
+        if a.get("ours_power_regated_from"):
+            line += f", re-counted from a sweep run with '{a['ours_power_regated_from']}'"
     return line + "."
 
 

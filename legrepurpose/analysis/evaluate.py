@@ -8,8 +8,10 @@ COT = mean positive mechanical power / (m g |mean vx|) (`legrepurpose.task.metri
 where the measured |mean vx| > 0.1 m/s (`cot_gate="measured"`, our default: the rule of the study's code,
 which made the paper's published maps and Table II); the paper's text states the commanded |vx| instead
 (`cot_gate="command"`), which also counts robots that stall under a load, at a COT that grows without bound
-as they stop. `regate_cot` re-counts a finished sweep under the other gate from the power, speed and
-command each trial keeps, without simulating again. A robot that fails (terminates) in a trial scores
+as they stop. The mean power is the mean over every physics substep (`power_sampling="substep_mean"`) or of
+one sample per control step as the study's code took it (`"step_end"`); each trial keeps both. `regate_cot`
+re-counts a finished sweep under another gate or power sampling from the powers, speed and command each
+trial keeps, without simulating again. A robot that fails (terminates) in a trial scores
 r_v = 0 for the rest of it and gets no COT. Each trial also records its gait
 (`legrepurpose.analysis.gait`): whether the robot flipped (a flipped robot is
 not terminated, so its r_v counts and the maps leave its COT and speed out),
@@ -35,14 +37,17 @@ import numpy as np
 from ..config import CurriculumConfig, EnvConfig, EvalConfig, SimConfig, from_dict, to_dict
 from ..robot.design import DESIGNS, JOINT_NAMES
 from ..tables import read_table, table_exists, table_path, write_table
-from ..task.metrics import gated_cot, settle_steps, trial_metrics
+from ..task.metrics import gated_cot, settle_steps, settled_mean, trial_metrics
 from .gait import GAIT_COLUMNS, GaitRecorder
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
                  "cot", "mean_vx", "mean_wz", "mean_power_w", "terminated"] + [
-                     f"mean_abs_torque_{j}" for j in JOINT_NAMES] + list(GAIT_COLUMNS)
-"""One row per trial; the gait columns (`legrepurpose.analysis.gait`) come last: tables written before them stop at
-the torques, and `maps.maps_from_trials` reads both."""
+                     f"mean_abs_torque_{j}" for j in JOINT_NAMES] + list(GAIT_COLUMNS) + ["mean_power_step_end_w"]
+"""One row per trial; the gait columns (`legrepurpose.analysis.gait`) and then the step-end power come last: tables
+written before them stop at the torques or at the gait, and `maps.maps_from_trials` reads each of these."""
+
+POWER_COLUMNS = {"substep_mean": "mean_power_w", "step_end": "mean_power_step_end_w"}
+"""The trial column each `EvalConfig.power_sampling` (`task.metrics.POWER_SAMPLINGS`) takes COT's mean power from."""
 
 
 # ----- cells and policy --------------------------------------------------------------------------
@@ -87,7 +92,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
         "velocity_command": torch.as_tensor(cmd, dtype=torch.float32),
     }, batch_size=[n_env]))
     steps = int(round(cfg.seconds / env.cfg.sim.control_dt_s))
-    series = {key: np.zeros((n_env, steps)) for key in ("r_v", "vx", "wz", "power", "alive")}
+    series = {key: np.zeros((n_env, steps)) for key in ("r_v", "vx", "wz", "power", "power_step_end", "alive")}
     torque = np.zeros((n_env, 8))
     alive = np.ones(n_env, bool)
     settle = settle_steps(cfg.settle_seconds, env.cfg.sim.control_dt_s)
@@ -102,13 +107,17 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
         series["vx"][:, t] = nxt["vx"].numpy().reshape(-1)
         series["wz"][:, t] = nxt["wz"].numpy().reshape(-1)
         series["power"][:, t] = nxt["power"].numpy().reshape(-1)
+        series["power_step_end"][:, t] = nxt["power_step_end"].numpy().reshape(-1)
         series["alive"][:, t] = alive
         if t >= settle:
             torque += nxt["abs_torque"].numpy()
         td = env.step_mdp(out)
     mass = env.designs[design].total_mass_kg
-    m = trial_metrics(series["r_v"][:k], series["vx"][:k], series["power"][:k], series["alive"][:k], settle,
+    power = {"substep_mean": series["power"], "step_end": series["power_step_end"]}[cfg.power_sampling]
+    m = trial_metrics(series["r_v"][:k], series["vx"][:k], power[:k], series["alive"][:k], settle,
                       commands[:, 0], mass, cfg.cot_gate, cfg.cot_min_speed_m_per_s, wz=series["wz"][:k])
+    m["mean_power_w"] = settled_mean(series["power"][:k], settle)
+    m["mean_power_step_end_w"] = settled_mean(series["power_step_end"][:k], settle)
     m["mean_abs_torque"] = torque[:k] / max(steps - settle, 1)
     m.update({key: value[:k] for key, value in gait.metrics(settle).items()})
     return m
@@ -134,7 +143,8 @@ def design_trials(env, policy_fn, design: int, cells: np.ndarray, cfg: EvalConfi
                    "fz": forces[i, 3], "vx_cmd": commands[i, 0], "wz_cmd": commands[i, 1], "r_v": m["r_v"][j],
                    "cot": "" if np.isnan(m["cot"][j]) else m["cot"][j], "mean_vx": m["mean_vx"][j],
                    "mean_wz": m["mean_wz"][j],
-                   "mean_power_w": m["mean_power_w"][j], "terminated": int(m["terminated"][j])}
+                   "mean_power_w": m["mean_power_w"][j], "terminated": int(m["terminated"][j]),
+                   "mean_power_step_end_w": m["mean_power_step_end_w"][j]}
             row.update({f"mean_abs_torque_{name}": m["mean_abs_torque"][j, q] for q, name in enumerate(JOINT_NAMES)})
             row.update(_gait_fields(m, j))
             rows.append(row)
@@ -243,12 +253,15 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     return trials
 
 
-def regate_cot(out_dir, cot_gate: str) -> Path:
-    """Re-count the COT of a finished sweep in `out_dir` under `cot_gate` (`task.metrics.COT_GATES`) and rewrite
-    its trials (trials.csv or .csv.gz, and parts/), maps.csv and meta.json (config.cot_gate; `cot_regated_from`
-    keeps the gate it was run with). Each trial's COT comes from its own mean power, mean vx, command and
-    termination with the design's mass, as `run_trials` computed it, so nothing is simulated again. Returns the
-    trials table's path; ValueError for a folder with no finished sweep or an unknown gate."""
+def regate_cot(out_dir, cot_gate: str, power_sampling: str = "substep_mean") -> Path:
+    """Re-count the COT of a finished sweep in `out_dir` under `cot_gate` (`task.metrics.COT_GATES`) from the mean
+    power of `power_sampling` (`POWER_COLUMNS`) and rewrite its trials (trials.csv or .csv.gz, and parts/),
+    maps.csv and meta.json (config.cot_gate and config.power_sampling; `cot_regated_from` and
+    `power_regated_from` keep what it was run with where that differs). Each trial's COT comes from its own mean
+    power, mean vx, command and termination with the design's mass, as `run_trials` computed it, so nothing is
+    simulated again. Returns the trials table's path; ValueError for a folder with no finished sweep, an unknown
+    gate or sampling, or tables without the columns the re-count needs (a sweep older than the step-end power
+    has none for 'step_end')."""
     from . import maps
 
     out = Path(out_dir)
@@ -256,20 +269,23 @@ def regate_cot(out_dir, cot_gate: str) -> Path:
     if not meta_path.exists() or not table_exists(trials):
         raise ValueError(f"evaluate: {out} holds no finished sweep (meta.json and trials.csv); run it first")
     meta = json.loads(meta_path.read_text())
-    cfg = replace(from_dict(EvalConfig, meta["config"]), cot_gate=cot_gate).validate()
+    cfg = replace(from_dict(EvalConfig, meta["config"]), cot_gate=cot_gate, power_sampling=power_sampling).validate()
     run_gate = meta.get("cot_regated_from", meta["config"].get("cot_gate", "command"))
+    run_power = meta.get("power_regated_from", meta["config"].get("power_sampling", "substep_mean"))
+    power_col = POWER_COLUMNS[power_sampling]
     tables = [table_path(trials), *sorted((out / "parts").glob("design_*.csv"))]
     for path in tables:
         rows = read_table(path)
         if not rows:
             continue
-        missing = {"design", "mean_power_w", "mean_vx", "vx_cmd", "terminated", "cot"} - set(rows[0])
+        missing = {"design", power_col, "mean_vx", "vx_cmd", "terminated", "cot"} - set(rows[0])
         if missing:
-            raise ValueError(f"evaluate: {path} lacks the column(s) {sorted(missing)} a re-count needs")
+            raise ValueError(f"evaluate: {path} lacks the column(s) {sorted(missing)} a re-count with "
+                             f"power_sampling={power_sampling!r} needs")
         mass = np.array([DESIGNS[int(r["design"])].total_mass_kg for r in rows])
-        col = {k: np.array([float(r[k]) for r in rows]) for k in ("mean_power_w", "mean_vx", "vx_cmd")}
+        col = {k: np.array([float(r[k]) for r in rows]) for k in (power_col, "mean_vx", "vx_cmd")}
         terminated = np.array([bool(int(float(r["terminated"]))) for r in rows])
-        cot = gated_cot(col["mean_power_w"], col["mean_vx"], col["vx_cmd"], terminated, mass, cot_gate,
+        cot = gated_cot(col[power_col], col["mean_vx"], col["vx_cmd"], terminated, mass, cot_gate,
                         cfg.cot_min_speed_m_per_s)
         for r, c in zip(rows, cot, strict=True):
             r["cot"] = "" if np.isnan(c) else f"{c:.6g}"
@@ -277,7 +293,10 @@ def regate_cot(out_dir, cot_gate: str) -> Path:
     maps.save_maps(maps.maps_from_trials(table_path(trials)), out / "maps.csv")
     meta["config"] = to_dict(cfg)
     meta.pop("cot_regated_from", None)
+    meta.pop("power_regated_from", None)
     if run_gate != cot_gate:
         meta["cot_regated_from"] = run_gate
+    if run_power != power_sampling:
+        meta["power_regated_from"] = run_power
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     return table_path(trials)

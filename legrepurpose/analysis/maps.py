@@ -361,7 +361,8 @@ def sweep_meta(path: str | Path) -> tuple[Path, dict | None]:
 def load_maps_dir(results_dir: str | Path, source: str = "ours") -> PerformanceMap:
     """Our maps from a folder: DIR/maps.csv if present, else aggregated from DIR/trials.csv (or that file itself);
     either may be stored as .csv.gz (`tables`). The sweep's meta.json beside them, where there is one, gives
-    meta["cot_gate"] (and "cot_regated_from" for a re-counted sweep)."""
+    meta["cot_gate"] and meta["power_sampling"] ("substep_mean" for a sweep older than the choice), and
+    "cot_regated_from" / "power_regated_from" for a re-counted sweep."""
     p = Path(results_dir)
     if p.is_file():
         pmap = maps_from_trials(p) if p.name.startswith("trials") else load_maps(p, source)
@@ -373,9 +374,12 @@ def load_maps_dir(results_dir: str | Path, source: str = "ours") -> PerformanceM
         raise FileNotFoundError(f"{p}: neither maps.csv nor trials.csv found (run the evaluation first)")
     _, meta = sweep_meta(p)
     if meta is not None:
-        pmap.meta["cot_gate"] = (meta.get("config") or {}).get("cot_gate")
-        if "cot_regated_from" in meta:
-            pmap.meta["cot_regated_from"] = meta["cot_regated_from"]
+        config = meta.get("config") or {}
+        pmap.meta["cot_gate"] = config.get("cot_gate")
+        pmap.meta["power_sampling"] = config.get("power_sampling", "substep_mean")
+        for key in ("cot_regated_from", "power_regated_from"):
+            if key in meta:
+                pmap.meta[key] = meta[key]
     return pmap
 
 

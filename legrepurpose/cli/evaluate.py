@@ -9,7 +9,7 @@ from ..argcheck import add_config_flags, checkpoint_file, config_overrides, desi
 from ..config import EvalConfig, SimConfig, TrainConfig
 from ..fields import field_choices
 
-EVAL_FLAGS = ("trials", "cells", "cot_gate", "seconds", "batch_robots", "seed")
+EVAL_FLAGS = ("trials", "cells", "cot_gate", "power_sampling", "seconds", "batch_robots", "seed")
 """The EvalConfig fields `legrepurpose evaluate` sets from flags."""
 
 
@@ -33,8 +33,9 @@ def cmd_evaluate(args) -> int:
     if args.regate:
         from ..analysis.evaluate import regate_cot
 
-        path = regate_cot(args.out, cfg.cot_gate)
-        print(f"re-counted the COT of {path} under cot_gate={cfg.cot_gate!r}; wrote {Path(args.out) / 'maps.csv'}")
+        path = regate_cot(args.out, cfg.cot_gate, cfg.power_sampling)
+        print(f"re-counted the COT of {path} under cot_gate={cfg.cot_gate!r}, power_sampling="
+              f"{cfg.power_sampling!r}; wrote {Path(args.out) / 'maps.csv'}")
         return 0
     if args.policy is None:
         raise ValueError("evaluate: --policy is required (unless --regate)")
@@ -76,5 +77,5 @@ def register(sub, add) -> None:
                    help="floor model (SimConfig.floor; default: SimConfig's), e.g. the one a policy trained on")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--regate", action="store_true",
-                   help="do not simulate: re-count the COT of the finished sweep in --out under --cot-gate, from the "
-                        "power, speed and command each trial kept")
+                   help="do not simulate: re-count the COT of the finished sweep in --out under --cot-gate and "
+                        "--power-sampling, from the powers, speed and command each trial kept")

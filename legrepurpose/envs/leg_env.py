@@ -17,8 +17,9 @@ limits; the observation's last action is the clipped one.
 Besides ``"observation"`` [n, 46] the env reports, per step, each reward
 term under ``("reward_terms", name)``, the running episode mean of r_v
 (``"episode_rv_mean"``), and metrics for evaluation: load-frame ``"vx"``,
-``"wz"``, positive mechanical power ``"power"`` (W, all servos) and
-``"abs_torque"`` [n, 8].
+``"wz"``, positive mechanical power ``"power"`` (W, all servos, the mean over the
+step's substeps), the same at the step's last substep ``"power_step_end"``
+(`task.metrics.POWER_SAMPLINGS`) and ``"abs_torque"`` [n, 8].
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from ..task.limits import ACTION_SCALE_RAD
 
 HIP_WINDOW_STEPS = 100
 """Hip asymmetry is averaged over the last second."""
-INFO_KEYS = ("episode_rv_mean", "vx", "wz", "power")
+INFO_KEYS = ("episode_rv_mean", "vx", "wz", "power", "power_step_end")
 
 
 class LegEnv(EnvBase):
@@ -276,7 +277,9 @@ class LegEnv(EnvBase):
             body_contacts=self._gather(lambda g: g.body_contacts()), torque=torque, power=power,
         )
         terms = {k: np.where(np.isfinite(t), t, 0.0) for k, t in terms.items()}
-        return terms, {"vx": v[:, 0], "wz": wz, "power": power.sum(-1), "torque": torque}
+        power_end = self._gather(lambda g: g.step_end_positive_power).sum(-1)
+        return terms, {"vx": v[:, 0], "wz": wz, "power": power.sum(-1), "power_step_end": power_end,
+                       "torque": torque}
 
     # ----- output ------------------------------------------------------------------------------
     def _outputs(self, obs, terms=None, kin=None, zeros=False) -> TensorDict:
@@ -298,6 +301,7 @@ class LegEnv(EnvBase):
             "vx": col(zero if zeros else kin["vx"]),
             "wz": col(zero if zeros else kin["wz"]),
             "power": col(zero if zeros else kin["power"]),
+            "power_step_end": col(zero if zeros else kin["power_step_end"]),
             "abs_torque": col(np.zeros((n, N_JOINTS)) if zeros else np.abs(kin["torque"])),
         }, batch_size=[n])
         return td

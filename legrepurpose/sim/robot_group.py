@@ -142,6 +142,8 @@ class RobotGroup:
         self._read_state()
         self.torque = np.zeros((n, N_JOINTS))
         self.power_sum = np.zeros((n, N_JOINTS))
+        self.power_last = np.zeros((n, N_JOINTS))
+        """[n, 8] positive power of each servo at the last substep (W)."""
         self.physics_time_s = 0.0
         """Wall time spent inside stepSimulation (benchmarks: the physics share of a step)."""
 
@@ -406,7 +408,8 @@ class RobotGroup:
         efforts = tau.copy()
         efforts[:, FOOT_COLS] = f_series
         self.torque = tau
-        self.power_sum += laws.positive_power(tau, dq)
+        self.power_last = laws.positive_power(tau, dq)
+        self.power_sum += self.power_last
         return efforts
 
     def _substep_forces_with_backlash(self) -> np.ndarray:
@@ -492,6 +495,12 @@ class RobotGroup:
     def mean_positive_power(self) -> np.ndarray:
         """[n, 8] positive mechanical power of each servo averaged over the last control step (W)."""
         return self.power_sum
+
+    @property
+    def step_end_positive_power(self) -> np.ndarray:
+        """[n, 8] positive mechanical power of each servo at the end of the last control step (W): one sample per
+        step, as the study's code reads it (`task.metrics.POWER_SAMPLINGS`)."""
+        return self.power_last
 
     # ----- resets -------------------------------------------------------------------------------
     def standing_pose(self, i: int) -> tuple[float, float, np.ndarray]:

@@ -50,6 +50,13 @@ COT_GATES = ("measured", "command")
 made the paper's maps) or the commanded |vx| (the paper's text)."""
 
 
+POWER_SAMPLINGS = ("substep_mean", "step_end")
+"""How a trial's mean positive power is sampled: the mean over every physics substep (ours: the mean power the
+servos deliver) or one sample at the end of each control step (the study's code, which read tau dq once per 10 ms
+step; on the same trajectories it reads 8-21 % lower than the substep mean, since the servos' power peaks between
+samples)."""
+
+
 def gated_cot(mean_power_w, mean_vx_m_per_s, vx_cmd_m_per_s, terminated, mass_kg, cot_gate: str,
               min_speed=COT_MIN_SPEED_M_PER_S):
     """Per-trial COT (`cost_of_transport`) where the gate's speed (`COT_GATES`) exceeds min_speed and the trial

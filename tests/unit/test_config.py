@@ -238,7 +238,7 @@ def test_train_flags_exist_for_every_overridable_field_and_parse_to_the_same_con
 
 @pytest.mark.parametrize("command, cls, paths", [
     ("warmstart", WarmStartConfig, [f.name for f in dataclasses.fields(WarmStartConfig)]),
-    ("evaluate", EvalConfig, ["trials", "cells", "cot_gate", "seconds", "batch_robots", "seed"]),
+    ("evaluate", EvalConfig, ["trials", "cells", "cot_gate", "power_sampling", "seconds", "batch_robots", "seed"]),
 ])
 def test_warmstart_and_evaluate_flags_parse_to_the_same_config(command, cls, paths, tmp_path):
     """Generated flags: `warmstart` has a flag per WarmStartConfig field and `evaluate` per sweep setting; each

@@ -445,7 +445,7 @@ def _hand_sweep(out: Path, gate: str) -> list[dict]:
         row = dict.fromkeys(TRIAL_COLUMNS, "")
         row.update({"design": 2, "ix": 1, "iz": 1, "ifx": 3, "ifz": 3, "trial": trial, "px": 0.0, "pz": 0.0,
                     "fx": -0.5, "fz": -0.5, "vx_cmd": cmd, "wz_cmd": 0.0, "r_v": 1.0, "mean_vx": vx, "mean_wz": 0.0,
-                    "mean_power_w": 0.8, "terminated": dead, "flipped": 0})
+                    "mean_power_w": 0.8, "terminated": dead, "flipped": 0, "mean_power_step_end_w": 0.6})
         row.update({f"mean_abs_torque_{j}": 0.1 for j in JOINT_NAMES})
         counted = not dead and abs(cmd if gate == "command" else vx) > 0.1
         row["cot"] = 0.8 / (mass * GRAVITY_M_PER_S2 * vx) if counted else ""
@@ -479,6 +479,34 @@ def test_regate_recounts_a_finished_sweep_without_simulating_and_back(tmp_path):
     assert [b == "" for b in back] == [b == "" for b in before]
     np.testing.assert_allclose([float(b) for b in back if b], [float(b) for b in before if b], rtol=1e-5)
     assert "cot_regated_from" not in json.loads((out / "meta.json").read_text())
+
+
+def test_regate_to_step_end_power_takes_cot_from_that_column(tmp_path):
+    """regate_cot with power_sampling 'step_end' counts the same trials at P_end / (m g |v|) from each trial's
+    step-end power; meta.json and the maps record the sampling and what the sweep was run with, and a table
+    from before the step-end power is refused, naming the column."""
+    from legrepurpose.analysis.evaluate import regate_cot
+    from legrepurpose.analysis.maps import load_maps_dir
+
+    out = tmp_path / "sweep"
+    rows = _hand_sweep(out, "measured")
+    regate_cot(out, "measured", "step_end")
+    got = [r["cot"] for r in _read(out / "trials.csv")]
+    assert [g == "" for g in got] == [r["cot"] == "" for r in rows]
+    np.testing.assert_allclose([float(g) for g in got if g], [0.75 * r["cot"] for r in rows if r["cot"] != ""],
+                               rtol=1e-5)  # 0.6 W instead of 0.8 W
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["config"]["power_sampling"] == "step_end" and meta["power_regated_from"] == "substep_mean"
+    assert "cot_regated_from" not in meta
+    pmap = load_maps_dir(out)
+    assert pmap.meta["power_sampling"] == "step_end" and pmap.meta["power_regated_from"] == "substep_mean"
+    old = _read(out / "trials.csv")
+    with open(out / "trials.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=[k for k in old[0] if k != "mean_power_step_end_w"], extrasaction="ignore")
+        w.writeheader()
+        w.writerows(old)
+    with pytest.raises(ValueError, match=r"\['mean_power_step_end_w'\].*step_end"):
+        regate_cot(out, "measured", "step_end")
 
 
 def test_regate_cli_and_its_errors(tmp_path, capsys):

@@ -240,3 +240,28 @@ def test_a_hip_with_backlash_drifts_freely_over_the_band_before_the_servo_holds_
     assert free[:3].all() and np.all(torque[free, 1] == 0.0)
     np.testing.assert_allclose(angle[-1, 0], -load / group.servo.gain[0, 0], rtol=0.01)
     np.testing.assert_allclose(angle[-1, 1], -0.5 * band - load / group.servo.gain[0, 0], rtol=0.01)
+
+
+def test_step_end_power_is_the_last_substeps_sample_and_power_their_mean(client, monkeypatch):
+    """Per control step, `mean_positive_power` is the mean of the substeps' max(tau dq, 0) and
+    `step_end_positive_power` the last substep's alone (the study's one sample per step); walking under random
+    targets the two differ, so the choice is not a relabelling."""
+    samples = []
+    real = laws.positive_power
+
+    def recorded(tau, dq):
+        samples.append(real(tau, dq))
+        return samples[-1]
+
+    monkeypatch.setattr(laws, "positive_power", recorded)
+    group = make_group(client, [0, 8])
+    rng, differ = np.random.default_rng(1), False
+    for _ in range(20):
+        samples.clear()
+        group.set_targets(group.nominal + 0.5 * rng.uniform(-1, 1, (2, 8)))
+        group.step()
+        assert len(samples) == group.cfg.substeps
+        np.testing.assert_allclose(group.mean_positive_power, np.mean(samples, axis=0), rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(group.step_end_positive_power, samples[-1])
+        differ |= not np.allclose(group.step_end_positive_power, group.mean_positive_power)
+    assert differ
