@@ -10,6 +10,10 @@ Targets (`TARGETS`) are stated met or not. Given the training episodes per
 cell (the curriculum's `count`), the common cells are also binned by how
 often the policy trained there (`EXPOSURE_BINS`), so a lab can read whether
 the gap to the paper shrinks with training (training) or not (our model).
+Whether the designs' gaps are the sum of what their front and rear legs
+contribute, or one offset common to all designs, is tested by predicting each
+design from the others (`_by_legs`): a leg modelled unlike the study's would
+show as a leg effect.
 `write_agreement` writes agreement.md and agreement.json. Numpy and scipy only.
 """
 
@@ -23,6 +27,7 @@ import numpy as np
 from scipy import stats
 
 from ..resources import reference_path
+from ..robot.design import DESIGNS
 from ..tables import read_table
 from .map_analysis import design_label, friction_cone_ratio, symmetric_parent_prediction
 from .maps import F_CENTRES_N, PerformanceMap
@@ -107,6 +112,41 @@ def _per_design(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: n
                      "mean_velocity_reward_difference": float((a - b).mean()),
                      "mean_abs_velocity_reward_difference": float(np.abs(a - b).mean())})
     return rows
+
+
+def leg_effect_test(differences, designs) -> dict:
+    """Are the designs' mean r_v differences [n] (ours - paper; designs [n], indices into DESIGNS) made of leg
+    effects? Three least-squares models, each scored by predicting every design from the others (leave one out):
+    one offset common to all designs; that offset plus one effect per leg, counted once per pair it makes (0, 1 or
+    2); and the offset plus an effect of the front leg and one of the rear leg. Returns the mean and spread
+    across designs, each model's leave-one-out RMSE, the verdict ('legs' where a leg model predicts a held-out
+    design better than the common offset, else 'common to all designs') and the mean difference of the designs
+    with each leg at the front and at the rear."""
+    d = np.asarray(differences, dtype=float)
+    designs = [DESIGNS[int(k)] for k in designs]
+    legs = sorted({x.front.name for x in designs} | {x.rear.name for x in designs})
+    common = np.ones((len(d), 1))
+    front = [[float(x.front.name == leg) for x in designs] for leg in legs[1:]]
+    rear = [[float(x.rear.name == leg) for x in designs] for leg in legs[1:]]
+    pooled = np.column_stack([common] + [np.add(f, r) for f, r in zip(front, rear, strict=True)])
+    by_position = np.column_stack([common] + front + rear)
+
+    def loo_rmse(x: np.ndarray) -> float:
+        errors = []
+        for k in range(len(d)):
+            keep = np.arange(len(d)) != k
+            coef = np.linalg.lstsq(x[keep], d[keep], rcond=None)[0]
+            errors.append(d[k] - x[k] @ coef)
+        return float(np.sqrt(np.mean(np.square(errors))))
+
+    rmse_common, rmse_legs, rmse_position = loo_rmse(common), loo_rmse(pooled), loo_rmse(by_position)
+    per_leg = [{"leg": leg,
+                "front_mean_difference": _mean_finite(d[[x.front.name == leg for x in designs]]),
+                "rear_mean_difference": _mean_finite(d[[x.rear.name == leg for x in designs]])} for leg in legs]
+    return {"mean_difference": float(d.mean()), "std_across_designs": float(d.std(ddof=1)),
+            "loo_rmse_common": rmse_common, "loo_rmse_legs": rmse_legs, "loo_rmse_legs_by_position": rmse_position,
+            "verdict": "legs" if min(rmse_legs, rmse_position) < rmse_common else "common to all designs",
+            "per_leg": per_leg}
 
 
 def _mean_finite(x: np.ndarray) -> float:
@@ -228,6 +268,9 @@ def agreement(ours: PerformanceMap, paper: PerformanceMap, episodes=None) -> dic
         "designs_differing_most": [r["design"] for r in sorted(
             per_design, key=lambda r: -r["mean_abs_velocity_reward_difference"])][:3],
     }
+    if len(per_design) >= 3:
+        out["by_legs"] = leg_effect_test([r["mean_velocity_reward_difference"] for r in per_design],
+                                         [r["design"] for r in per_design])
     if episodes is not None:
         out["by_exposure"] = _by_exposure(ours, paper, i, j, episodes)
     out["targets"] = {k: {"target": t, "value": out[k], "met": bool(out[k] >= t)} for k, t in TARGETS.items()}
@@ -294,6 +337,21 @@ POWER_RULES = {
 }
 
 
+def _format_legs(g: dict) -> list[str]:
+    """The per-design gap tested for leg effects (`leg_effect_test`), as lines of agreement.md."""
+    reading = ("a leg effect predicts a held-out design better than one common offset, so part of the gap follows "
+               "the legs (their model or how the policy uses them)" if g["verdict"] == "legs" else
+               "the legs do not predict a held-out design better than one common offset, so the gap is common to "
+               "all designs: what they share (the policy and its training, the body, the servos, the contacts), "
+               "not one leg's model")
+    return ["", f"Is the gap in the legs? The designs' mean r_v differences average {g['mean_difference']:.3f} "
+            f"(spread {g['std_across_designs']:.3f} across designs). Predicting each design from the others, one "
+            f"common offset misses by {g['loo_rmse_common']:.3f} (RMS), the offset plus one effect per leg by "
+            f"{g['loo_rmse_legs']:.3f}, plus front- and rear-leg effects by {g['loo_rmse_legs_by_position']:.3f}: "
+            f"{reading}.", "",
+            _md_table(g["per_leg"], ["leg", "front_mean_difference", "rear_mean_difference"])]
+
+
 def _cot_gate_line(a: dict) -> str:
     """The report's sentence on which trials our COT counts (`EvalConfig.cot_gate`)."""
     gate = a.get("ours_cot_gate")
@@ -340,7 +398,8 @@ def format_agreement(a: dict) -> str:
                                     "paper_total_velocity_reward", "ours_median_cot", "paper_median_cot",
                                     "mean_velocity_reward_difference", "mean_abs_velocity_reward_difference"]),
         "", "Designs that differ most (mean |r_v difference|): "
-        + ", ".join(design_label(d) for d in a["designs_differing_most"]) + ".", "",
+        + ", ".join(design_label(d) for d in a["designs_differing_most"]) + ".",
+        *(_format_legs(a["by_legs"]) if "by_legs" in a else []), "",
         "## Table II over the common cells", "",
         "Simulation columns; `table2_*` are the paper's published values over its full maps.", "",
         _md_table(a["table2"], ["label", "common_cells", "ours_total_velocity_reward",

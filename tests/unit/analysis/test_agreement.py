@@ -247,3 +247,25 @@ def test_the_report_says_which_trials_our_cot_counts(paper, tmp_path, gate, rega
         (tmp_path / "meta.json").write_text(json.dumps(meta))
     md, _ = write_agreement(load_maps_dir(tmp_path), paper, tmp_path)
     assert words in md.read_text()
+
+
+def test_leg_effect_test_finds_leg_effects_where_they_are_and_none_in_a_common_offset():
+    """leg_effect_test: per-design gaps built as an offset plus one effect per leg (counted per pair) are predicted
+    exactly from the other designs (leave-one-out RMSE ~ 0 < the common offset's), verdict 'legs'; a common offset
+    plus noise is not predicted better by leg effects, verdict 'common to all designs'; the per-leg means average
+    the designs that carry each leg."""
+    from legrepurpose.analysis.agreement import leg_effect_test
+    from legrepurpose.robot.design import DESIGNS
+
+    effect = {"d_vx": 0.0, "d_wz": -0.1, "d_COT": 0.05, "d_h": -0.2, "d_l": 0.1, "d_k": -0.05}
+    designs = list(range(len(DESIGNS)))
+    built = [-0.1 + effect[DESIGNS[k].front.name] + effect[DESIGNS[k].rear.name] for k in designs]
+    g = leg_effect_test(built, designs)
+    assert g["loo_rmse_legs"] < 1e-9 < g["loo_rmse_common"] and g["verdict"] == "legs"
+    assert g["mean_difference"] == pytest.approx(np.mean(built))
+    d_k = [b for k, b in zip(designs, built, strict=True) if DESIGNS[k].rear.name == "d_k"]
+    assert {r["leg"]: r["rear_mean_difference"] for r in g["per_leg"]}["d_k"] == pytest.approx(np.mean(d_k))
+    noise = np.random.default_rng(0).normal(0.0, 0.02, len(designs))
+    g = leg_effect_test(-0.12 + noise, designs)
+    assert g["verdict"] == "common to all designs"
+    assert g["loo_rmse_common"] == pytest.approx(np.std(noise, ddof=1) * np.sqrt(15 / 14), rel=1e-9)
