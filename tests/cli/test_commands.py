@@ -1,4 +1,4 @@
-"""Command smoke runs: rollout, render, designs, urdf and the benchmark script, each through `legrepurpose.cli`."""
+"""Command smoke runs: rollout, render, designs, urdf, the benchmark and the other scripts."""
 
 from __future__ import annotations
 
@@ -114,3 +114,40 @@ def test_diagnose_gait_script_refuses_bad_trials(tmp_path):
     done = subprocess.run([sys.executable, str(REPO / "scripts" / "diagnose_gait.py"), "--trials", "6", "--out",
                            str(tmp_path)], capture_output=True, text=True, timeout=300, cwd=REPO)
     assert done.returncode == 2 and "--trials" in done.stderr
+
+
+def test_make_maps_script_puts_one_complete_set_in_place(tmp_path):
+    """scripts/make_maps.py on one design's start cells: the sweep, the report, the agreement and Fig. 5-8 land in
+    --out together with the sweep's meta.json; a stale trials table there is replaced by this sweep's, whose
+    trials keep both mean powers (the substep mean and the step-end sample, two different estimates); --out's
+    README.md is left alone."""
+    import csv
+
+    work, out = tmp_path / "work", tmp_path / "out"
+    out.mkdir()
+    (out / "trials.csv.gz").write_bytes(b"stale")
+    (out / "README.md").write_text("kept")
+    cmd = [sys.executable, str(REPO / "scripts" / "make_maps.py"), "--designs", "0", "--cells", "start",
+           "--trials", "2", "--seconds", "0.4", "--jobs", "1", "--batch-robots", "8", "--work", str(work),
+           "--out", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert done.returncode == 0, done.stderr[-2000:]
+    for name in ("maps.csv", "meta.json", "trials.csv", "analysis.txt", "agreement.md", "agreement.json",
+                 "fig5_design0_velocity.png", "fig6_velocity_all.png", "fig7_cot_all.png", "fig8_leg_pairs.png"):
+        assert (out / name).exists(), name
+    assert not (out / "trials.csv.gz").exists() and (out / "README.md").read_text() == "kept"
+    with open(out / "trials.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 * 2
+    substep = np.array([float(r["mean_power_w"]) for r in rows])
+    step_end = np.array([float(r["mean_power_step_end_w"]) for r in rows])
+    assert np.all(np.isfinite(step_end)) and np.all(step_end >= 0) and not np.allclose(step_end, substep)
+    assert json.loads((out / "meta.json").read_text()) == json.loads((work / "meta.json").read_text())
+
+
+def test_make_maps_script_refuses_to_package_partial_maps(tmp_path):
+    """--package with --designs (maps of part of the designs) is refused before anything runs, naming the flags."""
+    done = subprocess.run([sys.executable, str(REPO / "scripts" / "make_maps.py"), "--designs", "0", "--package",
+                           "--work", str(tmp_path / "w"), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert done.returncode == 2 and "--package" in done.stderr and not (tmp_path / "w").exists()
