@@ -253,10 +253,11 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     return trials
 
 
-def regate_cot(out_dir, cot_gate: str, power_sampling: str = "substep_mean") -> Path:
+def regate_cot(out_dir, cot_gate: str | None = None, power_sampling: str | None = None) -> Path:
     """Re-count the COT of a finished sweep in `out_dir` under `cot_gate` (`task.metrics.COT_GATES`) from the mean
-    power of `power_sampling` (`POWER_COLUMNS`) and rewrite its trials (trials.csv or .csv.gz, and parts/),
-    maps.csv and meta.json (config.cot_gate and config.power_sampling; `cot_regated_from` and
+    power of `power_sampling` (`POWER_COLUMNS`), each None for what the sweep has now, and rewrite its trials
+    (trials.csv or .csv.gz, and parts/), maps.csv and meta.json (config.cot_gate and config.power_sampling;
+    `cot_regated_from` and
     `power_regated_from` keep what it was run with where that differs). Each trial's COT comes from its own mean
     power, mean vx, command and termination with the design's mass, as `run_trials` computed it, so nothing is
     simulated again. Returns the trials table's path; ValueError for a folder with no finished sweep, an unknown
@@ -269,7 +270,10 @@ def regate_cot(out_dir, cot_gate: str, power_sampling: str = "substep_mean") -> 
     if not meta_path.exists() or not table_exists(trials):
         raise ValueError(f"evaluate: {out} holds no finished sweep (meta.json and trials.csv); run it first")
     meta = json.loads(meta_path.read_text())
-    cfg = replace(from_dict(EvalConfig, meta["config"]), cot_gate=cot_gate, power_sampling=power_sampling).validate()
+    now = from_dict(EvalConfig, meta["config"])
+    cot_gate = now.cot_gate if cot_gate is None else cot_gate
+    power_sampling = now.power_sampling if power_sampling is None else power_sampling
+    cfg = replace(now, cot_gate=cot_gate, power_sampling=power_sampling).validate()
     run_gate = meta.get("cot_regated_from", meta["config"].get("cot_gate", "command"))
     run_power = meta.get("power_regated_from", meta["config"].get("power_sampling", "substep_mean"))
     power_col = POWER_COLUMNS[power_sampling]

@@ -32,10 +32,13 @@ def cmd_evaluate(args) -> int:
     cfg = eval_config(args)
     if args.regate:
         from ..analysis.evaluate import regate_cot
+        from ..analysis.maps import sweep_meta
 
-        path = regate_cot(args.out, cfg.cot_gate, cfg.power_sampling)
-        print(f"re-counted the COT of {path} under cot_gate={cfg.cot_gate!r}, power_sampling="
-              f"{cfg.power_sampling!r}; wrote {Path(args.out) / 'maps.csv'}")
+        given = config_overrides(args, ("cot_gate", "power_sampling"))
+        path = regate_cot(args.out, given.get("cot_gate"), given.get("power_sampling"))
+        _, meta = sweep_meta(args.out)
+        print(f"re-counted the COT of {path} under cot_gate={meta['config']['cot_gate']!r}, power_sampling="
+              f"{meta['config']['power_sampling']!r}; wrote {Path(args.out) / 'maps.csv'}")
         return 0
     if args.policy is None:
         raise ValueError("evaluate: --policy is required (unless --regate)")
@@ -78,4 +81,5 @@ def register(sub, add) -> None:
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--regate", action="store_true",
                    help="do not simulate: re-count the COT of the finished sweep in --out under --cot-gate and "
-                        "--power-sampling, from the powers, speed and command each trial kept")
+                        "--power-sampling (each not given: the sweep's own), from the powers, speed and command "
+                        "each trial kept")

@@ -510,7 +510,8 @@ def test_regate_to_step_end_power_takes_cot_from_that_column(tmp_path):
 
 
 def test_regate_cli_and_its_errors(tmp_path, capsys):
-    """`legrepurpose evaluate --out DIR --regate --cot-gate measured` re-counts a finished sweep; a folder without
+    """`legrepurpose evaluate --out DIR --regate --cot-gate measured` re-counts a finished sweep, and a setting not
+    given keeps the sweep's own; a folder without
     one, a sweep run without --policy and a trials table without its power column are answered with one line
     naming what is missing (exit 2)."""
     from legrepurpose.cli import main
@@ -518,6 +519,11 @@ def test_regate_cli_and_its_errors(tmp_path, capsys):
     _hand_sweep(tmp_path / "sweep", "command")
     assert main(["evaluate", "--out", str(tmp_path / "sweep"), "--regate", "--cot-gate", "measured"]) == 0
     assert "cot_gate='measured'" in capsys.readouterr().out
+    # A flag not given keeps the sweep's own: the gate stays 'measured' (not the flag's default) as power changes.
+    assert main(["evaluate", "--out", str(tmp_path / "sweep"), "--regate", "--power-sampling", "step_end"]) == 0
+    assert "cot_gate='measured', power_sampling='step_end'" in capsys.readouterr().out
+    assert main(["evaluate", "--out", str(tmp_path / "sweep"), "--regate", "--power-sampling", "substep_mean"]) == 0
+    capsys.readouterr()
     assert main(["evaluate", "--out", str(tmp_path / "empty"), "--regate"]) == 2
     assert "no finished sweep" in capsys.readouterr().err
     assert main(["evaluate", "--out", str(tmp_path / "x"), "--cells", "start"]) == 2
