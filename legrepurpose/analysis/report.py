@@ -206,7 +206,7 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     """
     import torch
 
-    from ..envs.curriculum import bias_corrected_ema, episodes_to_pass, frontier_counts
+    from ..envs.curriculum import bias_corrected_ema, cell_centres, episodes_to_pass, frontier_counts
     from .agreement import COVERAGE_TARGET
     from .maps import load_paper_maps
 
@@ -228,6 +228,9 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     converged = frontier & (count >= min_episodes)
     paper_passes = converged & (np.nan_to_num(paper_rv) > threshold)
     per_design = lambda m: m.reshape(n, -1).sum(axis=1)  # noqa: E731
+    abs_fx = np.abs(cell_centres(np.indices(unlocked.shape[1:]).reshape(4, -1).T)[:, 2]).reshape(unlocked.shape[1:])
+    by_fx = [{"abs_fx_N": float(f), "frontier_converged": int((converged & (abs_fx == f)).sum()),
+              "converged_paper_passes": int((paper_passes & (abs_fx == f)).sum())} for f in np.unique(abs_fx)]
     paper_cells = paper.cells_per_design(n)
     aim = np.ceil(COVERAGE_TARGET * paper_cells).astype(int)
     log = read_columns(run_dir / "log.csv")
@@ -259,7 +262,7 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     return {"checkpoint": ckpt.name, "update": int(log["update"][-1]), "samples": int(frames[-1]),
             "threshold_rv": threshold, "smoothing": alpha, "initial_ema": start,
             "min_episodes": int(min_episodes), "min_corrected_episodes": MIN_CORRECTED_EPISODES,
-            "episodes_to_pass_at_best": floor_episodes, "designs": rows,
+            "episodes_to_pass_at_best": floor_episodes, "designs": rows, "converged_by_abs_fx": by_fx,
             "window": {"samples": d_samples, "hours": d_hours, "new_cells": d_cells,
                        "cells_per_million_samples": per_million, "episodes_per_hour": episodes_per_hour},
             "missing_cells": missing, "samples_to_aim": samples_needed, "hours_to_aim": hours_needed}
@@ -306,7 +309,9 @@ def format_coverage_limits(c: dict) -> str:
               f"them back.",
               f"- Capability: of the {passes + fails} converged frontier cells, the paper's map scores {passes} "
               f"above the threshold (its policy manages them, ours does not yet) and {fails} below it or not at "
-              f"all.", "",
+              f"all. By |fx| (N): " + ", ".join(
+                  f"{r['abs_fx_N']:g}: {r['converged_paper_passes']} of {r['frontier_converged']}"
+                  for r in c["converged_by_abs_fx"]) + ".", "",
               "| " + " | ".join(lim) + " |", "|" + " --- |" * len(lim)]
     for r in c["designs"]:
         lines.append("| " + " | ".join(f"{r[k]:.2f}" if isinstance(r[k], float) else str(r[k]) for k in lim)

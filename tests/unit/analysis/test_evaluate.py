@@ -372,7 +372,8 @@ def test_coverage_limits_counts_the_frontier_and_projects_the_rate(tmp_path):
     log's time steps across a resume (where time_s restarts), so the projection is missing / rate x hours per
     sample. The three limits: episodes per unlocked cell per hour are the window's episodes over designs and
     cells; a frontier cell whose start-free mean is above the threshold is held by the EMA's start; a converged
-    frontier cell counts as one the paper's policy manages where the paper's map scores it above the threshold."""
+    frontier cell counts as one the paper's policy manages where the paper's map scores it above the threshold, and
+    is counted under its |fx| centre."""
     import torch
 
     from legrepurpose.analysis.maps import load_paper_maps
@@ -415,6 +416,9 @@ def test_coverage_limits_counts_the_frontier_and_projects_the_rate(tmp_path):
     assert c["designs"][3]["converged_paper_passes"] == paper_passes
     assert c["designs"][3]["converged_paper_fails"] == 1 - paper_passes
     assert sum(r["converged_paper_passes"] + r["converged_paper_fails"] for r in c["designs"]) == 1
+    by_fx = {r["abs_fx_N"]: r for r in c["converged_by_abs_fx"]}  # the converged cell's fx centre is -0.5 N
+    assert sorted(by_fx) == [0.5, 1.5, 2.5, 3.5] and by_fx[0.5]["frontier_converged"] == 1
+    assert by_fx[0.5]["converged_paper_passes"] == paper_passes and by_fx[1.5]["frontier_converged"] == 0
 
 
 def test_gated_cot_counts_by_the_chosen_speed_and_never_a_failed_trial():
