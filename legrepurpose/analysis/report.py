@@ -206,7 +206,7 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     """
     import torch
 
-    from ..envs.curriculum import bias_corrected_ema, cell_centres, episodes_to_pass, frontier_counts
+    from ..envs.curriculum import bias_corrected_ema, cell_centres, episodes_to_pass, frontier_counts, frontier_masks
     from .agreement import COVERAGE_TARGET
     from .maps import load_paper_maps
 
@@ -220,12 +220,12 @@ def coverage_limits(run_dir, window_samples: float = 10e6,
     counts = frontier_counts(unlocked, ema, count, threshold, min_episodes)
     paper = load_paper_maps()
     n = len(counts["unlocked"])
-    frontier = unlocked & ~(ema > threshold)
+    masks = frontier_masks(unlocked, ema, count, threshold, min_episodes)
+    frontier, converged = masks["frontier"], masks["frontier_converged"]
     corrected = bias_corrected_ema(ema, count, alpha, start)
     held_by_start = frontier & (count >= MIN_CORRECTED_EPISODES) & (np.nan_to_num(corrected) > threshold)
     paper_rv = np.full(unlocked.shape, np.nan)
     paper_rv[(paper.design, *paper.cell.T)] = paper.velocity_reward
-    converged = frontier & (count >= min_episodes)
     paper_passes = converged & (np.nan_to_num(paper_rv) > threshold)
     per_design = lambda m: m.reshape(n, -1).sum(axis=1)  # noqa: E731
     abs_fx = np.abs(cell_centres(np.indices(unlocked.shape[1:]).reshape(4, -1).T)[:, 2]).reshape(unlocked.shape[1:])

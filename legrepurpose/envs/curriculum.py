@@ -150,6 +150,18 @@ def sample_force_and_command(cells: np.ndarray, rng: np.random.Generator,
     return force, np.stack([vx, wz], axis=-1)
 
 
+def frontier_masks(unlocked: np.ndarray, ema: np.ndarray, count: np.ndarray, threshold: float,
+                   min_episodes: int) -> dict[str, np.ndarray]:
+    """Masks [D, *grid] of `frontier_counts`' kinds of cell: "passed", "frontier", "frontier_converged" and
+    "frontier_unvisited"."""
+    unlocked = np.asarray(unlocked, bool)
+    passed = unlocked & (np.asarray(ema) > threshold)
+    frontier = unlocked & ~passed
+    converged = frontier & (np.asarray(count) >= min_episodes)
+    return {"passed": passed, "frontier": frontier, "frontier_converged": converged,
+            "frontier_unvisited": frontier & ~converged}
+
+
 def frontier_counts(unlocked: np.ndarray, ema: np.ndarray, count: np.ndarray, threshold: float,
                     min_episodes: int) -> dict[str, np.ndarray]:
     """Per design [D] counts of what holds the curriculum back, from its state arrays [D, *grid].
@@ -164,9 +176,8 @@ def frontier_counts(unlocked: np.ndarray, ema: np.ndarray, count: np.ndarray, th
     """
     unlocked = np.asarray(unlocked, bool)
     d = unlocked.shape[0]
-    passed = unlocked & (np.asarray(ema) > threshold)
-    frontier = unlocked & ~passed
-    converged = frontier & (np.asarray(count) >= min_episodes)
+    masks = frontier_masks(unlocked, ema, count, threshold, min_episodes)
+    frontier = masks["frontier"]
     grown = np.zeros_like(unlocked)
     for axis in range(1, unlocked.ndim):
         for shift in (1, -1):
@@ -177,8 +188,7 @@ def frontier_counts(unlocked: np.ndarray, ema: np.ndarray, count: np.ndarray, th
             grown |= moved
     flat = lambda m: m.reshape(d, -1).sum(axis=1)  # noqa: E731
     median = np.array([np.median(ema[i][frontier[i]]) if frontier[i].any() else np.nan for i in range(d)])
-    return {"unlocked": flat(unlocked), "passed": flat(passed), "frontier": flat(frontier),
-            "frontier_converged": flat(converged), "frontier_unvisited": flat(frontier & ~converged),
+    return {"unlocked": flat(unlocked), **{k: flat(m) for k, m in masks.items()},
             "locked_next": flat(grown & ~unlocked), "frontier_median_ema": median}
 
 
