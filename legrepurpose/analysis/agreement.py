@@ -12,7 +12,7 @@ often the policy trained there (`EXPOSURE_BINS`), so a lab can read whether
 the gap to the paper shrinks with training (training) or not (our model).
 Whether the designs' gaps are the sum of what their front and rear legs
 contribute, or one offset common to all designs, is tested by predicting each
-design from the others (`_by_legs`): a leg modelled unlike the study's would
+design from the others (`leg_effect_test`): a leg modelled unlike the study's would
 show as a leg effect.
 `write_agreement` writes agreement.md and agreement.json. Numpy and scipy only.
 """

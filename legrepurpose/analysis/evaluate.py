@@ -257,12 +257,11 @@ def regate_cot(out_dir, cot_gate: str | None = None, power_sampling: str | None 
     """Re-count the COT of a finished sweep in `out_dir` under `cot_gate` (`task.metrics.COT_GATES`) from the mean
     power of `power_sampling` (`POWER_COLUMNS`), each None for what the sweep has now, and rewrite its trials
     (trials.csv or .csv.gz, and parts/), maps.csv and meta.json (config.cot_gate and config.power_sampling;
-    `cot_regated_from` and
-    `power_regated_from` keep what it was run with where that differs). Each trial's COT comes from its own mean
-    power, mean vx, command and termination with the design's mass, as `run_trials` computed it, so nothing is
-    simulated again. Returns the trials table's path; ValueError for a folder with no finished sweep, an unknown
-    gate or sampling, or tables without the columns the re-count needs (a sweep older than the step-end power
-    has none for 'step_end')."""
+    `cot_regated_from` and `power_regated_from` keep what it was run with where that differs). Each trial's COT
+    comes from its own mean power, mean vx, command and termination with the design's mass, as `run_trials`
+    computed it, so nothing is simulated again. Returns the trials table's path; ValueError for a folder with no
+    finished sweep, an unknown gate or sampling, or tables without the columns the re-count needs (a sweep older
+    than the step-end power has none for 'step_end')."""
     from . import maps
 
     out = Path(out_dir)
