@@ -46,8 +46,12 @@ TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", 
 """One row per trial; the gait columns (`legrepurpose.analysis.gait`) and then the step-end power come last: tables
 written before them stop at the torques or at the gait, and `maps.maps_from_trials` reads each of these."""
 
-POWER_COLUMNS = {"substep_mean": "mean_power_w", "step_end": "mean_power_step_end_w"}
-"""The trial column each `EvalConfig.power_sampling` (`task.metrics.POWER_SAMPLINGS`) takes COT's mean power from."""
+POWER_KEYS = {"substep_mean": "power", "step_end": "power_step_end"}
+"""The env's power key (`envs.leg_env.INFO_KEYS`) of each `EvalConfig.power_sampling`
+(`task.metrics.POWER_SAMPLINGS`)."""
+
+POWER_COLUMNS = {sampling: f"mean_{key}_w" for sampling, key in POWER_KEYS.items()}
+"""The trial column each power sampling keeps its settled mean in, and `regate_cot` takes COT's mean power from."""
 
 
 # ----- cells and policy --------------------------------------------------------------------------
@@ -92,7 +96,7 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
         "velocity_command": torch.as_tensor(cmd, dtype=torch.float32),
     }, batch_size=[n_env]))
     steps = int(round(cfg.seconds / env.cfg.sim.control_dt_s))
-    series = {key: np.zeros((n_env, steps)) for key in ("r_v", "vx", "wz", "power", "power_step_end", "alive")}
+    series = {key: np.zeros((n_env, steps)) for key in ("r_v", "vx", "wz", *POWER_KEYS.values(), "alive")}
     torque = np.zeros((n_env, 8))
     alive = np.ones(n_env, bool)
     settle = settle_steps(cfg.settle_seconds, env.cfg.sim.control_dt_s)
@@ -106,18 +110,17 @@ def run_trials(env, policy_fn, design: int, cells: np.ndarray, forces: np.ndarra
         series["r_v"][:, t] = nxt["reward_terms", "r_v"].numpy().reshape(-1)
         series["vx"][:, t] = nxt["vx"].numpy().reshape(-1)
         series["wz"][:, t] = nxt["wz"].numpy().reshape(-1)
-        series["power"][:, t] = nxt["power"].numpy().reshape(-1)
-        series["power_step_end"][:, t] = nxt["power_step_end"].numpy().reshape(-1)
+        for key in POWER_KEYS.values():
+            series[key][:, t] = nxt[key].numpy().reshape(-1)
         series["alive"][:, t] = alive
         if t >= settle:
             torque += nxt["abs_torque"].numpy()
         td = env.step_mdp(out)
     mass = env.designs[design].total_mass_kg
-    power = {"substep_mean": series["power"], "step_end": series["power_step_end"]}[cfg.power_sampling]
+    power = series[POWER_KEYS[cfg.power_sampling]]
     m = trial_metrics(series["r_v"][:k], series["vx"][:k], power[:k], series["alive"][:k], settle,
                       commands[:, 0], mass, cfg.cot_gate, cfg.cot_min_speed_m_per_s, wz=series["wz"][:k])
-    m["mean_power_w"] = settled_mean(series["power"][:k], settle)
-    m["mean_power_step_end_w"] = settled_mean(series["power_step_end"][:k], settle)
+    m.update({POWER_COLUMNS[s]: settled_mean(series[key][:k], settle) for s, key in POWER_KEYS.items()})
     m["mean_abs_torque"] = torque[:k] / max(steps - settle, 1)
     m.update({key: value[:k] for key, value in gait.metrics(settle).items()})
     return m
@@ -143,8 +146,8 @@ def design_trials(env, policy_fn, design: int, cells: np.ndarray, cfg: EvalConfi
                    "fz": forces[i, 3], "vx_cmd": commands[i, 0], "wz_cmd": commands[i, 1], "r_v": m["r_v"][j],
                    "cot": "" if np.isnan(m["cot"][j]) else m["cot"][j], "mean_vx": m["mean_vx"][j],
                    "mean_wz": m["mean_wz"][j],
-                   "mean_power_w": m["mean_power_w"][j], "terminated": int(m["terminated"][j]),
-                   "mean_power_step_end_w": m["mean_power_step_end_w"][j]}
+                   "terminated": int(m["terminated"][j])}
+            row.update({col: m[col][j] for col in POWER_COLUMNS.values()})
             row.update({f"mean_abs_torque_{name}": m["mean_abs_torque"][j, q] for q, name in enumerate(JOINT_NAMES)})
             row.update(_gait_fields(m, j))
             rows.append(row)
