@@ -1,12 +1,10 @@
 """The policy as the host runs it on the robot, and how fast it answers.
 
-`resolve_policy` turns 'zero' (action 0: the nominal pose), a policy file
-('shipped', a deployable policy or a training checkpoint, loaded with torch,
-here only, on one thread, by `legrepurpose.rl.resolve.resolve_policy`), a callable obs [n, 46]
-float32 -> actions [n, 8], or a `NamedPolicy` into a `NamedPolicy`, whose
-label meta.json records. `policy_latency_s` times one call on a neutral
-observation, the check `deploy.run_trial` makes before it touches the robot.
-Importing this module imports no torch.
+`resolve_policy` turns 'zero' (action 0: the nominal pose), a policy file ('shipped', a deployable policy or a
+training checkpoint, loaded with torch, here only, on one thread, by `legrepurpose.rl.resolve.resolve_policy`), a
+callable obs [n, 46] float32 -> actions [n, 8], or a `legrepurpose.rl.resolve.ResolvedPolicy` into a
+ResolvedPolicy, whose label meta.json records. `policy_latency_s` times one call on a neutral observation, the
+check `deploy.run_trial` makes before it touches the robot. Importing this module imports no torch.
 """
 
 from __future__ import annotations
@@ -14,39 +12,18 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
+from legrepurpose.rl.resolve import ResolvedPolicy
 from legrepurpose.rl.resolve import resolve_policy as resolve_policy_spec
 from legrepurpose.task.observation import observation_size
 
 
-@dataclass(frozen=True)
-class NamedPolicy:
-    """A policy callable and what meta.json calls it ('zero', a checkpoint path, a function name)."""
-
-    fn: Callable[[np.ndarray], np.ndarray]
-    label: str
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self.fn(obs)
-
-    @property
-    def gait_clock_hz(self) -> float:
-        """The gait clock the policy expects in its observation (0: none, the study's 46 floats)."""
-        return float(getattr(self.fn, "gait_clock_hz", 0.0))
-
-    @property
-    def action_bound(self) -> float:
-        """The clip of the policy's actions, [-this, this] (`EnvConfig.action_bound`; 1: the default)."""
-        return float(getattr(self.fn, "action_bound", 1.0))
-
-
-def resolve_policy(policy) -> NamedPolicy:
+def resolve_policy(policy) -> ResolvedPolicy:
     """'zero', a policy file ('shipped', a deployable policy or a checkpoint; loaded with torch, here only), a
-    callable or a NamedPolicy, as a NamedPolicy."""
-    if isinstance(policy, NamedPolicy):
+    callable or a ResolvedPolicy, as a ResolvedPolicy."""
+    if isinstance(policy, ResolvedPolicy):
         return policy
     if isinstance(policy, (str, os.PathLike)):
         # 'random' names a file here: the robot takes no random actions. A file that is no policy raises
@@ -58,9 +35,9 @@ def resolve_policy(policy) -> NamedPolicy:
             # One small MLP every 10 ms: a single thread is fastest and leaves the other cores to the link's reader
             # (on a 2-core laptop two torch threads took 34 ms a step against 0.4 ms for one).
             torch.set_num_threads(1)
-        return NamedPolicy(resolved.fn, resolved.label)
+        return resolved
     if callable(policy):
-        return NamedPolicy(policy, getattr(policy, "__name__", type(policy).__name__))
+        return ResolvedPolicy(policy, getattr(policy, "__name__", type(policy).__name__))
     raise TypeError(f"policy must be 'zero', a checkpoint path or a callable; got {policy!r}")
 
 
