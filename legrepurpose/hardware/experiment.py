@@ -418,7 +418,8 @@ def load_trials(results_dir: str | Path) -> list[dict]:
             rows.append({
                 "design": int(r["design"]), "condition": r["condition"], "direction": int(r["direction"]),
                 "fx_n": float(r["fx_n"]), "fz_n": float(r["fz_n"]), "pull_n": abs(float(r["fx_n"])),
-                "trial": int(r["trial"]), "speed_m_per_s": _float(r["speed_m_per_s"]),
+                "trial": int(r["trial"]), "distance_m": _float(r["distance_m"]), "time_s": _float(r["time_s"]),
+                "speed_m_per_s": _float(r["speed_m_per_s"]),
                 "power_w": _float(r["power_w"]), "cot": _float(r["cot"]),
                 "virtual": r["virtual"].strip().lower() == "true", "source": str(path),
             })

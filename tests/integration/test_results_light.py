@@ -113,3 +113,31 @@ def test_compressed_results_feed_their_readers():
     assert len(rv) == 15 and np.mean([v[0] for v in rv.values()]) == pytest.approx(1.260, abs=5e-4)
     log = read_table(REPO / "results" / "training_runs" / "laptop_entropy0.001_75min" / "log.csv")
     assert len(log) > 1000 and "update" in log[0]
+
+
+def test_the_package_maps_are_the_package_policys_maps_over_all_its_unlocked_cells():
+    """The shipped maps belong to the shipped policy: results/maps/meta.json names the package's policy.pt by
+    its sha256 and training update, and the package's maps.csv holds exactly that policy's unlocked cells, one
+    row each. A policy shipped without remaking its maps fails here."""
+    import json
+
+    import numpy as np
+    import torch
+
+    from legrepurpose.analysis.maps import load_maps
+    from legrepurpose.resources import shipped_maps_path, shipped_policy_path
+    from legrepurpose.rl.policy_file import unlocked_cells
+    from legrepurpose.runinfo import file_sha256
+
+    policy_path = shipped_policy_path()
+    if not policy_path.is_file():
+        pytest.skip("no shipped policy in this install")
+    meta = json.loads((REPO / "results" / "maps" / "meta.json").read_text())
+    state = torch.load(policy_path, map_location="cpu", weights_only=False)
+    assert meta["policy_sha256"] == file_sha256(policy_path), "results/maps were made with another policy"
+    assert meta["trained_updates"] == state["update"]
+    maps = load_maps(shipped_maps_path())
+    for design, cells in enumerate(unlocked_cells(state, len(state["design_names"]), policy_path)):
+        ours = maps.cell[maps.design == design]
+        assert len(ours) == len(cells), f"design {design}: {len(ours)} map rows for {len(cells)} unlocked cells"
+        assert {tuple(c) for c in ours.tolist()} == {tuple(c) for c in cells.tolist()}, f"design {design}"

@@ -294,3 +294,41 @@ def test_leg_pair_matrix_marks_excluded_and_unevaluated_pairs():
     assert (2, 0) in hatched and (1, 0) not in hatched and (0, 0) not in hatched and len(hatched) == 34
     assert len(ax.lines) == 2  # the X of the one excluded pair
     plt.close(fig)
+
+
+def _trial(design, power, time_s, distance, condition="fwd_pull0N_fz0N", virtual=True):
+    return {"design": design, "condition": condition, "direction": 1, "fx_n": 0.0, "fz_n": 0.0, "pull_n": 0.0,
+            "trial": 1, "distance_m": distance, "time_s": time_s, "speed_m_per_s": distance / time_s,
+            "power_w": power, "cot": np.nan, "virtual": virtual}
+
+
+def test_pooled_cot_is_total_energy_over_weight_times_total_distance():
+    """Table II's energy COT of a set of trials is sum(P t) / (m g sum |d|): a trial that nearly stalls adds
+    its energy and its small distance, not its own COT of several hundred; backward trials count their
+    distance as positive; a set that never moves has no COT."""
+    from legrepurpose.figures.table2 import pooled_cot
+    from legrepurpose.task.metrics import GRAVITY_M_PER_S2
+
+    rows = [_trial(2, 0.6, 5.0, 0.8), _trial(2, 0.8, 5.0, -0.6), _trial(2, 1.0, 5.0, 0.005)]
+    mass = 0.5
+    expected = (0.6 + 0.8 + 1.0) * 5.0 / (mass * GRAVITY_M_PER_S2 * (0.8 + 0.6 + 0.005))
+    assert pooled_cot(rows, mass) == pytest.approx(expected, rel=1e-12)
+    assert 1.0 / (mass * GRAVITY_M_PER_S2 * 0.001) > 100 * expected  # the stalled trial's own COT
+    assert np.isnan(pooled_cot([_trial(2, 1.0, 5.0, 0.0)], mass))
+    assert np.isnan(pooled_cot([_trial(2, np.nan, 5.0, 0.3)], mass))
+
+
+def test_table2_ranks_our_real_side_against_the_papers_real_robot(monkeypatch):
+    """build_table states Spearman's rho of our real (or virtual) averages against the paper's real Table II:
+    trials ordered as the paper's speeds (8 > 2 > 11) give +1 for speed, reversed give -1."""
+    from legrepurpose.figures import table2
+
+    def trials(speeds):
+        return [_trial(d, 0.5, 5.0, v * 5.0) for d, v in speeds.items()]
+
+    for speeds, rho in (({2: 0.10, 8: 0.11, 11: 0.08}, 1.0), ({2: 0.10, 8: 0.08, 11: 0.11}, -1.0)):
+        monkeypatch.setattr(table2, "load_trials", lambda _dir, s=speeds: trials(s))
+        table, agreement = table2.build_table("unused", None, "paper")
+        assert [r["design"] for r in table] == [2, 8, 11]
+        assert agreement["paper_real_speed"] == pytest.approx(rho)
+        assert np.isfinite(agreement["paper_real_energy_cot"])
