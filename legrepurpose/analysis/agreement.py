@@ -106,6 +106,7 @@ def _per_design(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: n
         a, b = ours.velocity_reward[i[m]], paper.velocity_reward[j[m]]
         rows.append({"design": d, "label": design_label(d), "common_cells": int(m.sum()),
                      "ours_total_velocity_reward": float(a.sum()), "paper_total_velocity_reward": float(b.sum()),
+                     "ours_mean_velocity_reward": float(a.mean()), "paper_mean_velocity_reward": float(b.mean()),
                      "ours_average_cot": _mean_finite(ours.cot[i[m]]),
                      "paper_average_cot": _mean_finite(paper.cot[j[m]]),
                      "ours_median_cot": _median(ours.cot[i[m]]), "paper_median_cot": _median(paper.cot[j[m]]),
@@ -258,6 +259,8 @@ def agreement(ours: PerformanceMap, paper: PerformanceMap, episodes=None) -> dic
         "coverage": coverage, "designs_meeting_coverage": sum(r["meets"] for r in coverage),
         "spearman_design_total_velocity_reward": _spearman([r["ours_total_velocity_reward"] for r in per_design],
                                                            [r["paper_total_velocity_reward"] for r in per_design]),
+        "spearman_design_mean_velocity_reward": _spearman([r["ours_mean_velocity_reward"] for r in per_design],
+                                                          [r["paper_mean_velocity_reward"] for r in per_design]),
         "spearman_design_median_cot": _spearman([r["ours_median_cot"] for r in per_design],
                                                 [r["paper_median_cot"] for r in per_design]),
         "cell_pearson_velocity_reward": _pearson(ours.velocity_reward[i], paper.velocity_reward[j]),
@@ -385,7 +388,9 @@ def format_agreement(a: dict) -> str:
         "its own (MuJoCo, 200 trials per cell), never mixed with ours.", "",
         _cot_gate_line(a), "",
         "## Targets", "",
-        f"- Spearman of the designs' total r_v: {verdict('spearman_design_total_velocity_reward')}",
+        f"- Spearman of the designs' total r_v: {verdict('spearman_design_total_velocity_reward')}; a total "
+        "grows with a design's common cells, so this also ranks coverage. Of their mean r_v over the same "
+        f"cells, free of the count: {a['spearman_design_mean_velocity_reward']:.3f} (no target)",
         f"- Spearman of the designs' median COT: {verdict('spearman_design_median_cot')}",
         f"- Pearson of the cells' r_v: {verdict('cell_pearson_velocity_reward')} "
         f"(Spearman {a['cell_spearman_velocity_reward']:.3f})", "",

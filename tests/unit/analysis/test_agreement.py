@@ -24,8 +24,8 @@ def test_the_paper_agrees_with_itself(paper):
     a = agreement(paper, paper)
     assert a["common_cells"] == len(paper) and a["designs_meeting_coverage"] == 15
     assert all(r["share_of_paper"] == 1.0 for r in a["coverage"])
-    for key in ("spearman_design_total_velocity_reward", "spearman_design_median_cot", "cell_pearson_velocity_reward",
-                "cell_spearman_velocity_reward"):
+    for key in ("spearman_design_total_velocity_reward", "spearman_design_mean_velocity_reward",
+                "spearman_design_median_cot", "cell_pearson_velocity_reward", "cell_spearman_velocity_reward"):
         assert a[key] == pytest.approx(1.0)
     assert all(t["met"] for t in a["targets"].values())
     assert all(r["mean_velocity_reward_difference"] == 0 for r in a["by_force_region"] if r["common_cells"])
@@ -65,6 +65,21 @@ def test_a_perturbed_copy_shows_its_known_changes(paper):
     assert total_shift == pytest.approx(0.3 * (paper.design == 5).sum())
     assert 0.6 < a["cell_pearson_velocity_reward"] < 1.0
     assert a["spearman_design_median_cot"] == pytest.approx(1.0)  # COT untouched
+
+
+def test_the_mean_rank_is_free_of_the_cell_count_and_the_total_rank_is_not(paper):
+    """Ours = the paper's r_v in reverse order of its designs' means, on the paper's cells: the designs' mean r_v
+    then rank with Spearman -1 whatever their cell counts, while the totals, carried by the counts, still rank
+    positively."""
+    means = {d: paper.velocity_reward[paper.design == d].mean() for d in range(15)}
+    order = sorted(means, key=means.get)
+    swapped = {d: means[order[14 - k]] for k, d in enumerate(order)}  # highest mean -> lowest, and so on
+    rv = np.array([swapped[int(d)] for d in paper.design])
+    ours = replace(paper, velocity_reward=rv, source="ours", meta={"path": "reversed"})
+    a = agreement(ours, paper)
+    assert a["spearman_design_mean_velocity_reward"] == pytest.approx(-1.0)
+    assert a["spearman_design_total_velocity_reward"] > 0
+    assert "free of the count" in format_agreement(a)
 
 
 def test_write_agreement_writes_markdown_and_strict_json(paper, tmp_path):
