@@ -27,9 +27,9 @@ OUTPUTS = ("maps.csv", "meta.json", "trials.csv", "trials.csv.gz", "analysis.txt
 """What a finished work folder gives --out (those that exist; a trials table is one of the two forms)."""
 
 
-def run(*cmd):
+def run(*cmd, cwd=REPO):
     print("$", " ".join(str(c) for c in cmd), flush=True)
-    subprocess.run([str(c) for c in cmd], check=True, cwd=REPO)
+    subprocess.run([str(c) for c in cmd], check=True, cwd=cwd)
 
 
 def positive_int(text: str) -> int:
@@ -75,8 +75,9 @@ if __name__ == "__main__":
     if args.seconds is not None:
         sweep += ["--seconds", args.seconds]
     run(*sweep)
-    analyze = [*cli, "analyze", "--maps", work, "--against", "paper", "--out", work]
-    run(*analyze, *(["--run", args.run] if args.run else []))
+    # from inside the work folder, so the report names its maps as `maps.csv`, beside it wherever it is copied
+    analyze = [*cli, "analyze", "--maps", ".", "--against", "paper", "--out", "."]
+    run(*analyze, *(["--run", Path(args.run).resolve()] if args.run else []), cwd=work)
     for fig in FIGURES:
         run(sys.executable, REPO / "paper_figures" / f"{fig}.py", "--results", work, "--out", work / f"{fig}.png")
     out.mkdir(parents=True, exist_ok=True)

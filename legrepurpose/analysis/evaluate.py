@@ -230,6 +230,7 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     parts.mkdir(parents=True, exist_ok=True)
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     total = sum(len(cells[d]) for d in designs)
+    resumed = [d for d in designs if (parts / f"design_{d:02d}.csv").exists()]
     bar = tqdm(total=total, unit="cell", disable=not progress, dynamic_ncols=True)
     t0 = time.time()
     try:
@@ -251,7 +252,8 @@ def evaluate(policy: str, out_dir, cfg: EvalConfig = EvalConfig(), designs: list
     trials = out / "trials.csv"
     _write_rows(trials, rows)
     maps.save_maps(maps.maps_from_trials(trials), out / "maps.csv")
-    meta["elapsed_s"] = time.time() - t0
+    meta["elapsed_s"] = time.time() - t0  # this run's; the designs in resumed_designs took earlier runs' time
+    meta["resumed_designs"] = resumed
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     return trials
 

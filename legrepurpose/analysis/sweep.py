@@ -41,27 +41,30 @@ def design_part(policy: str, out_dir: str, cfg: EvalConfig, design: int, env_con
     return str(folder / "parts" / f"design_{design:02d}.csv")
 
 
-def _gather(out: Path, designs: list[int], run_tasks) -> float:
+def _gather(out: Path, designs: list[int], run_tasks) -> tuple[float, list[int]]:
     """Run `run_tasks(todo)` for the designs without a part, then move each task's part into out/parts; returns
-    the wall time (s) it took."""
+    the wall time (s) it took and the designs whose parts were already there (finished by an earlier run)."""
     t0 = time.time()
     (out / "parts").mkdir(parents=True, exist_ok=True)
     todo = [d for d in designs if not (out / "parts" / f"design_{d:02d}.csv").exists()]
     for d, part in run_tasks(todo):
         shutil.copy(part, out / "parts" / f"design_{d:02d}.csv")
         shutil.rmtree(Path(part).parents[1])
-    return time.time() - t0
+    return time.time() - t0, [d for d in designs if d not in todo]
 
 
-def _assemble(policy: str, out: Path, cfg: EvalConfig, designs: list[int], env_config, fan_out_s: float,
-              **backend) -> Path:
-    """`evaluate` over the gathered parts, then meta.json's elapsed_s made the whole sweep's wall time (the fan-out
-    and the assembly; `evaluate` alone would time only the assembly) and the backend recorded."""
+def _assemble(policy: str, out: Path, cfg: EvalConfig, designs: list[int], env_config,
+              gathered: tuple[float, list[int]], **backend) -> Path:
+    """`evaluate` over the gathered parts, then meta.json's elapsed_s made this run's wall time (the fan-out
+    and the assembly; `evaluate` alone would time only the assembly), resumed_designs the designs an earlier
+    run finished (their time is not in elapsed_s), and the backend recorded."""
+    fan_out_s, resumed = gathered
     t0 = time.time()
     trials = evaluate(policy, out, cfg, designs=designs, progress=False, env_config=env_config)
     meta_path = out / "meta.json"
     meta = json.loads(meta_path.read_text())
     meta["elapsed_s"] = fan_out_s + time.time() - t0
+    meta["resumed_designs"] = resumed
     meta.update(backend)
     meta_path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
     return trials

@@ -1,19 +1,17 @@
 """Table II (`table2`): simulated total r_v and average COT next to the real average speed and COT, per design.
 
-Real: every trials.csv under the results folder (`legrepurpose experiment` writes them); a design's average speed (and
-COT) is the mean over its loading conditions of the mean over that
-condition's trials, as the paper averages "all the conditions for each
-design" (speed stands in for the velocity reward, which the tape cannot
-give). Beside it, the design's COT of the whole experiment, `real_energy_cot`: all its trials' energy over
-its weight times all their distance (`task.metrics.cost_of_transport` of the pooled power and speed). A trial
-that all but stalls carries its small distance at its weight instead of a COT of 50 or more that sets the mean
-of means; it is ours, not a figure of the paper. Sim: the per-design totals (`map_analysis.design_totals`) of our evaluation
-maps (`--sim DIR`, maps.csv or trials.csv) or, with `--sim-source paper`, of
-the paper's maps, labelled as the paper's. The rank agreement is Spearman's
-rho over the designs in both: sim total velocity reward vs real average
-speed, sim average COT vs real average COT. Writes OUT (a PNG of the table)
-and OUT with .csv and .md suffixes; the Markdown adds the paper's own
-Table II as reference. Real numbers from virtual-robot trials are marked so.
+Real: every trials.csv under the results folder (`legrepurpose experiment` writes them); a design's average
+speed (and COT) is the mean over its loading conditions of the mean over that condition's trials, as the paper
+averages "all the conditions for each design" (speed stands in for the velocity reward, which the tape cannot
+give). Beside it, the design's COT of the whole experiment, `real_energy_cot`: all its trials' energy over its
+weight times all their distance (`task.metrics.cost_of_transport` of the pooled power and speed). A trial that
+all but stalls carries its small distance at its weight instead of a COT of 50 or more that sets the mean of
+means; it is ours, not a figure of the paper. Sim: the per-design totals (`map_analysis.design_totals`) of our
+evaluation maps (`--sim DIR`, maps.csv or trials.csv) or, with `--sim-source paper`, of the paper's maps,
+labelled as the paper's. The rank agreement is Spearman's rho over the designs in both: sim total velocity
+reward vs real average speed, sim average COT vs real average (and energy) COT, and our real side against the
+paper's real robot. Writes OUT (a PNG of the table) and OUT with .csv and .md suffixes; the Markdown adds the
+paper's own Table II as reference. Real numbers from virtual-robot trials are marked so.
 """
 
 from __future__ import annotations
@@ -30,8 +28,8 @@ from legrepurpose.figures import style
 from legrepurpose.hardware.experiment import condition_summary, load_trials, virtual_label
 from legrepurpose.resources import reference_path
 from legrepurpose.robot.design import DESIGNS, design_label, get_design
-from legrepurpose.task.metrics import cost_of_transport
 from legrepurpose.tables import read_table, write_table
+from legrepurpose.task.metrics import cost_of_transport
 
 COLUMNS = ("design", "rear_leg", "front_leg", "sim_total_velocity_reward", "sim_average_cot",
            "real_average_speed_m_per_s", "real_average_cot", "n_trials", "real_virtual", "real_energy_cot")

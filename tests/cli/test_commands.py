@@ -119,8 +119,9 @@ def test_diagnose_gait_script_refuses_bad_trials(tmp_path):
 def test_make_maps_script_puts_one_complete_set_in_place(tmp_path):
     """scripts/make_maps.py on one design's start cells: the sweep, the report, the agreement and Fig. 5-8 land in
     --out together with the sweep's meta.json; a stale trials table there is replaced by this sweep's, whose
-    trials keep both mean powers (the substep mean and the step-end sample, two different estimates); --out's
-    README.md is left alone."""
+    trials keep both mean powers (the substep mean and the step-end sample, two different estimates); the
+    agreement report names its maps as the maps.csv beside it, not the work folder; --out's README.md is left
+    alone."""
     import csv
 
     work, out = tmp_path / "work", tmp_path / "out"
@@ -143,6 +144,8 @@ def test_make_maps_script_puts_one_complete_set_in_place(tmp_path):
     step_end = np.array([float(r["mean_power_step_end_w"]) for r in rows])
     assert np.all(np.isfinite(step_end)) and np.all(step_end >= 0) and not np.allclose(step_end, substep)
     assert json.loads((out / "meta.json").read_text()) == json.loads((work / "meta.json").read_text())
+    assert json.loads((out / "agreement.json").read_text())["ours"] == "maps.csv"
+    assert str(work) not in (out / "agreement.md").read_text()
 
 
 def test_make_maps_script_refuses_to_package_partial_maps(tmp_path):

@@ -121,7 +121,6 @@ def test_the_package_maps_are_the_package_policys_maps_over_all_its_unlocked_cel
     row each. A policy shipped without remaking its maps fails here."""
     import json
 
-    import numpy as np
     import torch
 
     from legrepurpose.analysis.maps import load_maps

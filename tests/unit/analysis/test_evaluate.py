@@ -91,6 +91,9 @@ def test_a_sweep_in_two_processes_gives_the_same_table(tmp_path):
     assert sorted(p.name for p in (tmp_path / "two").iterdir() if p.is_dir()) == ["parts"]
     meta = json.loads((tmp_path / "two" / "meta.json").read_text())
     assert 0.5 * wall <= meta["elapsed_s"] <= wall and meta["backend"] == "local" and meta["jobs"] == 2
+    assert meta["resumed_designs"] == []
+    evaluate_jobs("zero", tmp_path / "two", TINY, designs=[0, 11], jobs=2)  # finished: nothing runs again
+    assert json.loads((tmp_path / "two" / "meta.json").read_text())["resumed_designs"] == [0, 11]
 
 
 def test_evaluation_records_flips_and_gait(tmp_path):
@@ -110,7 +113,8 @@ def test_evaluation_records_flips_and_gait(tmp_path):
 
 def test_resumed_evaluation_gives_the_same_table(tmp_path):
     """Resume: a sweep interrupted after its first design (its part file kept, the rest lost) and re-run with
-    the same arguments skips the finished design and writes the same table as an uninterrupted sweep."""
+    the same arguments skips the finished design and writes the same table as an uninterrupted sweep; its
+    meta.json names the design an earlier run finished (resumed_designs), whose time its elapsed_s leaves out."""
     full = evaluate("zero", tmp_path / "full", TINY, designs=[2, 8], progress=False)
     partial = tmp_path / "partial"
     evaluate("zero", partial, TINY, designs=[2], progress=False)
@@ -120,6 +124,8 @@ def test_resumed_evaluation_gives_the_same_table(tmp_path):
     (partial / "trials.csv").unlink()
     resumed = evaluate("zero", partial, TINY, designs=[2, 8], progress=False)
     assert resumed.read_text() == full.read_text()
+    assert json.loads((partial / "meta.json").read_text())["resumed_designs"] == [2]
+    assert json.loads((tmp_path / "full" / "meta.json").read_text())["resumed_designs"] == []
 
 
 def test_a_sweep_written_before_configs_had_a_version_resumes(tmp_path):
