@@ -305,15 +305,16 @@ def _trial(design, power, time_s, distance, condition="fwd_pull0N_fz0N", virtual
 def test_pooled_cot_is_total_energy_over_weight_times_total_distance():
     """Table II's energy COT of a set of trials is sum(P t) / (m g sum |d|): a trial that nearly stalls adds
     its energy and its small distance, not its own COT of several hundred; backward trials count their
-    distance as positive; a set that never moves has no COT."""
+    distance as positive; one trial pooled is its own COT; a set that never moves has no COT."""
     from legrepurpose.figures.table2 import pooled_cot
-    from legrepurpose.task.metrics import GRAVITY_M_PER_S2
+    from legrepurpose.task.metrics import GRAVITY_M_PER_S2, cost_of_transport
 
     rows = [_trial(2, 0.6, 5.0, 0.8), _trial(2, 0.8, 5.0, -0.6), _trial(2, 1.0, 5.0, 0.005)]
     mass = 0.5
     expected = (0.6 + 0.8 + 1.0) * 5.0 / (mass * GRAVITY_M_PER_S2 * (0.8 + 0.6 + 0.005))
     assert pooled_cot(rows, mass) == pytest.approx(expected, rel=1e-12)
-    assert 1.0 / (mass * GRAVITY_M_PER_S2 * 0.001) > 100 * expected  # the stalled trial's own COT
+    stalled = pooled_cot(rows[2:], mass)  # one trial pooled is that trial's own COT
+    assert stalled == pytest.approx(cost_of_transport(1.0, mass, 0.001), rel=1e-12) and stalled > 100 * expected
     assert np.isnan(pooled_cot([_trial(2, 1.0, 5.0, 0.0)], mass))
     assert np.isnan(pooled_cot([_trial(2, np.nan, 5.0, 0.3)], mass))
 
