@@ -13,7 +13,10 @@ the gap to the paper shrinks with training (training) or not (our model).
 Whether the designs' gaps are the sum of what their front and rear legs
 contribute, or one offset common to all designs, is tested by predicting each
 design from the others (`leg_effect_test`): a leg modelled unlike the study's would
-show as a leg effect.
+show as a leg effect. Where our maps keep the r_v each trial would have scored
+with its yaw rate exactly on command (`velocity_reward_yaw_exact`), the gap is
+also split into what yaw tracking cost us and the rest (`_by_turning`): how much
+of it, and of its leg component, better turning could close at most.
 `write_agreement` writes agreement.md and agreement.json. Numpy and scipy only.
 """
 
@@ -167,6 +170,41 @@ def _by_force_region(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray,
     return rows
 
 
+def _by_turning(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: np.ndarray) -> dict | None:
+    """The r_v gap (ours - paper, common cells) split by our yaw tracking: per design and per |fx| region, our
+    mean r_v, what it would have been with every trial's yaw rate exactly on command, and the paper's; the share
+    of the mean gap that exact yaw tracking would close, the Pearson across designs of the yaw cost with the gap,
+    and `leg_effect_test` of the gaps left with exact yaw. The paper's r_v pays its own yaw error, so the share
+    closed is an upper bound on what better turning explains. None where our maps do not keep the yaw-exact r_v
+    on every common cell."""
+    exact = ours.velocity_reward_yaw_exact[i]
+    if not len(i) or not np.isfinite(exact).all():
+        return None
+    a, b = ours.velocity_reward[i], paper.velocity_reward[j]
+
+    def row(m: np.ndarray) -> dict:
+        return {"common_cells": int(m.sum()), "ours_mean_velocity_reward": float(a[m].mean()),
+                "ours_yaw_exact_mean_velocity_reward": float(exact[m].mean()),
+                "paper_mean_velocity_reward": float(b[m].mean()), "yaw_cost": float((exact - a)[m].mean()),
+                "mean_velocity_reward_difference": float((a - b)[m].mean()),
+                "yaw_exact_mean_velocity_reward_difference": float((exact - b)[m].mean())}
+
+    designs = sorted(set(ours.design[i].tolist()))
+    per_design = [{"design": d, "label": design_label(d), **row(ours.design[i] == d)} for d in designs]
+    absfx = np.abs(ours.fx_n[i])
+    regions = [{"abs_fx_N": f, **row(np.isclose(absfx, f))} for f in FX_REGIONS_N if np.isclose(absfx, f).any()]
+    overall = row(np.ones(len(i), bool))
+    gap = overall["mean_velocity_reward_difference"]
+    out = {**overall, "share_of_gap_closed": overall["yaw_cost"] / -gap if gap < 0 else math.nan,
+           "pearson_design_yaw_cost_with_gap": _pearson([r["yaw_cost"] for r in per_design],
+                                                        [-r["mean_velocity_reward_difference"] for r in per_design]),
+           "per_design": per_design, "by_force_region": regions}
+    if len(per_design) >= 3:
+        out["by_legs_yaw_exact"] = leg_effect_test([r["yaw_exact_mean_velocity_reward_difference"]
+                                                    for r in per_design], designs)
+    return out
+
+
 def _table2(per_design: list[dict]) -> list[dict]:
     """Table II's designs over the common cells, beside the paper's published simulation columns."""
     published = {int(r["design"]): r for r in read_table(reference_path("paper_table2.csv"))}
@@ -274,6 +312,9 @@ def agreement(ours: PerformanceMap, paper: PerformanceMap, episodes=None) -> dic
     if len(per_design) >= 3:
         out["by_legs"] = leg_effect_test([r["mean_velocity_reward_difference"] for r in per_design],
                                          [r["design"] for r in per_design])
+    turning = _by_turning(ours, paper, i, j)
+    if turning is not None:
+        out["by_turning"] = turning
     if episodes is not None:
         out["by_exposure"] = _by_exposure(ours, paper, i, j, episodes)
     out["targets"] = {k: {"target": t, "value": out[k], "met": bool(out[k] >= t)} for k, t in TARGETS.items()}
@@ -355,6 +396,32 @@ def _format_legs(g: dict) -> list[str]:
             _md_table(g["per_leg"], ["leg", "front_mean_difference", "rear_mean_difference"])]
 
 
+def _format_turning(g: dict) -> list[str]:
+    """The gap split by our yaw tracking (`_by_turning`), as lines of agreement.md."""
+    lines = ["", "## Is the gap in turning?", "",
+             "Our mean r_v over the common cells, and what it would have been with every trial's yaw rate exactly "
+             "on command (the same trials' speed error only); the paper's r_v pays its own yaw error, so what exact "
+             "yaw closes is an upper bound on what better turning explains.", "",
+             f"Yaw tracking costs our r_v {g['yaw_cost']:.3f} on average; the mean gap to the paper is "
+             f"{g['mean_velocity_reward_difference']:.3f}, and {g['yaw_exact_mean_velocity_reward_difference']:.3f} "
+             f"with exact yaw (exact yaw would close {g['share_of_gap_closed']:.0%} of it). Across designs the "
+             f"yaw cost correlates {g['pearson_design_yaw_cost_with_gap']:.2f} (Pearson) with the gap."]
+    legs = g.get("by_legs_yaw_exact")
+    if legs is not None:
+        left = ("still predicts a held-out design better than one common offset: turning does not explain the "
+                "part of the gap that follows the legs" if legs["verdict"] == "legs" else
+                "no longer predicts a held-out design better than one common offset: the part of the gap that "
+                "follows the legs is in turning")
+        lines += ["", f"With exact yaw, a leg effect (LOO RMS {legs['loo_rmse_legs']:.3f} per leg, "
+                      f"{legs['loo_rmse_legs_by_position']:.3f} by position, against {legs['loo_rmse_common']:.3f} for "
+                      f"one common offset) {left}."]
+    columns = ["common_cells", "ours_mean_velocity_reward", "ours_yaw_exact_mean_velocity_reward",
+               "paper_mean_velocity_reward", "yaw_cost", "mean_velocity_reward_difference",
+               "yaw_exact_mean_velocity_reward_difference"]
+    return lines + ["", _md_table(g["per_design"], ["label", *columns]), "",
+                    _md_table(g["by_force_region"], ["abs_fx_N", *columns])]
+
+
 def _cot_gate_line(a: dict) -> str:
     """The report's sentence on which trials our COT counts (`EvalConfig.cot_gate`)."""
     gate = a.get("ours_cot_gate")
@@ -404,7 +471,8 @@ def format_agreement(a: dict) -> str:
                                     "mean_velocity_reward_difference", "mean_abs_velocity_reward_difference"]),
         "", "Designs that differ most (mean |r_v difference|): "
         + ", ".join(design_label(d) for d in a["designs_differing_most"]) + ".",
-        *(_format_legs(a["by_legs"]) if "by_legs" in a else []), "",
+        *(_format_legs(a["by_legs"]) if "by_legs" in a else []),
+        *(_format_turning(a["by_turning"]) if "by_turning" in a else []), "",
         "## Table II over the common cells", "",
         "Simulation columns; `table2_*` are the paper's published values over its full maps.", "",
         _md_table(a["table2"], ["label", "common_cells", "ours_total_velocity_reward",

@@ -16,7 +16,9 @@ r_v = 0 for the rest of it and gets no COT. Each trial also records its gait
 (`legrepurpose.analysis.gait`): whether the robot flipped (a flipped robot is
 not terminated, so its r_v counts and the maps leave its COT and speed out),
 swing foot clearance, the stance load carried by slipping feet and each
-joint's share of steps at its action limit.
+joint's share of steps at its action limit; and the r_v it would have scored
+with its yaw rate exactly on command (`r_v_yaw_exact`), which splits the
+velocity reward it lost between speed and turning.
 
 Results: `DIR/trials.csv` (one row per trial), `DIR/maps.csv` (per cell, via
 `legrepurpose.analysis.maps`), `DIR/meta.json`. Resumable: each design's rows are
@@ -42,9 +44,11 @@ from .gait import GAIT_COLUMNS, GaitRecorder
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "trial", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v",
                  "cot", "mean_vx", "mean_wz", "mean_power_w", "terminated"] + [
-                     f"mean_abs_torque_{j}" for j in JOINT_NAMES] + list(GAIT_COLUMNS) + ["mean_power_step_end_w"]
-"""One row per trial; the gait columns (`legrepurpose.analysis.gait`) and then the step-end power come last: tables
-written before them stop at the torques or at the gait, and `maps.maps_from_trials` reads each of these."""
+                     f"mean_abs_torque_{j}" for j in JOINT_NAMES] + list(GAIT_COLUMNS) + [
+                         "mean_power_step_end_w", "r_v_yaw_exact"]
+"""One row per trial; the gait columns (`legrepurpose.analysis.gait`), the step-end power and the r_v with the yaw
+rate exactly on command (`task.metrics.trial_metrics`) come last: tables written before them stop at the torques,
+the gait or the power, and `maps.maps_from_trials` reads each of these."""
 
 POWER_KEYS = {"substep_mean": "power", "step_end": "power_step_end"}
 """The env's power key (`envs.leg_env.INFO_KEYS`) of each `EvalConfig.power_sampling`
@@ -146,7 +150,7 @@ def design_trials(env, policy_fn, design: int, cells: np.ndarray, cfg: EvalConfi
                    "fz": forces[i, 3], "vx_cmd": commands[i, 0], "wz_cmd": commands[i, 1], "r_v": m["r_v"][j],
                    "cot": "" if np.isnan(m["cot"][j]) else m["cot"][j], "mean_vx": m["mean_vx"][j],
                    "mean_wz": m["mean_wz"][j],
-                   "terminated": int(m["terminated"][j])}
+                   "terminated": int(m["terminated"][j]), "r_v_yaw_exact": m["r_v_yaw_exact"][j]}
             row.update({col: m[col][j] for col in POWER_COLUMNS.values()})
             row.update({f"mean_abs_torque_{name}": m["mean_abs_torque"][j, q] for q, name in enumerate(JOINT_NAMES)})
             row.update(_gait_fields(m, j))

@@ -49,16 +49,17 @@ MAP_COLUMNS = ("design", "ix", "iz", "ifx", "ifz", "px_m", "pz_m", "fx_N", "fz_N
                *TORQUE_COLUMNS)
 """Columns of the paper's reference maps (package data `data/reference/paper_maps.csv`), in order."""
 INTERVAL_COLUMNS = ("velocity_reward_ci95_low", "velocity_reward_ci95_high", "cot_median", "cot_ci95_low",
-                    "cot_ci95_high", "n_flipped", "mean_vx_m_per_s")
+                    "cot_ci95_high", "n_flipped", "mean_vx_m_per_s", "velocity_reward_yaw_exact")
 """Columns of the trial statistics (`PerformanceMap`'s fields of the same names; the r_v bounds are derived)."""
 EXTRA_COLUMNS = ("n_trials", "n_cot_trials", "velocity_reward_std", "velocity_reward_ci95", *INTERVAL_COLUMNS)
 """Columns `save_maps` appends after MAP_COLUMNS (absent from the paper's file; older files of ours stop after
-velocity_reward_ci95, and read with the later ones unknown)."""
+velocity_reward_ci95 or later, and read with the columns they lack unknown)."""
 CONFIDENCE = 0.95
 """Level of every interval in a map: r_v's Student-t interval and COT's order-statistic interval of the median."""
 
 
-OPTIONAL_FIELDS = ("cot_median", "cot_ci95_low", "cot_ci95_high", "n_flipped", "mean_vx_m_per_s")
+OPTIONAL_FIELDS = ("cot_median", "cot_ci95_low", "cot_ci95_high", "n_flipped", "mean_vx_m_per_s",
+                   "velocity_reward_yaw_exact")
 """`PerformanceMap` fields that default to NaN (unknown) and are stored under their own names."""
 
 
@@ -114,6 +115,10 @@ class PerformanceMap:
     where the trials did not record it (tables from before the `flipped` column, the paper's)."""
     mean_vx_m_per_s: np.ndarray | None = None
     """(n,) mean heading-frame speed over the trials whose robot did not flip (m/s); NaN when unknown or none."""
+    velocity_reward_yaw_exact: np.ndarray | None = None
+    """(n,) mean over all trials of the r_v each would have scored with its yaw rate exactly on command
+    (`task.metrics.trial_metrics`); minus velocity_reward, what yaw tracking cost the cell. NaN when unknown
+    (the paper's, tables from before the column)."""
 
     def __post_init__(self) -> None:
         n = len(self.design)
@@ -312,9 +317,10 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
     non-empty (NaN if none), their median COT with its order-statistic 95 %
     interval (`median_interval`), and their mean vx. Mean of each torque
     column over all trials. Trial columns needed: design, ix, iz, ifx, ifz,
-    r_v, cot and the eight mean_abs_torque_* columns; `flipped` and `mean_vx`
-    are used where present (without `flipped`, n_flipped is NaN and no trial
-    is left out).
+    r_v, cot and the eight mean_abs_torque_* columns; `flipped`, `mean_vx` and
+    `r_v_yaw_exact` are used where present (without `flipped`, n_flipped is
+    NaN and no trial is left out; without `r_v_yaw_exact`, its cell mean is
+    NaN).
     """
     path = Path(trials_csv)
     rows = _read_rows(path)
@@ -328,6 +334,7 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
     cot = np.where(kept, [_float(r["cot"]) for r in rows], np.nan)
     vx = np.where(kept, [_float(r.get("mean_vx")) for r in rows], np.nan)
     tau = np.array([[float(r[k]) for k in TORQUE_COLUMNS] for r in rows])
+    rv_yaw_exact = np.array([_float(r.get("r_v_yaw_exact")) for r in rows])
     cells, inv = np.unique(keys, axis=0, return_inverse=True)
     inv = inv.ravel()
     n = np.bincount(inv).astype(int)
@@ -344,10 +351,11 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
     medians = _cell_medians(cot, inv, len(cells))
     n_flipped = np.full(len(cells), np.nan) if flipped is None else np.bincount(inv, flipped.astype(float))
     mean_tau = np.stack([np.bincount(inv, tau[:, j]) / n for j in range(8)], axis=1)
+    mean_rv_yaw_exact = np.bincount(inv, rv_yaw_exact) / n  # NaN for a cell with any trial lacking it
     return PerformanceMap(cells[:, 0], cells[:, 1:], mean_rv, mean_cot, mean_tau, n, n_cot, std, t_halfwidth(std, n),
                           source="ours", meta={"path": str(table_path(path)), "n_trial_rows": len(rows)},
                           cot_median=medians[:, 0], cot_ci95_low=medians[:, 1], cot_ci95_high=medians[:, 2],
-                          n_flipped=n_flipped, mean_vx_m_per_s=mean_vx)
+                          n_flipped=n_flipped, mean_vx_m_per_s=mean_vx, velocity_reward_yaw_exact=mean_rv_yaw_exact)
 
 
 def sweep_meta(path: str | Path) -> tuple[Path, dict | None]:
@@ -403,7 +411,7 @@ def save_maps(pmap: PerformanceMap, path: str | Path, extra: bool = True) -> Pat
                        _fmt(pmap.velocity_reward_ci95[i]), _fmt(pmap.velocity_reward_ci95_low[i]),
                        _fmt(pmap.velocity_reward_ci95_high[i]), _fmt(pmap.cot_median[i]), _fmt(pmap.cot_ci95_low[i]),
                        _fmt(pmap.cot_ci95_high[i]), int(flips) if math.isfinite(flips) else "",
-                       _fmt(pmap.mean_vx_m_per_s[i])]
+                       _fmt(pmap.mean_vx_m_per_s[i]), _fmt(pmap.velocity_reward_yaw_exact[i])]
         return dict(zip(columns, values, strict=True))
 
     return write_table(path, (row(i) for i in range(len(pmap))), columns)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..robot.design import GRAVITY_M_PER_S2
+from .rewards import velocity_reward
 
 SETTLE_S = 1.0
 """Trial metrics are averaged over t >= this (s): the start-up transient is left out (paper II-C.1)."""
@@ -92,8 +93,11 @@ def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot
     where the commanded |vx| (cot_gate 'command', the paper's text; the default
     here, for single rollouts) or the measured |mean vx| (cot_gate 'measured',
     the study's code; the evaluation sweep's default) exceeds min_speed. Returns dict of [n]
-    arrays: r_v, mean_vx, mean_power_w, cot, terminated, and mean_wz (NaN
-    without wz).
+    arrays: r_v, mean_vx, mean_power_w, cot, terminated, mean_wz (NaN
+    without wz) and r_v_yaw_exact: the mean r_v the trial would have scored
+    with the same vx and its yaw rate exactly on command, 2 exp(-25 (vx -
+    vx_cmd)^2) per live step (`yaw_exact_velocity_reward`); r_v_yaw_exact -
+    r_v is what its yaw tracking cost it.
     """
     r_v, vx, power, alive = (np.asarray(a, float) for a in (r_v, vx, power, alive))
     rv = settled_mean(r_v * alive, settle_steps)
@@ -101,5 +105,13 @@ def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot
     terminated = alive.min(1) < 1 if alive.shape[1] else np.zeros(len(alive), bool)
     cot = gated_cot(mean_p, mean_vx, vx_cmd, terminated, mass_kg, cot_gate, min_speed)
     mean_wz = settled_mean(wz, settle_steps) if wz is not None else np.full(len(rv), np.nan)
+    rv_yaw_exact = settled_mean(yaw_exact_velocity_reward(vx, np.asarray(vx_cmd, float)[:, None]) * alive,
+                                settle_steps)
     return {"r_v": rv, "mean_vx": mean_vx, "mean_wz": mean_wz, "mean_power_w": mean_p, "cot": cot,
-            "terminated": terminated}
+            "terminated": terminated, "r_v_yaw_exact": rv_yaw_exact}
+
+
+def yaw_exact_velocity_reward(vx, vx_cmd):
+    """r_v with the yaw rate exactly on command: `rewards.velocity_reward` at wz = wz_cmd, 2 exp(-25 (vx -
+    vx_cmd)^2). Its gap to the r_v scored is the share of the velocity reward lost to yaw tracking."""
+    return velocity_reward(vx, 0.0, vx_cmd, 0.0)

@@ -284,3 +284,27 @@ def test_leg_effect_test_finds_leg_effects_where_they_are_and_none_in_a_common_o
     g = leg_effect_test(-0.12 + noise, designs)
     assert g["verdict"] == "common to all designs"
     assert g["loo_rmse_common"] == pytest.approx(np.std(noise, ddof=1) * np.sqrt(15 / 14), rel=1e-9)
+
+
+def test_the_turning_split_finds_a_leg_gap_that_is_all_yaw_and_says_so(paper):
+    """Ours = the paper's r_v lowered by a common 0.1 (plus small per-design noise) and by 0.1 per d_wz leg, the
+    d_wz part all yaw cost (the yaw-exact r_v only 0.1 below the paper's): the split recovers the mean yaw cost,
+    the share of the gap it closes, a yaw cost that follows the designs' gaps, and with exact yaw the leg effect is
+    gone; the paper's own maps (no yaw-exact r_v) get no such section."""
+    from legrepurpose.robot.design import DESIGNS
+
+    noise = np.random.default_rng(0).normal(0.0, 0.005, len(DESIGNS))
+    yaw = np.array([0.1 * ((x.front.name == "d_wz") + (x.rear.name == "d_wz")) for x in DESIGNS])
+    exact = paper.velocity_reward - 0.1 + noise[paper.design]
+    ours = replace(paper, velocity_reward=exact - yaw[paper.design], velocity_reward_yaw_exact=exact,
+                   source="ours", meta={"path": "turning"})
+    a = agreement(ours, paper)
+    g = a["by_turning"]
+    assert g["yaw_cost"] == pytest.approx(yaw[paper.design].mean())
+    assert g["share_of_gap_closed"] == pytest.approx(g["yaw_cost"] / -g["mean_velocity_reward_difference"])
+    assert 0 < g["share_of_gap_closed"] < 1 and g["pearson_design_yaw_cost_with_gap"] > 0.95
+    assert a["by_legs"]["verdict"] == "legs" and g["by_legs_yaw_exact"]["verdict"] == "common to all designs"
+    text = format_agreement(a)
+    assert "Is the gap in turning?" in text and "the part of the gap that follows the legs is in turning" in text
+    assert "by_turning" not in agreement(paper, paper)
+    assert "Is the gap in turning?" not in format_agreement(agreement(paper, paper))

@@ -17,6 +17,7 @@ from legrepurpose.analysis.evaluate import TRIAL_COLUMNS, evaluate
 from legrepurpose.config import EvalConfig
 from legrepurpose.robot.design import DESIGNS, GRAVITY_M_PER_S2, JOINT_NAMES
 from legrepurpose.task.metrics import cost_of_transport, trial_metrics
+from legrepurpose.task.rewards import velocity_reward
 
 REPO = Path(__file__).resolve().parents[3]
 TINY = EvalConfig(trials=2, cells="start", batch_robots=8, seconds=0.3, settle_seconds=0.1, seed=3)
@@ -48,6 +49,20 @@ def test_trial_metrics_average_after_settling_and_gate_cot_on_command():
     np.testing.assert_allclose(m["mean_wz"], [0.3, 0.0, -0.1])
 
 
+def test_yaw_exact_r_v_is_the_velocity_reward_with_no_yaw_error():
+    """r_v_yaw_exact is the settled mean of 2 exp(-25 (vx - vx_cmd)^2) over live steps (dead steps 0): with a
+    0.1 m/s speed error and any yaw error it is 2 exp(-0.25), at least the r_v scored with that yaw error."""
+    vx_cmd = np.array([0.2, 0.2])
+    vx = np.full((2, 10), 0.1)
+    wz = np.full((2, 10), 0.2)
+    r_v = velocity_reward(vx, wz, vx_cmd[:, None], 0.0)
+    alive = np.ones((2, 10))
+    alive[1, 5:] = 0
+    m = trial_metrics(r_v, vx, np.ones((2, 10)), alive, 0, vx_cmd, 0.5, wz=wz)
+    np.testing.assert_allclose(m["r_v_yaw_exact"], [2 * np.exp(-0.25), np.exp(-0.25)])
+    np.testing.assert_allclose(m["r_v"], m["r_v_yaw_exact"] * np.exp(-25 * 0.2**2))
+
+
 def test_trial_metrics_measured_gate():
     """The study-code gate counts COT where the measured |mean vx| > 0.1 m/s, whatever the command."""
     r_v, vx, power = np.ones((1, 4)), np.full((1, 4), 0.15), np.ones((1, 4))
@@ -72,6 +87,7 @@ def test_evaluation_is_deterministic_and_complete(tmp_path):
     for r in rows:
         assert abs(float(r["fx"]) - (-3.5 + int(r["ifx"]))) <= 0.5 + 1e-6
         assert float(r["vx_cmd"]) * float(r["fx"]) <= 0
+        assert float(r["r_v_yaw_exact"]) >= float(r["r_v"]) - 1e-5  # the env's r_v is the reward of this vx
     meta = json.loads((tmp_path / "a" / "meta.json").read_text())
     assert meta["designs"] == [0, 11] and "versions" in meta
     assert (tmp_path / "a" / "maps.csv").exists()

@@ -276,3 +276,21 @@ def test_cells_per_design_counts_each_design_and_sums_to_the_map(paper):
     assert [int(c) for c in counts] == [int((paper.design == d).sum()) for d in range(15)]
     one = paper.subset(paper.design == 3)
     assert list(one.cells_per_design(5)) == [0, 0, 0, int(counts[3]), 0]
+
+
+def test_the_yaw_exact_r_v_is_a_cell_mean_and_unknown_without_its_column(tmp_path):
+    """A cell's velocity_reward_yaw_exact is the mean of its trials' r_v_yaw_exact over all of them (a flipped trial
+    included, as in r_v), survives save/load, and is NaN where the trials table has no such column."""
+    p = tmp_path / "trials.csv"
+    with open(p, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["design", "ix", "iz", "ifx", "ifz", "r_v", "cot", "flipped", *TORQUE_COLUMNS, "r_v_yaw_exact"])
+        for rv, exact, flip in ((1.0, 1.5, 0), (0.0, 0.0, 1), (1.2, 1.2, 0)):
+            w.writerow([0, 1, 1, 3, 3, rv, "", flip, *[0.1] * 8, exact])
+    m = maps_from_trials(p)
+    assert m.velocity_reward_yaw_exact[0] == pytest.approx(0.9) and m.velocity_reward[0] == pytest.approx(2.2 / 3)
+    back = load_maps(save_maps(m, tmp_path / "maps.csv"))
+    assert back.velocity_reward_yaw_exact[0] == pytest.approx(0.9)
+    q = tmp_path / "old_trials.csv"
+    write_flip_trials(q, [(0, 1, 1, 3, 3, 1.0, "", 0.1, 0)])
+    assert np.isnan(maps_from_trials(q).velocity_reward_yaw_exact).all()
