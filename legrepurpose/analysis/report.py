@@ -15,8 +15,10 @@ from ..tables import read_columns, read_table
 from ..task.limits import UNLOCK_THRESHOLD_RV
 from ..task.rewards import velocity_reward
 
-RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "init_actor.pt", "resumes.jsonl")
-"""Files of a run folder that describe it (init_actor.pt: the warm start, when the run had one)."""
+RUN_FILES = ("config.json", "git.json", "git.diff", "versions.json", "log.csv", "log.csv.gz", "init_actor.pt",
+             "resumes.jsonl")
+"""Files of a run folder that describe it (init_actor.pt: the warm start, when the run had one; the log plain or
+packed, `rl.logger.pack_log`)."""
 SHIPPED_POLICY_LABEL = "legrepurpose/data/shipped/policy.pt"
 """How results name the package's deployable policy (repository-relative; `--policy shipped` loads it)."""
 

@@ -21,6 +21,7 @@ import torch
 
 from ..config import FLOOR_CONTACTS, RESUME_OVERRIDABLE, TrainConfig, from_dict, to_dict, with_overrides
 from ..runinfo import git_state
+from ..tables import table_path
 
 CHECKPOINT_KEYS = ("update", "frames", "lr", "actor", "critic", "optimizer", "reward_normalizer", "curriculum",
                    "generator")
@@ -118,7 +119,7 @@ def refuse_existing_run(run_dir: Path) -> None:
     if ckpts:
         raise ValueError(f"train: --run-dir {run_dir} already holds a run (checkpoints up to {ckpts[-1].name}); "
                          f"continue it with --resume {run_dir}, or choose a new --run-dir")
-    log = run_dir / "log.csv"
+    log = table_path(run_dir / "log.csv")  # plain, or packed between runs (`logger.pack_log`)
     if log.is_file() and log.stat().st_size > 0:
         raise ValueError(f"train: --run-dir {run_dir} already holds a run (log.csv, no checkpoint yet); delete it "
                          "or choose a new --run-dir")

@@ -1,15 +1,24 @@
 """The training log: one CSV row per update (and TensorBoard scalars), the per-update batch statistics it
-records, and the truncation of log.csv to a checkpoint on resume."""
+records, the truncation of log.csv to a checkpoint on resume, and its compressed form between runs.
+
+A run appends to the plain `log.csv`. A log larger than `LOG_PACK_BYTES` is stored as `log.csv.gz` when a
+run ends (`pack_log`; a long campaign's log stays a few MB in the repository) and made plain again when the
+run is resumed (`unpack_log`). Readers take either form (`legrepurpose.tables`)."""
 
 from __future__ import annotations
 
 import csv
+import gzip
 import os
+import shutil
 from pathlib import Path
 
 from tensordict import TensorDict
 
 from ..task import rewards
+
+LOG_PACK_BYTES = 1 << 20
+"""A training log larger than this (bytes) is kept gzip-compressed between runs (`pack_log`)."""
 
 
 def batch_statistics(batch: TensorDict) -> dict:
@@ -109,3 +118,39 @@ def truncate_log(path: Path, update: int) -> int:
             f.write("".join(keep))
         os.replace(tmp, path)
     return dropped
+
+
+def _packed(path: Path) -> Path:
+    return path.with_name(path.name + ".gz")
+
+
+def pack_log(path: Path, min_bytes: int | None = None) -> Path:
+    """Store the log `path` (log.csv) as path.gz when it is larger than `min_bytes` (None: `LOG_PACK_BYTES`):
+    the compressed copy is written atomically, then the plain file removed (a kill in between leaves two copies
+    of the same rows, and the plain one is the log: `unpack_log`). Returns the file that holds the log."""
+    min_bytes = LOG_PACK_BYTES if min_bytes is None else min_bytes
+    if not path.is_file() or path.stat().st_size <= min_bytes:
+        return path
+    packed = _packed(path)
+    tmp = packed.with_name(packed.name + ".tmp")
+    with open(path, "rb") as src, gzip.open(tmp, "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    os.replace(tmp, packed)
+    path.unlink()
+    return packed
+
+
+def unpack_log(path: Path) -> None:
+    """Make `path` (log.csv) the plain log a resumed run appends to: where only path.gz holds it, it is
+    decompressed to `path` atomically and the .gz removed. Where both exist the plain file is the log (packing and
+    unpacking remove the other copy only once theirs is whole, and a run appends only to the plain one), so the
+    .gz goes."""
+    packed = _packed(path)
+    if not packed.is_file():
+        return
+    if not path.is_file():
+        tmp = path.with_name(path.name + ".tmp")
+        with gzip.open(packed, "rb") as src, open(tmp, "wb") as dst:
+            shutil.copyfileobj(src, dst)
+        os.replace(tmp, path)
+    packed.unlink()

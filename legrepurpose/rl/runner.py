@@ -39,7 +39,7 @@ from .checkpoint import (
     save_checkpoint,
 )
 from .collectors import make_collector, push_curriculum
-from .logger import CsvLogger, batch_statistics, truncate_log
+from .logger import CsvLogger, batch_statistics, pack_log, truncate_log, unpack_log
 from .policy import actor_head, make_actor_critic
 from .policy_file import load_actor_mean
 from .ppo import ReturnNormalizer, adapt_lr, make_loss
@@ -73,6 +73,7 @@ class Trainer:
         if resume:
             self.load_state(*read_latest_intact_checkpoint(self.run_dir))
             # Updates logged after the checkpoint (a kill between checkpoints) are redone: each once in the log.
+            unpack_log(self.run_dir / "log.csv")
             self.log_rows_dropped = truncate_log(self.run_dir / "log.csv", self.update)
         else:
             self._start_run()
@@ -233,6 +234,7 @@ class Trainer:
             interrupt.uninstall()
             bar.close()
             logger.close()
+            pack_log(self.run_dir / "log.csv")
             collector.shutdown()
         if interrupt.requested and self.update < cfg.total_updates:
             raise KeyboardInterrupt(f"wrote {last} (update {self.update}); continue with "

@@ -49,8 +49,9 @@ def test_results_hold_one_resumable_checkpoint_no_policy_copy_and_no_code():
     assert not [n for n in names if "/parts/" in n]
     assert not [n for n in names if n.endswith((".py", ".sh", ".ipynb"))]
     tracked = set(names)
-    for name in ("config.json", "log.csv", "resumes.jsonl"):  # what `train --resume results/policy/run` reads
+    for name in ("config.json", "resumes.jsonl"):  # what `train --resume results/policy/run` reads, with the log
         assert f"results/policy/run/{name}" in tracked
+    assert {"results/policy/run/log.csv", "results/policy/run/log.csv.gz"} & tracked  # plain or packed
 
 
 def test_kept_virtual_robot_series_are_complete_for_the_figures():

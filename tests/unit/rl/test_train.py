@@ -279,3 +279,48 @@ def test_sigkilled_training_resumes_from_its_last_checkpoint(tmp_path):
     assert updates[resumed_from:] == list(range(resumed_from + 1, 7)), updates
     assert sorted(set(updates)) == list(range(1, 7)) and len(updates) == 6
     assert [int(r["frames"]) for r in rows[resumed_from:]] == [SMOKE_FRAMES * u for u in range(resumed_from + 1, 7)]
+
+
+# ---------------------------------------------------------------- the log between runs
+
+def test_pack_and_unpack_keep_the_log_byte_for_byte_and_the_plain_copy_wins(tmp_path):
+    """pack_log leaves a log at or below its threshold plain and stores a larger one as log.csv.gz holding the same
+    bytes (the plain file gone); unpack_log gives back the plain file byte for byte; with both present (a kill
+    between writing one copy and removing the other) the plain one is the log and the .gz goes."""
+    import gzip
+
+    from legrepurpose.rl.logger import pack_log, unpack_log
+
+    log = tmp_path / "log.csv"
+    text = "update,frames\n" + "".join(f"{k},{10 * k}\n" for k in range(1, 500))
+    log.write_text(text)
+    assert pack_log(log, min_bytes=len(text)) == log and not (tmp_path / "log.csv.gz").exists()
+    packed = pack_log(log, min_bytes=100)
+    assert packed == tmp_path / "log.csv.gz" and not log.exists()
+    assert gzip.decompress(packed.read_bytes()).decode() == text
+    unpack_log(log)
+    assert log.read_text() == text and not packed.exists()
+    pack_log(log, min_bytes=0)
+    log.write_text(text + "500,5000\n")
+    unpack_log(log)
+    assert log.read_text() == text + "500,5000\n" and not packed.exists()
+
+
+def test_a_packed_log_resumes_with_each_update_once(tmp_path, monkeypatch):
+    """With every log packed when a run ends (threshold 0), a run of 2 updates leaves log.csv.gz only; resumed to
+    4 it is unpacked, appended and packed again, and reads (through `tables`) as updates 1-4, each once; a new run
+    is refused in that folder as in one with a plain log."""
+    from legrepurpose.rl import logger
+    from legrepurpose.rl.checkpoint import refuse_existing_run
+    from legrepurpose.tables import read_table
+
+    monkeypatch.setattr(logger, "LOG_PACK_BYTES", 0)
+    cfg = dataclasses.replace(smoke(), total_updates=2, checkpoint_every=2)
+    fresh_train(cfg, tmp_path / "r")
+    assert (tmp_path / "r" / "log.csv.gz").is_file() and not (tmp_path / "r" / "log.csv").exists()
+    train(cfg, tmp_path / "r", resume=True, overrides={"total_updates": 4}, progress=False)
+    assert not (tmp_path / "r" / "log.csv").exists()
+    assert [int(r["update"]) for r in read_table(tmp_path / "r" / "log.csv")] == [1, 2, 3, 4]
+    (tmp_path / "r" / "checkpoints").rename(tmp_path / "r" / "moved")
+    with pytest.raises(ValueError, match="log.csv"):
+        refuse_existing_run(tmp_path / "r")
