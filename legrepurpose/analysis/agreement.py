@@ -173,7 +173,8 @@ def _by_force_region(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray,
 def _by_turning(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: np.ndarray) -> dict | None:
     """The r_v gap (ours - paper, common cells) split by our yaw tracking: per design and per |fx| region, our
     mean r_v, what it would have been with every trial's yaw rate exactly on command, and the paper's; the share
-    of the mean gap that exact yaw tracking would close, the Pearson across designs of the yaw cost with the gap,
+    of the mean gap that exact yaw tracking would close, the Pearson across designs of the yaw cost with how far
+    each trails the paper (paper - ours),
     and `leg_effect_test` of the gaps left with exact yaw. The paper's r_v pays its own yaw error, so the share
     closed is an upper bound on what better turning explains. None where our maps do not keep the yaw-exact r_v
     on every common cell."""
@@ -405,7 +406,8 @@ def _format_turning(g: dict) -> list[str]:
              f"Yaw tracking costs our r_v {g['yaw_cost']:.3f} on average; the mean gap to the paper is "
              f"{g['mean_velocity_reward_difference']:.3f}, and {g['yaw_exact_mean_velocity_reward_difference']:.3f} "
              f"with exact yaw (exact yaw would close {g['share_of_gap_closed']:.0%} of it). Across designs the "
-             f"yaw cost correlates {g['pearson_design_yaw_cost_with_gap']:.2f} (Pearson) with the gap."]
+             f"yaw cost correlates {g['pearson_design_yaw_cost_with_gap']:.2f} (Pearson) with how far each trails the "
+             "paper (paper - ours)."]
     legs = g.get("by_legs_yaw_exact")
     if legs is not None:
         left = ("still predicts a held-out design better than one common offset: turning does not explain the "

@@ -1,8 +1,9 @@
 """The training loop: PPO with TorchRL (collectors, GAE, ClipPPOLoss) and the per-design force curriculum; resumable
 runs.
 
-A run folder holds `config.json`, `git.txt` and `git.diff`, `versions.json`,
-`log.csv` (one row per update), and `checkpoints/ckpt_<update>.pt` (last K
+A run folder holds `config.json`, `git.json` and `git.diff`, `versions.json`,
+`log.csv` (one row per update; stored as `log.csv.gz` between runs once it
+passes `logger.LOG_PACK_BYTES`), and `checkpoints/ckpt_<update>.pt` (last K
 kept, written atomically). Each checkpoint carries the actor, critic,
 optimiser, learning rate, reward normaliser, curriculum and RNG states and the
 counters, so `--resume DIR` continues exactly.
