@@ -14,9 +14,10 @@ Whether the designs' gaps are the sum of what their front and rear legs
 contribute, or one offset common to all designs, is tested by predicting each
 design from the others (`leg_effect_test`): a leg modelled unlike the study's would
 show as a leg effect. Where our maps keep the r_v each trial would have scored
-with its yaw rate exactly on command (`velocity_reward_yaw_exact`), the gap is
-also split into what yaw tracking cost us and the rest (`_by_turning`): how much
-of it, and of its leg component, better turning could close at most.
+with its yaw rate exactly on command (`velocity_reward_yaw_exact`), the
+designs' gaps are also read against what yaw tracking cost each (`_by_turning`):
+whether the part of the gap that differs between designs, and its leg
+component, is in turning.
 `write_agreement` writes agreement.md and agreement.json. Numpy and scipy only.
 """
 
@@ -171,13 +172,15 @@ def _by_force_region(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray,
 
 
 def _by_turning(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: np.ndarray) -> dict | None:
-    """The r_v gap (ours - paper, common cells) split by our yaw tracking: per design and per |fx| region, our
-    mean r_v, what it would have been with every trial's yaw rate exactly on command, and the paper's; the share
-    of the mean gap that exact yaw tracking would close, the Pearson across designs of the yaw cost with how far
-    each trails the paper (paper - ours),
-    and `leg_effect_test` of the gaps left with exact yaw. The paper's r_v pays its own yaw error, so the share
-    closed is an upper bound on what better turning explains. None where our maps do not keep the yaw-exact r_v
-    on every common cell."""
+    """The r_v gap (ours - paper, common cells) read against our yaw tracking. Per design and per |fx| region:
+    our mean r_v, what it would have been with every trial's yaw rate exactly on command (the speed error
+    alone), the yaw cost (their difference), the share of the yaw-exact r_v our r_v keeps, the paper's r_v, and
+    the gap with and without exact yaw. The paper's maps do not split their r_v (its policy pays its own yaw
+    error), so the level of the gap cannot be split; how it differs between designs can: the spread of the
+    designs' gaps with and without exact yaw, the Pearson across designs of the yaw cost with how far each
+    trails the paper (paper - ours), `leg_effect_test` of the yaw cost (does turning follow the legs?) and of the
+    gaps left with exact yaw (does the leg component survive it?). None where our maps do not keep the yaw-exact
+    r_v on every common cell."""
     exact = ours.velocity_reward_yaw_exact[i]
     if not len(i) or not np.isfinite(exact).all():
         return None
@@ -186,7 +189,9 @@ def _by_turning(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: n
     def row(m: np.ndarray) -> dict:
         return {"common_cells": int(m.sum()), "ours_mean_velocity_reward": float(a[m].mean()),
                 "ours_yaw_exact_mean_velocity_reward": float(exact[m].mean()),
-                "paper_mean_velocity_reward": float(b[m].mean()), "yaw_cost": float((exact - a)[m].mean()),
+                "yaw_cost": float((exact - a)[m].mean()),
+                "yaw_kept_share": float(a[m].mean() / exact[m].mean()) if exact[m].mean() > 0 else math.nan,
+                "paper_mean_velocity_reward": float(b[m].mean()),
                 "mean_velocity_reward_difference": float((a - b)[m].mean()),
                 "yaw_exact_mean_velocity_reward_difference": float((exact - b)[m].mean())}
 
@@ -194,15 +199,16 @@ def _by_turning(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: n
     per_design = [{"design": d, "label": design_label(d), **row(ours.design[i] == d)} for d in designs]
     absfx = np.abs(ours.fx_n[i])
     regions = [{"abs_fx_N": f, **row(np.isclose(absfx, f))} for f in FX_REGIONS_N if np.isclose(absfx, f).any()]
-    overall = row(np.ones(len(i), bool))
-    gap = overall["mean_velocity_reward_difference"]
-    out = {**overall, "share_of_gap_closed": overall["yaw_cost"] / -gap if gap < 0 else math.nan,
-           "pearson_design_yaw_cost_with_gap": _pearson([r["yaw_cost"] for r in per_design],
-                                                        [-r["mean_velocity_reward_difference"] for r in per_design]),
-           "per_design": per_design, "by_force_region": regions}
+    gaps = np.array([r["mean_velocity_reward_difference"] for r in per_design])
+    gaps_exact = np.array([r["yaw_exact_mean_velocity_reward_difference"] for r in per_design])
+    costs = np.array([r["yaw_cost"] for r in per_design])
+    out = {**row(np.ones(len(i), bool)), "per_design": per_design, "by_force_region": regions,
+           "std_design_gap": float(gaps.std(ddof=1)) if len(gaps) > 1 else math.nan,
+           "std_design_gap_yaw_exact": float(gaps_exact.std(ddof=1)) if len(gaps) > 1 else math.nan,
+           "pearson_design_yaw_cost_with_gap": _pearson(costs, -gaps)}
     if len(per_design) >= 3:
-        out["by_legs_yaw_exact"] = leg_effect_test([r["yaw_exact_mean_velocity_reward_difference"]
-                                                    for r in per_design], designs)
+        out["by_legs_yaw_cost"] = leg_effect_test(costs, designs)
+        out["by_legs_yaw_exact"] = leg_effect_test(gaps_exact, designs)
     return out
 
 
@@ -398,27 +404,37 @@ def _format_legs(g: dict) -> list[str]:
 
 
 def _format_turning(g: dict) -> list[str]:
-    """The gap split by our yaw tracking (`_by_turning`), as lines of agreement.md."""
+    """The gap read against our yaw tracking (`_by_turning`), as lines of agreement.md."""
     lines = ["", "## Is the gap in turning?", "",
-             "Our mean r_v over the common cells, and what it would have been with every trial's yaw rate exactly "
-             "on command (the same trials' speed error only); the paper's r_v pays its own yaw error, so what exact "
-             "yaw closes is an upper bound on what better turning explains.", "",
-             f"Yaw tracking costs our r_v {g['yaw_cost']:.3f} on average; the mean gap to the paper is "
-             f"{g['mean_velocity_reward_difference']:.3f}, and {g['yaw_exact_mean_velocity_reward_difference']:.3f} "
-             f"with exact yaw (exact yaw would close {g['share_of_gap_closed']:.0%} of it). Across designs the "
-             f"yaw cost correlates {g['pearson_design_yaw_cost_with_gap']:.2f} (Pearson) with how far each trails the "
-             "paper (paper - ours)."]
-    legs = g.get("by_legs_yaw_exact")
-    if legs is not None:
-        left = ("still predicts a held-out design better than one common offset: turning does not explain the "
-                "part of the gap that follows the legs" if legs["verdict"] == "legs" else
+             "Our mean r_v over the common cells beside what it would have been with every trial's yaw rate exactly "
+             "on command (the same trials' speed error alone). The paper's maps do not split their r_v (its policy "
+             "pays its own yaw error), so the level of the gap cannot be split this way; how it differs between "
+             "designs can.", "",
+             f"Yaw tracking costs our r_v {g['yaw_cost']:.3f} on average (our r_v keeps {g['yaw_kept_share']:.0%} of "
+             f"the yaw-exact {g['ours_yaw_exact_mean_velocity_reward']:.3f}). The designs' gaps to the paper "
+             f"spread {g['std_design_gap']:.3f} across designs, {g['std_design_gap_yaw_exact']:.3f} with exact yaw; "
+             f"the yaw cost correlates {g['pearson_design_yaw_cost_with_gap']:.2f} (Pearson) with how far each "
+             "design trails the paper (paper - ours)."]
+    cost, left = g.get("by_legs_yaw_cost"), g.get("by_legs_yaw_exact")
+    if cost is not None and left is not None:
+        follows = "follows the legs" if cost["verdict"] == "legs" else "is common to all designs"
+        kept = ("still predicts a held-out design better than one common offset: the part of the gap that follows "
+                "the legs is not in turning" if left["verdict"] == "legs" else
                 "no longer predicts a held-out design better than one common offset: the part of the gap that "
                 "follows the legs is in turning")
-        lines += ["", f"With exact yaw, a leg effect (LOO RMS {legs['loo_rmse_legs']:.3f} per leg, "
-                      f"{legs['loo_rmse_legs_by_position']:.3f} by position, against {legs['loo_rmse_common']:.3f} for "
-                      f"one common offset) {left}."]
-    columns = ["common_cells", "ours_mean_velocity_reward", "ours_yaw_exact_mean_velocity_reward",
-               "paper_mean_velocity_reward", "yaw_cost", "mean_velocity_reward_difference",
+        lines += ["", f"The yaw cost {follows} (leave-one-out RMS {cost['loo_rmse_legs']:.3f} per leg against "
+                      f"{cost['loo_rmse_common']:.3f} for one common offset). With exact yaw, a leg effect "
+                      f"(LOO RMS {left['loo_rmse_legs']:.3f} per leg, {left['loo_rmse_legs_by_position']:.3f} by "
+                      f"position, against {left['loo_rmse_common']:.3f}) {kept}.", "",
+                  _md_table([{"leg": c["leg"], "front_yaw_cost": c["front_mean_difference"],
+                              "rear_yaw_cost": c["rear_mean_difference"],
+                              "front_yaw_exact_difference": e["front_mean_difference"],
+                              "rear_yaw_exact_difference": e["rear_mean_difference"]}
+                             for c, e in zip(cost["per_leg"], left["per_leg"], strict=True)],
+                            ["leg", "front_yaw_cost", "rear_yaw_cost", "front_yaw_exact_difference",
+                             "rear_yaw_exact_difference"])]
+    columns = ["common_cells", "ours_mean_velocity_reward", "ours_yaw_exact_mean_velocity_reward", "yaw_cost",
+               "yaw_kept_share", "paper_mean_velocity_reward", "mean_velocity_reward_difference",
                "yaw_exact_mean_velocity_reward_difference"]
     return lines + ["", _md_table(g["per_design"], ["label", *columns]), "",
                     _md_table(g["by_force_region"], ["abs_fx_N", *columns])]

@@ -288,9 +288,10 @@ def test_leg_effect_test_finds_leg_effects_where_they_are_and_none_in_a_common_o
 
 def test_the_turning_split_finds_a_leg_gap_that_is_all_yaw_and_says_so(paper):
     """Ours = the paper's r_v lowered by a common 0.1 (plus small per-design noise) and by 0.1 per d_wz leg, the
-    d_wz part all yaw cost (the yaw-exact r_v only 0.1 below the paper's): the split recovers the mean yaw cost,
-    the share of the gap it closes, a yaw cost that follows the designs' gaps, and with exact yaw the leg effect is
-    gone; the paper's own maps (no yaw-exact r_v) get no such section."""
+    d_wz part all yaw cost (the yaw-exact r_v only the common 0.1 below the paper's): the split recovers the mean
+    yaw cost and the share kept, the designs' spread mostly gone with exact yaw, a yaw cost that follows the
+    designs' gaps and the legs, and with exact yaw no leg effect left; the paper's own maps (no yaw-exact r_v) get
+    no such section."""
     from legrepurpose.robot.design import DESIGNS
 
     noise = np.random.default_rng(0).normal(0.0, 0.005, len(DESIGNS))
@@ -301,10 +302,30 @@ def test_the_turning_split_finds_a_leg_gap_that_is_all_yaw_and_says_so(paper):
     a = agreement(ours, paper)
     g = a["by_turning"]
     assert g["yaw_cost"] == pytest.approx(yaw[paper.design].mean())
-    assert g["share_of_gap_closed"] == pytest.approx(g["yaw_cost"] / -g["mean_velocity_reward_difference"])
-    assert 0 < g["share_of_gap_closed"] < 1 and g["pearson_design_yaw_cost_with_gap"] > 0.95
+    assert g["yaw_kept_share"] == pytest.approx(ours.velocity_reward.mean() / exact.mean())
+    assert g["std_design_gap_yaw_exact"] == pytest.approx(np.std(noise, ddof=1), rel=1e-6)
+    assert g["std_design_gap"] > 5 * g["std_design_gap_yaw_exact"]
+    assert g["pearson_design_yaw_cost_with_gap"] > 0.95
+    assert g["by_legs_yaw_cost"]["verdict"] == "legs"
     assert a["by_legs"]["verdict"] == "legs" and g["by_legs_yaw_exact"]["verdict"] == "common to all designs"
     text = format_agreement(a)
     assert "Is the gap in turning?" in text and "the part of the gap that follows the legs is in turning" in text
     assert "by_turning" not in agreement(paper, paper)
     assert "Is the gap in turning?" not in format_agreement(agreement(paper, paper))
+
+
+def test_a_leg_gap_in_speed_tracking_is_read_as_not_turning(paper):
+    """The same d_wz gap put in the speed error instead (yaw cost 0.2 on every design): with exact yaw the leg
+    effect survives, the yaw cost follows no leg, and the report says the leg part of the gap is not in
+    turning."""
+    from legrepurpose.robot.design import DESIGNS
+
+    noise = np.random.default_rng(1).normal(0.0, 0.005, len(DESIGNS))
+    legs = np.array([0.1 * ((x.front.name == "d_wz") + (x.rear.name == "d_wz")) for x in DESIGNS])
+    exact = paper.velocity_reward - legs[paper.design] + 0.1
+    ours = replace(paper, velocity_reward=exact - 0.2 - noise[paper.design], velocity_reward_yaw_exact=exact,
+                   source="ours", meta={"path": "speed"})
+    a = agreement(ours, paper)
+    g = a["by_turning"]
+    assert g["by_legs_yaw_exact"]["verdict"] == "legs" and g["by_legs_yaw_cost"]["verdict"] == "common to all designs"
+    assert "the part of the gap that follows the legs is not in turning" in format_agreement(a)
