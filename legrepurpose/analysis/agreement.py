@@ -159,13 +159,17 @@ def _mean_finite(x: np.ndarray) -> float:
     return float(x.mean()) if len(x) else math.nan
 
 
+def _fx_regions(ours: PerformanceMap, i: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """(|fx| centre, mask over the common rows i) of each force region `FX_REGIONS_N`, empty ones included."""
+    absfx = np.abs(ours.fx_n[i])
+    return [(f, np.isclose(absfx, f)) for f in FX_REGIONS_N]
+
+
 def _by_force_region(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: np.ndarray) -> list[dict]:
     """Mean r_v difference (ours - paper) over the common cells of each |fx| region."""
     diff = ours.velocity_reward[i] - paper.velocity_reward[j]
-    absfx = np.abs(ours.fx_n[i])
     rows = []
-    for f in FX_REGIONS_N:
-        m = np.isclose(absfx, f)
+    for f, m in _fx_regions(ours, i):
         rows.append({"abs_fx_N": f, "common_cells": int(m.sum()),
                      "mean_velocity_reward_difference": float(diff[m].mean()) if m.any() else math.nan})
     return rows
@@ -197,8 +201,7 @@ def _by_turning(ours: PerformanceMap, paper: PerformanceMap, i: np.ndarray, j: n
 
     designs = sorted(set(ours.design[i].tolist()))
     per_design = [{"design": d, "label": design_label(d), **row(ours.design[i] == d)} for d in designs]
-    absfx = np.abs(ours.fx_n[i])
-    regions = [{"abs_fx_N": f, **row(np.isclose(absfx, f))} for f in FX_REGIONS_N if np.isclose(absfx, f).any()]
+    regions = [{"abs_fx_N": f, **row(m)} for f, m in _fx_regions(ours, i) if m.any()]
     gaps = np.array([r["mean_velocity_reward_difference"] for r in per_design])
     gaps_exact = np.array([r["yaw_exact_mean_velocity_reward_difference"] for r in per_design])
     costs = np.array([r["yaw_cost"] for r in per_design])

@@ -113,5 +113,5 @@ def trial_metrics(r_v, vx, power, alive, settle_steps: int, vx_cmd, mass_kg, cot
 
 def yaw_exact_velocity_reward(vx, vx_cmd):
     """r_v with the yaw rate exactly on command: `rewards.velocity_reward` at wz = wz_cmd, 2 exp(-25 (vx -
-    vx_cmd)^2). Its gap to the r_v scored is the share of the velocity reward lost to yaw tracking."""
+    vx_cmd)^2). Minus the r_v scored, it is what the velocity reward lost to yaw tracking."""
     return velocity_reward(vx, 0.0, vx_cmd, 0.0)
