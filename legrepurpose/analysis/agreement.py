@@ -374,8 +374,21 @@ def _format_exposure(e: dict) -> list[str]:
         "", f"Spearman of log10(1 + episodes) with the r_v difference: "
         f"{e['spearman_log_episodes_velocity_reward_difference']:.3f}.", "",
         EXPOSURE_READINGS[e["verdict"]] + f" (Rule: shrinks where the mean |difference| of the most-trained bin with "
-        f">= {EXPOSURE_MIN_BIN_CELLS} cells is below {EXPOSURE_SHRINK_RATIO}x that of the least-trained one.)",
+        f">= {EXPOSURE_MIN_BIN_CELLS} cells is below {EXPOSURE_SHRINK_RATIO}x that of the least-trained one.)"
+        + _exposure_level_line(e["bins"]),
     ]
+
+
+def _exposure_level_line(bins: list[dict]) -> str:
+    """The signed mean difference of the two bins the verdict compares: the rule reads the scatter about the
+    paper's cells (mean |difference|), this says whether the level of the gap moved with it."""
+    big = [b for b in bins if b["common_cells"] >= EXPOSURE_MIN_BIN_CELLS]
+    if len(big) < 2:
+        return ""
+    low, high = big[0], big[-1]
+    return (f" The signed mean difference is {low['mean_velocity_reward_difference']:+.3f} in the least-trained of "
+            f"those bins ({low['episodes']} episodes) and {high['mean_velocity_reward_difference']:+.3f} in the "
+            f"most-trained ({high['episodes']}).")
 
 
 COT_GATE_RULES = {
@@ -425,8 +438,9 @@ def _format_turning(g: dict) -> list[str]:
                 "the legs is not in turning" if left["verdict"] == "legs" else
                 "no longer predicts a held-out design better than one common offset: the part of the gap that "
                 "follows the legs is in turning")
-        lines += ["", f"The yaw cost {follows} (leave-one-out RMS {cost['loo_rmse_legs']:.3f} per leg against "
-                      f"{cost['loo_rmse_common']:.3f} for one common offset). With exact yaw, a leg effect "
+        lines += ["", f"The yaw cost {follows} (leave-one-out RMS {cost['loo_rmse_legs']:.3f} per leg, "
+                      f"{cost['loo_rmse_legs_by_position']:.3f} by position, against {cost['loo_rmse_common']:.3f} "
+                      "for one common offset). With exact yaw, a leg effect "
                       f"(LOO RMS {left['loo_rmse_legs']:.3f} per leg, {left['loo_rmse_legs_by_position']:.3f} by "
                       f"position, against {left['loo_rmse_common']:.3f}) {kept}.", "",
                   _md_table([{"leg": c["leg"], "front_yaw_cost": c["front_mean_difference"],

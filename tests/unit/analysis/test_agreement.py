@@ -171,15 +171,17 @@ def test_exposure_bins_hold_their_cells_and_known_differences(paper):
 def test_the_exposure_verdict_reads_the_bins_of_at_least_50_cells(paper):
     """The verdict compares the least- and most-trained bins of >= 50 cells: a most-trained gap of 0.35 against
     0.4 does not shrink (the 20-cell bin's 0.0 gap is left out); with a single bin of >= 50 cells it is undecided;
-    the markdown says which."""
+    the markdown says which, and gives the two compared bins' signed mean differences (+0.2 and 0) beside it."""
     ours, ref, episodes = exposed(paper, (60, 70, 56, 20), ((0.6, 0.2), (0.3, 0.1), (0.35, 0.35), (0.0, 0.0)))
     a = agreement(ours, ref, episodes)
     assert a["by_exposure"]["verdict"] == "does not shrink"
     assert "The gap does not shrink with exposure" in format_agreement(a)
+    assert ("signed mean difference is +0.200 in the least-trained of those bins (< 40 episodes) and +0.000 in the "
+            "most-trained (200-999)") in format_agreement(a)
     ours, ref, episodes = exposed(paper, (60, 40, 30, 20), ((0.6, 0.2), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
     a = agreement(ours, ref, episodes)
     assert a["by_exposure"]["verdict"] == "undecided"
-    assert "exposure cannot be read" in format_agreement(a)
+    assert "exposure cannot be read" in format_agreement(a) and "signed mean difference" not in format_agreement(a)
 
 
 def test_the_exposure_spearman_follows_a_difference_that_grows_with_episodes(paper):
@@ -290,8 +292,8 @@ def test_the_turning_split_finds_a_leg_gap_that_is_all_yaw_and_says_so(paper):
     """Ours = the paper's r_v lowered by a common 0.1 (plus small per-design noise) and by 0.1 per d_wz leg, the
     d_wz part all yaw cost (the yaw-exact r_v only the common 0.1 below the paper's): the split recovers the mean
     yaw cost and the share kept, the designs' spread mostly gone with exact yaw, a yaw cost that follows the
-    designs' gaps and the legs, and with exact yaw no leg effect left; the paper's own maps (no yaw-exact r_v) get
-    no such section."""
+    designs' gaps and the legs (the report giving both leg models' RMS, its verdict's evidence), and with exact yaw
+    no leg effect left; the paper's own maps (no yaw-exact r_v) get no such section."""
     from legrepurpose.robot.design import DESIGNS
 
     noise = np.random.default_rng(0).normal(0.0, 0.005, len(DESIGNS))
@@ -310,6 +312,9 @@ def test_the_turning_split_finds_a_leg_gap_that_is_all_yaw_and_says_so(paper):
     assert a["by_legs"]["verdict"] == "legs" and g["by_legs_yaw_exact"]["verdict"] == "common to all designs"
     text = format_agreement(a)
     assert "Is the gap in turning?" in text and "the part of the gap that follows the legs is in turning" in text
+    cost = g["by_legs_yaw_cost"]
+    assert (f"RMS {cost['loo_rmse_legs']:.3f} per leg, {cost['loo_rmse_legs_by_position']:.3f} by position, "
+            f"against {cost['loo_rmse_common']:.3f}") in text  # the verdict's evidence: both leg models
     assert "by_turning" not in agreement(paper, paper)
     assert "Is the gap in turning?" not in format_agreement(agreement(paper, paper))
 
