@@ -323,7 +323,13 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
     NaN).
     """
     path = Path(trials_csv)
-    rows = _read_rows(path)
+    return maps_from_rows(_read_rows(path), str(table_path(path)))
+
+
+def maps_from_rows(rows: list[dict], path: str) -> PerformanceMap:
+    """`maps_from_trials` of trial rows already read (`path` names their table in errors and in meta)."""
+    if not rows:
+        raise ValueError(f"{path}: the trials table has no rows")
     missing = {"design", "ix", "iz", "ifx", "ifz", "r_v", "cot", *TORQUE_COLUMNS} - set(rows[0])
     if missing:
         raise ValueError(f"{path}: missing column(s) {sorted(missing)}")
@@ -353,7 +359,7 @@ def maps_from_trials(trials_csv: str | Path) -> PerformanceMap:
     mean_tau = np.stack([np.bincount(inv, tau[:, j]) / n for j in range(8)], axis=1)
     mean_rv_yaw_exact = np.bincount(inv, rv_yaw_exact) / n  # NaN for a cell with any trial lacking it
     return PerformanceMap(cells[:, 0], cells[:, 1:], mean_rv, mean_cot, mean_tau, n, n_cot, std, t_halfwidth(std, n),
-                          source="ours", meta={"path": str(table_path(path)), "n_trial_rows": len(rows)},
+                          source="ours", meta={"path": path, "n_trial_rows": len(rows)},
                           cot_median=medians[:, 0], cot_ci95_low=medians[:, 1], cot_ci95_high=medians[:, 2],
                           n_flipped=n_flipped, mean_vx_m_per_s=mean_vx, velocity_reward_yaw_exact=mean_rv_yaw_exact)
 

@@ -9,7 +9,8 @@ COT, whose trial values have heavy tails (a robot that barely moves has a
 huge one), uses the cells' median COT and Spearman's rank correlation, and
 leaves flipped trials out as the maps do. The design line correlates the
 designs' mean cell r_v (a mean, not the paper's sum, whose spread across
-designs is mostly their cell counts and would look reliable for that alone). Numpy and scipy only.
+designs is mostly their cell counts and would look reliable for that alone); the design COT line ranks the
+designs' median of their cells' median COT, the number the agreement's COT target ranks. Numpy and scipy only.
 """
 
 from __future__ import annotations
@@ -86,6 +87,15 @@ def _half_medians(values: np.ndarray, cell: np.ndarray, mask: np.ndarray, n_cell
     return out
 
 
+def _design_medians(cell_medians: np.ndarray, designs: np.ndarray) -> np.ndarray:
+    """Per design (sorted), the median of its cells' finite median COT (NaN where it has none)."""
+    out = []
+    for d in np.unique(designs):
+        v = cell_medians[(designs == d) & np.isfinite(cell_medians)]
+        out.append(float(np.median(v)) if len(v) else math.nan)
+    return np.array(out)
+
+
 def _corr(a: np.ndarray, b: np.ndarray, rank: bool) -> float:
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 3 or np.ptp(a[ok]) == 0 or np.ptp(b[ok]) == 0:
@@ -106,7 +116,7 @@ def split_half_reliability(trials: TrialValues, rng: np.random.Generator, n_spli
     k = len(trials.keys)
     splittable = np.bincount(trials.cell, minlength=k) >= 2
     designs = trials.keys[:, 0]
-    rv, cot, tot = [], [], []
+    rv, cot, tot, dcot = [], [], [], []
     for _ in range(n_splits):
         first = _halves(trials.cell, k, rng)
         a = _half_means(trials.r_v, trials.cell, first, k)
@@ -117,8 +127,9 @@ def split_half_reliability(trials: TrialValues, rng: np.random.Generator, n_spli
         ta = np.array([a[ok & (designs == d)].mean() for d in np.unique(designs)])
         tb = np.array([b[ok & (designs == d)].mean() for d in np.unique(designs)])
         tot.append(_corr(ta, tb, rank=False))
-        cot.append(_corr(_half_medians(trials.cot, trials.cell, first, k),
-                         _half_medians(trials.cot, trials.cell, ~first, k), rank=True))
+        ca, cb = _half_medians(trials.cot, trials.cell, first, k), _half_medians(trials.cot, trials.cell, ~first, k)
+        cot.append(_corr(ca, cb, rank=True))
+        dcot.append(_corr(_design_medians(ca, designs), _design_medians(cb, designs), rank=True))
 
     def mean_sb(rs: list[float]) -> float:
         sb = [spearman_brown(r) for r in rs if math.isfinite(r)]
@@ -127,7 +138,7 @@ def split_half_reliability(trials: TrialValues, rng: np.random.Generator, n_spli
     n = np.bincount(trials.cell, minlength=k)
     return {"n_splits": n_splits, "n_cells": int(splittable.sum()), "median_trials_per_cell": float(np.median(n)),
             "cell_velocity_reward": mean_sb(rv), "cell_cot_median": mean_sb(cot),
-            "design_mean_velocity_reward": mean_sb(tot),
+            "design_mean_velocity_reward": mean_sb(tot), "design_median_cot": mean_sb(dcot),
             "cell_velocity_reward_half_r": float(np.nanmean(rv)) if np.isfinite(rv).any() else math.nan}
 
 
@@ -145,4 +156,44 @@ def format_reliability(r: dict) -> str:
         f"  cell mean r_v (Pearson):      {r['cell_velocity_reward']:.3f}",
         f"  cell median COT (Spearman):   {r['cell_cot_median']:.3f}",
         f"  design mean r_v (Pearson):    {r['design_mean_velocity_reward']:.3f}",
+        f"  design median COT (Spearman): {r['design_median_cot']:.3f}",
     ])
+
+
+TARGET_HALF_SPLITS = 5
+"""Random splits (two half-maps each) for `agreement_on_halves` by default."""
+
+
+def agreement_on_halves(rows: list[dict], paper, rng: np.random.Generator, n_splits: int = TARGET_HALF_SPLITS,
+                        path: str = "trials") -> dict:
+    """How far each agreement target (`agreement.TARGETS`, and the count-free rank of the designs' mean r_v)
+    moves with the trials drawn: each cell's trials split at random into halves, as for the reliability, a map
+    made from each half (`maps.maps_from_rows`) and compared with the paper's `paper` map; per target the
+    minimum, mean and maximum over the 2 n_splits half-maps. A half has half the trials, so its spread bounds
+    that of the full map from above."""
+    from .agreement import TARGETS, agreement
+    from .maps import maps_from_rows
+
+    if not 1 <= n_splits <= 1000:
+        raise ValueError(f"reliability: n_splits = {n_splits} is outside the allowed range [1, 1000]")
+    trials = TrialValues.from_rows(rows)
+    names = [*TARGETS, "spearman_design_mean_velocity_reward"]
+    values: dict[str, list[float]] = {k: [] for k in names}
+    for _ in range(n_splits):
+        first = _halves(trials.cell, len(trials.keys), rng)
+        for half in (first, ~first):
+            a = agreement(maps_from_rows([r for r, keep in zip(rows, half, strict=True) if keep], path), paper)
+            for k in names:
+                values[k].append(a[k])
+    return {"n_splits": n_splits, "n_half_maps": 2 * n_splits,
+            "targets": {k: {"min": float(np.min(v)), "mean": float(np.mean(v)), "max": float(np.max(v))}
+                        for k, v in values.items()}}
+
+
+def format_agreement_on_halves(h: dict) -> str:
+    """`agreement_on_halves` as text lines."""
+    lines = [f"Agreement targets on half-maps (each cell's trials halved at random, {h['n_half_maps']} half-maps; "
+             "min / mean / max against the paper's maps):"]
+    for k, v in h["targets"].items():
+        lines.append(f"  {k}: {v['min']:.3f} / {v['mean']:.3f} / {v['max']:.3f}")
+    return "\n".join(lines)

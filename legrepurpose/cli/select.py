@@ -55,6 +55,19 @@ def _trial_sections(trials: Path) -> tuple[str, list[dict]]:
         summary
 
 
+def _targets_on_halves(trials: Path) -> str:
+    """The report's lines on how far the agreement targets move with the trials drawn (half-maps of the trials
+    table against the paper's maps, `reliability.agreement_on_halves`)."""
+    import numpy as np
+
+    from ..analysis import maps, reliability
+    from ..tables import read_table
+
+    halves = reliability.agreement_on_halves(read_table(trials), maps.load_paper_maps(), np.random.default_rng(0),
+                                             path=str(trials))
+    return reliability.format_agreement_on_halves(halves)
+
+
 def _maps_trained_updates(maps_path: Path) -> int:
     """`trained_updates` of the meta.json beside our maps (in DIR, or beside the file); ValueError naming --run and
     the file where it is missing."""
@@ -107,6 +120,8 @@ def cmd_analyze(args) -> int:
         agreement = map_analysis.rank_agreement(pmap, maps.load_paper_maps())
         report += "\n\nAgreement with the paper's maps (reference data):\n" + "\n".join(
             f"  {k}: {v}" for k, v in agreement.items())
+        if trials is not None:
+            report += "\n\n" + _targets_on_halves(trials)
     print(report)
     if args.against == "paper":
         from ..analysis.agreement import write_agreement

@@ -334,3 +334,41 @@ def test_a_leg_gap_in_speed_tracking_is_read_as_not_turning(paper):
     g = a["by_turning"]
     assert g["by_legs_yaw_exact"]["verdict"] == "legs" and g["by_legs_yaw_cost"]["verdict"] == "common to all designs"
     assert "the part of the gap that follows the legs is not in turning" in format_agreement(a)
+
+
+# ---------------------------------------------------------------- targets on half-maps
+
+
+def _trial_rows(pmap, n_trials: int, noise: float, seed: int) -> list[dict]:
+    """Trial rows of every cell of `pmap`: its r_v and COT, plus N(0, noise) on r_v, n_trials each."""
+    from legrepurpose.analysis.maps import TORQUE_COLUMNS
+
+    rng = np.random.default_rng(seed)
+    rows = []
+    for k in range(len(pmap)):
+        for _ in range(n_trials):
+            rows.append({"design": str(int(pmap.design[k])), **{c: str(int(v)) for c, v in
+                         zip(("ix", "iz", "ifx", "ifz"), pmap.cell[k], strict=True)},
+                         "r_v": repr(float(pmap.velocity_reward[k] + rng.normal(0.0, noise))),
+                         "cot": repr(float(pmap.cot[k])), "flipped": "0", **{c: "0" for c in TORQUE_COLUMNS}})
+    return rows
+
+
+def test_half_maps_of_noiseless_trials_agree_as_the_full_map(paper):
+    """Trials that all equal the paper's cell values: every half-map is the paper's map, so every target is
+    exactly 1 on every half (min = mean = max); with trial noise on r_v the cells' Pearson falls below 1 and
+    spreads over the halves while the COT rank (COT without noise) stays 1; and a split count outside its range
+    is refused naming it."""
+    from legrepurpose.analysis.reliability import agreement_on_halves, format_agreement_on_halves
+
+    h = agreement_on_halves(_trial_rows(paper, 2, 0.0, 0), paper, np.random.default_rng(0), n_splits=2)
+    assert h["n_half_maps"] == 4
+    for v in h["targets"].values():
+        assert v["min"] == pytest.approx(1.0) and v["max"] == pytest.approx(1.0)
+    noisy = agreement_on_halves(_trial_rows(paper, 4, 0.3, 1), paper, np.random.default_rng(0), n_splits=2)
+    cell = noisy["targets"]["cell_pearson_velocity_reward"]
+    assert cell["max"] < 0.99 and cell["min"] < cell["max"]
+    assert noisy["targets"]["spearman_design_median_cot"]["min"] == pytest.approx(1.0)
+    assert "4 half-maps" in format_agreement_on_halves(noisy)
+    with pytest.raises(ValueError, match="n_splits = 0 is outside the allowed range"):
+        agreement_on_halves(_trial_rows(paper, 2, 0.0, 0), paper, np.random.default_rng(0), n_splits=0)

@@ -27,7 +27,7 @@ from legrepurpose.analysis.maps import (
     paper_maps_path,
     save_maps,
 )
-from legrepurpose.analysis.reliability import TrialValues, spearman_brown, split_half_reliability
+from legrepurpose.analysis.reliability import TrialValues, format_reliability, spearman_brown, split_half_reliability
 from legrepurpose.resources import reference_path
 
 TRIAL_COLUMNS = ["design", "ix", "iz", "ifx", "ifz", "px", "pz", "fx", "fz", "vx_cmd", "wz_cmd", "r_v", "cot",
@@ -242,8 +242,9 @@ def test_new_columns_round_trip_and_old_files_read_as_unknown(tmp_path):
 
 
 def test_split_half_reliability_is_one_for_noiseless_cells_and_near_zero_for_pure_noise():
-    """Cells whose trials all equal the cell's value repeat exactly (reliability 1); cells whose trials are noise
-    around one shared value have split-half reliability near 0 (|mean| < 0.1 over 200 cells)."""
+    """Cells whose trials all equal the cell's value repeat exactly (reliability 1), and so does the designs'
+    median-COT order over ten designs; cells whose trials are noise around one shared value have split-half
+    reliability near 0 (|mean| < 0.1 over 200 cells)."""
     rng = np.random.default_rng(0)
     cell = np.repeat(np.arange(200), 8)
     keys = np.array([[0, 1, 1, c // 8, c % 8] for c in range(200)]) % np.array([15, 3, 3, 8, 8])
@@ -254,6 +255,12 @@ def test_split_half_reliability_is_one_for_noiseless_cells_and_near_zero_for_pur
     noise = TrialValues(cell, keys, rng.normal(1.0, 0.3, len(cell)), rng.normal(2.0, 0.3, len(cell)))
     r = split_half_reliability(noise, np.random.default_rng(1), n_splits=20)
     assert abs(r["cell_velocity_reward"]) < 0.1 and r["n_cells"] == 200
+    spread = keys.copy()
+    spread[:, 0] = np.arange(200) % 10  # ten designs of 20 cells, each design's COT apart from the next
+    r = split_half_reliability(TrialValues(cell, spread, value, spread[cell, 0] + value / 10), np.random.default_rng(1),
+                               n_splits=5)
+    assert r["design_median_cot"] == pytest.approx(1.0)
+    assert "design median COT (Spearman): 1.000" in format_reliability(r)
 
 
 def test_split_half_reliability_matches_spearman_brown_of_the_known_signal_share():
