@@ -169,8 +169,8 @@ def agreement_on_halves(rows: list[dict], paper, rng: np.random.Generator, n_spl
     """How far each agreement target (`agreement.TARGETS`, and the count-free rank of the designs' mean r_v)
     moves with the trials drawn: each cell's trials split at random into halves, as for the reliability, a map
     made from each half (`maps.maps_from_rows`) and compared with the paper's `paper` map; per target the
-    minimum, mean and maximum over the 2 n_splits half-maps. A half has half the trials, so its spread bounds
-    that of the full map from above."""
+    minimum, mean and maximum over the 2 n_splits half-maps. A half has half the trials, so the full map's
+    targets move less than this spread."""
     from .agreement import TARGETS, agreement
     from .maps import maps_from_rows
 

@@ -38,14 +38,12 @@ def _trials_next_to(path: Path) -> Path | None:
     return path / "trials.csv" if table_exists(path / "trials.csv") else None
 
 
-def _trial_sections(trials: Path) -> tuple[str, list[dict]]:
-    """The report's reliability and per-design gait lines from a trials table, and the gait rows."""
+def _trial_sections(rows: list[dict]) -> tuple[str, list[dict]]:
+    """The report's reliability and per-design gait lines from a trials table's rows, and the gait rows."""
     import numpy as np
 
     from ..analysis import gait, map_analysis, reliability
-    from ..tables import read_table
 
-    rows = read_table(trials)
     text = reliability.format_reliability(
         reliability.split_half_reliability(reliability.TrialValues.from_rows(rows), np.random.default_rng(0)))
     if "flipped" not in rows[0]:
@@ -55,16 +53,14 @@ def _trial_sections(trials: Path) -> tuple[str, list[dict]]:
         summary
 
 
-def _targets_on_halves(trials: Path) -> str:
-    """The report's lines on how far the agreement targets move with the trials drawn (half-maps of the trials
-    table against the paper's maps, `reliability.agreement_on_halves`)."""
+def _targets_on_halves(rows: list[dict], paper, trials: Path) -> str:
+    """The report's lines on how far the agreement targets move with the trials drawn (half-maps of the rows of
+    the trials table `trials` against the paper's maps `paper`, `reliability.agreement_on_halves`)."""
     import numpy as np
 
-    from ..analysis import maps, reliability
-    from ..tables import read_table
+    from ..analysis import reliability
 
-    halves = reliability.agreement_on_halves(read_table(trials), maps.load_paper_maps(), np.random.default_rng(0),
-                                             path=str(trials))
+    halves = reliability.agreement_on_halves(rows, paper, np.random.default_rng(0), path=str(trials))
     return reliability.format_agreement_on_halves(halves)
 
 
@@ -100,6 +96,7 @@ def _training_episodes(run_dir: Path, maps_path: Path):
 
 def cmd_analyze(args) -> int:
     from ..analysis import map_analysis, maps
+    from ..tables import read_table
 
     if (args.maps is None) == (args.source != "paper"):
         raise ValueError("analyze: give exactly one of --maps DIR (our maps) and --source paper (the paper's)")
@@ -109,26 +106,28 @@ def cmd_analyze(args) -> int:
         raise ValueError("analyze: --run RUN_DIR adds the training exposure to agreement.md; it needs --against "
                          "paper")
     episodes = None if args.run is None else _training_episodes(Path(args.run), Path(args.maps))
-    pmap = maps.load_paper_maps() if args.source == "paper" else maps.load_maps_dir(args.maps)
+    paper = maps.load_paper_maps()
+    pmap = paper if args.source == "paper" else maps.load_maps_dir(args.maps)
     report = map_analysis.format_report(pmap)
     gait_rows: list[dict] = []
     trials = None if args.maps is None else _trials_next_to(Path(args.maps))
-    if trials is not None:
-        section, gait_rows = _trial_sections(trials)
+    rows = None if trials is None else read_table(trials)
+    if rows is not None:
+        section, gait_rows = _trial_sections(rows)
         report += "\n\n" + section
     if args.source != "paper":
-        agreement = map_analysis.rank_agreement(pmap, maps.load_paper_maps())
+        agreement = map_analysis.rank_agreement(pmap, paper)
         report += "\n\nAgreement with the paper's maps (reference data):\n" + "\n".join(
             f"  {k}: {v}" for k, v in agreement.items())
-        if trials is not None:
-            report += "\n\n" + _targets_on_halves(trials)
+        if rows is not None:
+            report += "\n\n" + _targets_on_halves(rows, paper, trials)
     print(report)
     if args.against == "paper":
         from ..analysis.agreement import write_agreement
 
         maps_path = Path(args.maps)
         where = Path(args.out) if args.out else (maps_path if maps_path.is_dir() else maps_path.parent)
-        md, js = write_agreement(pmap, maps.load_paper_maps(), where, episodes)
+        md, js = write_agreement(pmap, paper, where, episodes)
         print(f"wrote {md} and {js.name}")
     if args.out:
         out = Path(args.out)
